@@ -1,0 +1,267 @@
+"""Greedy edge-collapse engine: state construction, the chunked run loop, and output extraction.
+
+The hot loop lives in :mod:`simplify._kernels` (numba, ``cache=True``). This module builds the
+kernel state from a validated mesh, drives the kernels chunk by chunk (so a tqdm bar can show
+progress and adjacency capacity can grow), and turns the final state into the coarse mesh, the
+sparse restriction P and the binary assignment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from simplify import _kernels as kern
+
+COSTS = {"spectral": kern.COST_SPECTRAL, "qem": kern.COST_QEM,
+         "edge_length": kern.COST_EDGE_LENGTH}
+PLACEMENTS = {"optimal": kern.PLACEMENT_OPTIMAL, "midpoint": kern.PLACEMENT_MIDPOINT}
+MIN_COMPONENT_VERTICES = 4
+
+
+def _incidence(items: np.ndarray, n: int, capacity: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, capacity) lists of the row ids of ``items`` ((r, c) vertex ids) at each vertex."""
+    owner = items.ravel()
+    row = np.repeat(np.arange(items.shape[0], dtype=np.int64), items.shape[1])
+    order = np.argsort(owner, kind="stable")
+    owner = owner[order]
+    row = row[order]
+    counts = np.bincount(owner, minlength=n).astype(np.int64)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(owner.size) - start[owner]
+    table = np.full((n, capacity), -1, dtype=np.int64)
+    table[owner, slot] = row
+    return table, counts
+
+
+def unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undirected edges of a triangle mesh.
+
+    Returns ``(edges, face_count)``: (E, 2) int64 with edges[:, 0] < edges[:, 1], sorted, and
+    (E,) the number of faces on each edge (1 on the boundary, 2 inside a manifold mesh).
+    """
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    half = np.sort(half, axis=1)
+    edges, counts = np.unique(half, axis=0, return_counts=True)
+    return edges.astype(np.int64), counts.astype(np.int64)
+
+
+@dataclass
+class EngineOutput:
+    """Raw result of a reduction, at unit area."""
+
+    vertices: np.ndarray  # (m, 3)
+    faces: np.ndarray  # (g, 3)
+    restriction: sp.csr_matrix  # (m, n)
+    assignment: np.ndarray  # (n,)
+    restricted_basis: np.ndarray | None  # (m, K) P F kept incrementally (spectral cost only)
+    reached_target: bool
+    n_collapses: int
+    n_rejections: int
+    n_reevaluations: int
+    rejections: dict[str, int]
+
+
+class CollapseEngine:
+    """Greedy edge collapse on a validated, manifold, consistently oriented mesh.
+
+    Args:
+        V: (n, 3) float64 positions (unit area for the spectral cost).
+        F: (f, 3) int64 triangles.
+        cost: "spectral", "qem" or "edge_length".
+        placement: "optimal" (parabola on the segment / quadric minimiser) or "midpoint".
+        basis: (n, K) M-orthonormal eigenvectors F (required for the spectral cost).
+        eager_radius: after a collapse, re-evaluate at once the edges at the merged vertex (1),
+            every edge with an endpoint in its closed 1-ring (2, default), or in its 2-ring (3:
+            exactly the edges whose cost changed). Other queued edges are re-evaluated lazily
+            when popped (revision stamps). On TOSCA cat0 (27,894 → 600, K = 100) radius 2 gave
+            ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 / 2.78 in 33 s, radius 1
+            1026 / 3.19 in 7 s: exact greedy order is not better, the 1-ring is what matters.
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray, *, cost: str = "spectral",
+                 placement: str = "optimal", basis: np.ndarray | None = None,
+                 eager_radius: int = 2) -> None:
+        F = np.ascontiguousarray(F, dtype=np.int64).copy()
+        n = V.shape[0]
+        # Row n of X, PF and PZ is the kernels' scratch row for a candidate collapse.
+        X = np.zeros((n + 1, 3))
+        X[:n] = V
+        if cost not in COSTS:
+            raise ValueError(f"unknown cost {cost!r}")
+        spectral = cost == "spectral"
+        if spectral:
+            if basis is None or basis.shape[0] != n:
+                raise ValueError("the spectral cost needs an (n, K) basis")
+            PF = np.zeros((n + 1, basis.shape[1]))
+            PF[:n] = basis
+        else:
+            PF = np.zeros((n + 1, 1))
+        K = PF.shape[1]
+        edges, _ = unique_edges(F)
+        n_edges = edges.shape[0]
+        vf_count = np.bincount(F.ravel(), minlength=n)
+        capf = int(max(16, 2 * vf_count.max()))
+        vf, vfc = _incidence(F, n, capf)
+        ve, vec = _incidence(edges, n, capf + 2)
+        boundary = np.zeros(n, dtype=bool)
+        _, fc = unique_edges(F)
+        boundary[edges[fc == 1].ravel()] = True
+        adj = sp.coo_matrix((np.ones(n_edges), (edges[:, 0], edges[:, 1])), shape=(n, n))
+        n_comp, comp = connected_components(adj, directed=False)
+        comp = comp.astype(np.int64)
+        self.n_components = int(n_comp)
+        self.state = kern.State(
+            X=X, F=F, face_alive=np.ones(F.shape[0], dtype=bool), vf=vf, vfc=vfc, ve=ve, vec=vec,
+            e_uv=edges.copy(), e_alive=np.ones(n_edges, dtype=bool),
+            e_cost=np.full(n_edges, np.inf), e_alpha=np.full(n_edges, 0.5),
+            e_pos=np.zeros((n_edges, 3)), e_time=np.zeros(n_edges, dtype=np.int64),
+            heap=np.zeros(n_edges, dtype=np.int64), hpos=np.full(n_edges, -1, dtype=np.int64),
+            rev=np.zeros(n, dtype=np.int64), v_alive=np.ones(n, dtype=bool), boundary=boundary,
+            comp=comp, comp_size=np.bincount(comp).astype(np.int64),
+            PF=PF, PZ=np.zeros_like(PF), LPF=np.zeros((n, K)), mass=np.zeros(n),
+            Ev=np.zeros(n), Q=np.zeros((n, 10)), group=np.arange(n, dtype=np.int64),
+            tree_child=np.full((max(n - 1, 1), 2), -1, dtype=np.int64),
+            tree_weight=np.zeros((max(n - 1, 1), 2)),
+            counters=np.zeros(kern.N_COUNTERS, dtype=np.int64),
+            params=np.array([COSTS[cost], PLACEMENTS[placement], MIN_COMPONENT_VERTICES,
+                             eager_radius],
+                            dtype=np.int64),
+        )
+        self.state.counters[kern.C_ALIVE] = n
+        self.cost = cost
+        self._scratch = kern.make_scratch(n, capf, K)
+        if spectral:
+            kern.init_spectral(self.state)
+        elif cost == "qem":
+            kern.init_quadrics(self.state)
+        self._queued = False
+
+    # -- queue ---------------------------------------------------------------------------
+    def _build_queue(self) -> None:
+        S = self.state
+        kern.evaluate_all(S, self._scratch)
+        S.counters[kern.C_HEAP] = S.e_uv.shape[0]
+        kern.heap_build(S.heap, S.hpos, S.e_cost, S.e_uv.shape[0])
+        self._queued = True
+
+    def _grow(self) -> None:
+        """Double the per-vertex adjacency capacity (rare: only around very high degrees)."""
+        S = self.state
+        n = S.vf.shape[0]
+        capf = 2 * S.vf.shape[1]
+        vf = np.full((n, capf), -1, dtype=np.int64)
+        vf[:, : S.vf.shape[1]] = S.vf
+        ve = np.full((n, capf + 2), -1, dtype=np.int64)
+        ve[:, : S.ve.shape[1]] = S.ve
+        self.state = S._replace(vf=vf, ve=ve)
+        self._scratch = kern.make_scratch(n, capf, S.PF.shape[1])
+
+    @property
+    def n_alive(self) -> int:
+        return int(self.state.counters[kern.C_ALIVE])
+
+    def run(self, target: int, *, progress: bool = False, desc: str = "collapsing") -> bool:
+        """Collapse until ``target`` vertices remain; False if no valid collapse was left."""
+        if not self._queued:
+            self._build_queue()
+        total = max(self.n_alive - target, 0)
+        chunk = max(total // 200, 64)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=total, desc=desc, unit="collapse", leave=False)
+        try:
+            while True:
+                before = self.n_alive
+                status = kern.run(self.state, self._scratch, target, chunk)
+                if bar is not None:
+                    bar.update(before - self.n_alive)
+                if status == kern.STATUS_NEED_CAPACITY:
+                    self._grow()
+                elif status != kern.STATUS_CHUNK_DONE:
+                    return status == kern.STATUS_TARGET_REACHED
+        finally:
+            if bar is not None:
+                bar.close()
+
+    # -- single operations (tests, diagnostics) ---------------------------------------------
+    def find_edge(self, a: int, b: int) -> int:
+        S = self.state
+        for e in S.ve[a, : S.vec[a]]:
+            if b in S.e_uv[e]:
+                return int(e)
+        raise KeyError(f"({a}, {b}) is not an edge")
+
+    def delta_energy(self, a: int, b: int, alpha: float) -> float:
+        """Local spectral ΔE of collapsing b into a at placement α (inf when invalid)."""
+        return float(kern.delta_at(self.state, self._scratch, a, b, float(alpha)))
+
+    def delta_energy_or_cost(self, a: int, b: int) -> float:
+        """Queue key of collapsing b into a with this engine's cost (inf when invalid)."""
+        S = self.state
+        e = self.find_edge(a, b)
+        if S.e_uv[e, 0] != a:
+            S.e_uv[e] = (a, b)
+        kern.evaluate_edge(S, self._scratch, e)
+        if S.hpos[e] >= 0:
+            kern._heap_fix(S.heap, S.hpos, S.e_cost, S.counters[kern.C_HEAP], e)
+        return float(S.e_cost[e])
+
+    def collapse_edge(self, a: int, b: int, alpha: float) -> None:
+        """Collapse b into a at x = (1−α)x_a + αx_b, without consulting the queue."""
+        S = self.state
+        e = self.find_edge(a, b)
+        if S.e_uv[e, 0] != a:
+            S.e_uv[e] = (a, b)
+        if not kern.capacity_ok(S, a, b):
+            self._grow()
+            S = self.state
+        x = (1 - alpha) * S.X[a] + alpha * S.X[b]
+        kern.collapse(S, self._scratch, e, float(alpha), x)
+
+    # -- output ------------------------------------------------------------------------------
+    def current_mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(vertices (m, 3), faces (g, 3), alive vertex ids (m,)) of the current mesh."""
+        S = self.state
+        alive = np.flatnonzero(S.v_alive)
+        new_id = np.full(S.vf.shape[0], -1, dtype=np.int64)
+        new_id[alive] = np.arange(alive.size)
+        faces = new_id[S.F[S.face_alive]]
+        return S.X[alive].copy(), faces, alive
+
+    @property
+    def energy(self) -> float:
+        """Current E = Σ E_v as tracked by the engine (spectral cost only)."""
+        return float(self.state.Ev.sum())
+
+    def output(self, reached_target: bool) -> EngineOutput:
+        S = self.state
+        n = S.vf.shape[0]
+        vertices, faces, alive = self.current_mesh()
+        n_coll = int(S.counters[kern.C_TIME])
+        roots = S.group[alive]
+        weight, root = kern.restriction_weights(S.tree_child, S.tree_weight, n, n_coll, roots)
+        row_of_root = np.full(n + n_coll, -1, dtype=np.int64)
+        row_of_root[roots] = np.arange(alive.size)
+        rows = row_of_root[root]
+        assignment = rows.copy()
+        keep = weight > 0.0
+        P = sp.csr_matrix((weight[keep], (rows[keep], np.flatnonzero(keep))),
+                          shape=(alive.size, n))
+        P.sort_indices()
+        c = S.counters
+        return EngineOutput(
+            vertices=vertices, faces=faces, restriction=P, assignment=assignment,
+            restricted_basis=S.PF[alive].copy() if self.cost == "spectral" else None,
+            reached_target=reached_target, n_collapses=n_coll,
+            n_rejections=int(c[kern.C_REJECT]), n_reevaluations=int(c[kern.C_REEVAL]),
+            rejections={"link": int(c[kern.C_REJECT_LINK]),
+                        "boundary": int(c[kern.C_REJECT_BOUNDARY]),
+                        "geometry": int(c[kern.C_REJECT_GEOMETRY]),
+                        "component": int(c[kern.C_REJECT_COMPONENT])},
+        )

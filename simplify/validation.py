@@ -1,0 +1,421 @@
+"""Input validation and basic topology queries for triangle meshes.
+
+Every mesh entering the project goes through :func:`validate_mesh`, which either returns clean
+``(V, F)`` arrays (float64 (n, 3) and int64 (f, 3), C-contiguous copies) or raises
+:class:`~simplify.errors.MeshError` naming what is wrong, how many elements are affected, a few
+offending indices and how to fix it.
+
+The accepted meshes are *oriented 2-manifolds, possibly with boundary*: every edge has one or
+two faces, the faces around every vertex form a single fan (disc or half-disc), and the two faces
+of every interior edge traverse it in opposite directions. Several connected components are fine.
+
+All checks are vectorised (sorted edge keys, ``np.unique`` / ``np.bincount`` and
+``scipy.sparse.csgraph``), so validating a 100K-face mesh takes milliseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from simplify.errors import MeshError
+from simplify.operators import face_areas
+
+__all__ = [
+    "DEGENERATE_AREA_RTOL",
+    "boundary_edges",
+    "boundary_vertices",
+    "connected_components",
+    "validate_mesh",
+]
+
+#: A face is degenerate when ``area <= DEGENERATE_AREA_RTOL * diag**2``, ``diag`` being the
+#: length of the bounding-box diagonal of the referenced vertices. The tolerance is relative so
+#: that the verdict does not depend on the units the mesh was modelled in; 1e-14 only flags
+#: faces that are zero-area up to float64 rounding (slivers of a well-scaled mesh are ~1e-8+).
+DEGENERATE_AREA_RTOL = 1e-14
+
+# How many offending indices an error message lists.
+_N_EXAMPLES = 5
+
+
+# --------------------------------------------------------------------------------------------
+# Small helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _examples(items: np.ndarray, k: int = _N_EXAMPLES) -> str:
+    """Format the first ``k`` entries of ``items`` (indices or rows) for an error message."""
+    items = np.asarray(items)
+    shown = ", ".join(str(x.tolist() if isinstance(x, np.ndarray) else x) for x in items[:k])
+    more = f", ... ({len(items) - k} more)" if len(items) > k else ""
+    return shown + more
+
+
+def _coerce_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """Check shapes and dtypes of ``(V, F)``; return them as arrays (F keeps its integer dtype).
+
+    Empty 1-D inputs (``[]``) are accepted here and reshaped to (0, 3), so that the caller gets
+    the more helpful "empty mesh" message instead of a shape complaint.
+    """
+    try:
+        V = np.asarray(V)
+    except (ValueError, TypeError) as e:  # ragged nested lists
+        raise MeshError(f"V cannot be converted to an array ({e}); expected shape (n, 3)") from e
+    try:
+        F = np.asarray(F)
+    except (ValueError, TypeError) as e:
+        raise MeshError(f"F cannot be converted to an array ({e}); expected shape (f, 3)") from e
+
+    if V.ndim == 1 and V.size == 0:
+        V = V.reshape(0, 3)
+    if F.ndim == 1 and F.size == 0:
+        F = F.reshape(0, 3)
+
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise MeshError(
+            f"V must have shape (n, 3) (one row of x, y, z per vertex), got shape {V.shape}"
+        )
+    if V.dtype.kind not in "iuf" and V.size:  # an empty list has dtype float64 anyway
+        raise MeshError(
+            f"V must be a numeric (float or integer) array, got dtype {V.dtype}; "
+            "convert it with np.asarray(V, dtype=np.float64)"
+        )
+    if F.ndim != 2:
+        raise MeshError(
+            f"F must have shape (f, 3) (one row of vertex indices per triangle), "
+            f"got shape {F.shape}"
+        )
+    if F.shape[1] != 3:
+        raise MeshError(
+            f"F has {F.shape[1]} columns: the mesh has polygons of size {F.shape[1]}, but only "
+            "triangle meshes are supported; triangulate the mesh first "
+            "(e.g. trimesh, MeshLab 'Turn into Pure-Triangular mesh', Blender 'Triangulate')"
+        )
+    if F.dtype.kind not in "iu" and F.size:  # np.asarray([]) is float64: let "empty" win
+        raise MeshError(
+            f"F must be an integer array of vertex indices, got dtype {F.dtype}; "
+            "if the values are whole numbers, convert with F.astype(np.int64)"
+        )
+    return V, F
+
+
+def _check_finite_and_indices(V: np.ndarray, F: np.ndarray) -> None:
+    """Raise if a coordinate is NaN/inf or a face index is negative / >= n."""
+    n = V.shape[0]
+    finite = np.isfinite(V).all(axis=1)
+    if not finite.all():
+        bad = np.flatnonzero(~finite)
+        raise MeshError(
+            f"NaN or infinite coordinates in {len(bad)} of {n} vertices "
+            f"(vertices {_examples(bad)}); remove or repair them before use"
+        )
+    bad_rows = ((F < 0) | (F >= n)).any(axis=1)
+    if bad_rows.any():
+        bad = np.flatnonzero(bad_rows)
+        raise MeshError(
+            f"vertex indices outside [0, {n - 1}] in {len(bad)} of {F.shape[0]} faces "
+            f"(faces {_examples(bad)}: {_examples(F[bad])}); "
+            "indices must be 0-based and smaller than the number of vertices"
+        )
+
+
+def _group_sorted(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group equal entries of ``keys`` (m,) int64.
+
+    Returns ``(order, starts, sizes)``: ``keys[order]`` is sorted, and group ``g`` is
+    ``order[starts[g] : starts[g] + sizes[g]]``.
+    """
+    order = np.argsort(keys)
+    sk = keys[order]
+    is_start = np.empty(len(sk), dtype=bool)
+    is_start[:1] = True
+    np.not_equal(sk[1:], sk[:-1], out=is_start[1:])
+    starts = np.flatnonzero(is_start)
+    sizes = np.diff(np.append(starts, len(sk)))
+    return order, starts, sizes
+
+
+def _half_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Directed half-edges of the faces.
+
+    Half-edge ``h = 3 * f + c`` goes from corner ``c`` of face ``f`` to corner ``(c + 1) % 3``.
+    Returns ``(start, end)`` vertex indices, each (3f,) int64.
+    """
+    return F.ravel(), np.roll(F, -1, axis=1).ravel()
+
+
+def _undirected_keys(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
+    """One int64 key per undirected edge: ``min * n + max`` (exact for n < 3e9)."""
+    return np.minimum(start, end) * np.int64(n) + np.maximum(start, end)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------------
+
+
+def validate_mesh(
+    V, F, *, drop_unreferenced: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Check that ``(V, F)`` is a valid oriented manifold triangle mesh; return clean copies.
+
+    Parameters
+    ----------
+    V : (n, 3) array_like of float or int
+        Vertex positions.
+    F : (f, 3) array_like of int
+        Triangles as 0-based vertex indices.
+    drop_unreferenced : bool
+        If True, vertices used by no face are removed (and ``F`` reindexed) instead of being
+        reported as an error.
+
+    Returns
+    -------
+    V : (n', 3) float64, C-contiguous (a new array; the input is never modified)
+    F : (f, 3) int64, C-contiguous (a new array)
+
+    Raises
+    ------
+    MeshError
+        On the first failing check, in this order:
+
+        1. ``V`` is not a numeric (n, 3) array, ``F`` not an integer (f, 3) array
+           (in particular, polygon meshes are rejected);
+        2. the mesh is empty (no vertices or no faces);
+        3. NaN / infinite coordinates;
+        4. negative or out-of-range face indices;
+        5. faces repeating a vertex, e.g. ``[4, 4, 7]``;
+        6. duplicate faces (same three vertices, in any order or orientation);
+        7. degenerate faces: ``area <= 1e-14 * diag**2`` with ``diag`` the bounding-box
+           diagonal of the referenced vertices (see :data:`DEGENERATE_AREA_RTOL`);
+        8. unreferenced vertices (unless ``drop_unreferenced``);
+        9. non-manifold edges (an edge shared by more than two faces);
+        10. non-manifold vertices (the faces around a vertex form several fans, e.g. two
+            cones touching at their apex — a "bowtie");
+        11. inconsistent orientation (both faces of an interior edge traverse it in the same
+            direction, i.e. a directed edge appears twice).
+
+        Boundaries and multiple connected components are valid.
+    """
+    V, F = _coerce_arrays(V, F)
+    n, nf = V.shape[0], F.shape[0]
+    if n == 0 or nf == 0:
+        raise MeshError(
+            f"mesh is empty ({n} vertices, {nf} faces); "
+            "a triangle mesh needs at least 3 vertices and 1 face"
+            + (" (the input looks like a point cloud)" if n > 0 else "")
+        )
+    _check_finite_and_indices(V, F)
+
+    # Copies in the canonical dtypes; from here on nothing aliases the caller's arrays.
+    V = np.array(V, dtype=np.float64, order="C", copy=True)
+    F = np.array(F, dtype=np.int64, order="C", copy=True)
+
+    # 5. Faces repeating a vertex.
+    repeats = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
+    if repeats.any():
+        bad = np.flatnonzero(repeats)
+        raise MeshError(
+            f"faces using the same vertex twice: {len(bad)} of {nf} "
+            f"(faces {_examples(bad)}: {_examples(F[bad])}); remove these collapsed faces"
+        )
+
+    # 6. Duplicate faces: same vertex set regardless of order, so sort each row first.
+    Fs = np.sort(F, axis=1)
+    if n < 2**21:  # one int64 key per face, n**3 < 2**63
+        key = (Fs[:, 0] * n + Fs[:, 1]) * n + Fs[:, 2]
+        order = np.argsort(key)
+        ko = key[order]
+        same_as_prev = ko[1:] == ko[:-1]
+    else:  # lexicographic sort of the rows
+        order = np.lexsort((Fs[:, 2], Fs[:, 1], Fs[:, 0]))
+        Fo = Fs[order]
+        same_as_prev = (Fo[1:] == Fo[:-1]).all(axis=1)
+    if same_as_prev.any():
+        # Pairs (first occurrence, duplicate) in original face numbering.
+        dup_pos = np.flatnonzero(same_as_prev)
+        pairs = np.stack([order[dup_pos], order[dup_pos + 1]], axis=1)
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[np.argsort(pairs[:, 1], kind="stable")]
+        raise MeshError(
+            f"duplicate faces: {len(pairs)} (pairs of faces with the same three vertices: "
+            f"{_examples(pairs)}); remove the duplicates, e.g. keep the faces "
+            "np.unique(np.sort(F, axis=1), axis=0, return_index=True)[1]"
+        )
+
+    # 7. Degenerate (zero-area) faces, with a tolerance relative to the mesh size.
+    used = np.zeros(n, dtype=bool)
+    used[F.ravel()] = True
+    Vu = V[used]
+    diag = float(np.linalg.norm(Vu.max(axis=0) - Vu.min(axis=0)))
+    areas = face_areas(V, F)
+    degenerate = areas <= DEGENERATE_AREA_RTOL * diag * diag
+    if degenerate.any():
+        bad = np.flatnonzero(degenerate)
+        raise MeshError(
+            f"degenerate (zero-area) faces: {len(bad)} of {nf} "
+            f"(area <= {DEGENERATE_AREA_RTOL:g} * bbox_diagonal^2; faces {_examples(bad)}); "
+            "remove them or collapse their shortest edge (e.g. igl.collapse_small_triangles)"
+        )
+
+    # 8. Unreferenced vertices.
+    if not used.all():
+        if drop_unreferenced:
+            new_index = np.cumsum(used) - 1
+            F = np.ascontiguousarray(new_index[F])
+            V = np.ascontiguousarray(V[used])
+            n = V.shape[0]
+        else:
+            bad = np.flatnonzero(~used)
+            raise MeshError(
+                f"vertices not used by any face: {len(bad)} of {n} "
+                f"(vertices {_examples(bad)}); pass drop_unreferenced=True to remove them "
+                "and reindex the faces"
+            )
+
+    # 9. Non-manifold edges.
+    start, end = _half_edges(F)
+    order, starts, sizes = _group_sorted(_undirected_keys(start, end, n))
+    big = sizes > 2
+    if big.any():
+        first = order[starts[big]]
+        edges = np.sort(np.stack([start[first], end[first]], axis=1), axis=1)
+        raise MeshError(
+            f"non-manifold edges (shared by more than two faces): {int(big.sum())} "
+            f"(edges {_examples(edges)} with {_examples(sizes[big])} faces); "
+            "the mesh must be a 2-manifold — split or remove the extra faces"
+        )
+
+    # 10. Non-manifold vertices. Nodes are face corners (3f + c). Two faces sharing an edge
+    # (a, b) link their a-corners and their b-corners. The components of this graph are the
+    # fans of faces around each vertex; a manifold vertex has exactly one fan.
+    pair = sizes == 2
+    h1 = order[starts[pair]]
+    h2 = order[starts[pair] + 1]
+    s1, s2 = h1, h2
+    e1 = h1 - h1 % 3 + (h1 % 3 + 1) % 3
+    e2 = h2 - h2 % 3 + (h2 % 3 + 1) % 3
+    same_dir = start[h1] == start[h2]
+    # Match corners by vertex: same direction → start-start / end-end, else start-end crosswise.
+    a = np.concatenate([s1, e1])
+    b = np.concatenate([np.where(same_dir, s2, e2), np.where(same_dir, e2, s2)])
+    m = 3 * nf
+    graph = sp.coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(m, m))
+    n_comp, labels = csgraph.connected_components(graph, directed=False)
+    comp_vertex = np.empty(n_comp, dtype=np.int64)
+    comp_vertex[labels] = F.ravel()
+    fans = np.bincount(comp_vertex, minlength=n)
+    if (fans > 1).any():
+        bad = np.flatnonzero(fans > 1)
+        raise MeshError(
+            f"non-manifold vertices (the faces around the vertex form several separate fans, "
+            f"e.g. two cones touching at their tips, a 'bowtie'): {len(bad)} (vertices "
+            f"{_examples(bad)} with {_examples(fans[bad])} fans); duplicate such a vertex once "
+            "per fan to make the mesh manifold"
+        )
+
+    # 11. Orientation: an interior edge must be traversed once in each direction.
+    if same_dir.any():
+        hb = h1[same_dir]
+        edges = np.stack([start[hb], end[hb]], axis=1)
+        faces = np.stack([hb // 3, h2[same_dir] // 3], axis=1)
+        raise MeshError(
+            f"inconsistent face orientation: {len(hb)} interior edge(s) "
+            f"traversed in the same direction by both adjacent faces (directed edges "
+            f"{_examples(edges)} in faces {_examples(faces)}); orient the faces consistently "
+            "(e.g. igl.bfs_orient) — if that is impossible the surface is non-orientable "
+            "(Möbius strip) and is not supported"
+        )
+
+    return V, F
+
+
+# --------------------------------------------------------------------------------------------
+# Topology queries
+# --------------------------------------------------------------------------------------------
+
+
+def _check_faces(F, n: int | None = None) -> np.ndarray:
+    F = np.asarray(F)
+    if F.ndim == 1 and F.size == 0:
+        F = F.reshape(0, 3)
+    if F.ndim != 2 or F.shape[1] != 3 or (F.size and F.dtype.kind not in "iu"):
+        raise MeshError(f"F must be an integer array of shape (f, 3), got {F.dtype} {F.shape}")
+    F = F.astype(np.int64, copy=False)
+    if n is not None and F.size and (F.min() < 0 or F.max() >= n):
+        raise MeshError(f"F has vertex indices outside [0, {n - 1}]")
+    return F
+
+
+def connected_components(F, n_vertices: int) -> np.ndarray:
+    """Connected-component label of every vertex.
+
+    Parameters
+    ----------
+    F : (f, 3) int array
+        Triangles.
+    n_vertices : int
+        Number of vertices ``n`` (vertices used by no face get a component of their own).
+
+    Returns
+    -------
+    labels : (n,) int64
+        ``labels[i] == labels[j]`` iff vertices i and j are connected through edges of ``F``;
+        labels are ``0 .. n_components - 1``.
+    """
+    F = _check_faces(F, n_vertices)
+    start, end = _half_edges(F)
+    adj = sp.coo_matrix(
+        (np.ones(len(start), dtype=np.int8), (start, end)), shape=(n_vertices, n_vertices)
+    )
+    _, labels = csgraph.connected_components(adj, directed=False)
+    return labels.astype(np.int64)
+
+
+def boundary_edges(F) -> np.ndarray:
+    """Directed boundary edges: edges belonging to exactly one face.
+
+    Parameters
+    ----------
+    F : (f, 3) int array
+        Triangles.
+
+    Returns
+    -------
+    E : (b, 2) int64
+        ``E[k] = (i, j)`` in the orientation of the face that owns the edge (so for an outward
+        oriented mesh, boundary loops run consistently), ordered by face then corner. Edges of
+        non-manifold edges (three or more faces) are not boundary edges.
+    """
+    F = _check_faces(F)
+    if F.shape[0] == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    start, end = _half_edges(F)
+    n = int(F.max()) + 1
+    keys = _undirected_keys(start, end, n)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    on_boundary = counts[inverse.ravel()] == 1
+    return np.stack([start[on_boundary], end[on_boundary]], axis=1)
+
+
+def boundary_vertices(F, n: int) -> np.ndarray:
+    """Mask of the vertices lying on a boundary edge.
+
+    Parameters
+    ----------
+    F : (f, 3) int array
+        Triangles.
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    mask : (n,) bool
+        True for the endpoints of :func:`boundary_edges`.
+    """
+    F = _check_faces(F, n)
+    mask = np.zeros(n, dtype=bool)
+    mask[boundary_edges(F).ravel()] = True
+    return mask

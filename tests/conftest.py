@@ -1,0 +1,1 @@
+"""Shared test configuration: makes ``tests/meshes.py`` importable as ``meshes``."""
