@@ -39,6 +39,11 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keep the description's line breaks; wrap option help as usual."""
 
 
+def example_mesh_path() -> Path:
+    """Path of the bundled public-domain example mesh (Spot, Keenan Crane; 2,930 vertices)."""
+    return Path(__file__).resolve().parent / "data" / "spot.obj"
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -92,8 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_HelpFormatter,
     )
     p.add_argument("mesh", metavar="MESH",
-                   help="input triangle mesh file (formats read by simplify.mesh_io.read_mesh, "
-                        "e.g. .obj, .off, .ply)")
+                   help="input triangle mesh file (.obj, .off or .ply), or the word 'example' "
+                        "for the bundled public-domain Spot mesh (Keenan Crane, 2,930 vertices)")
     target = p.add_mutually_exclusive_group(required=True)
     target.add_argument("--vertices", "-n", type=_positive_int, metavar="N",
                         help="target number of coarse vertices (a count, N < number of input "
@@ -135,7 +140,7 @@ def _cmd_simplify(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from fmap_hier.storage import save_simplification, sha256_file
 
     t_start = time.perf_counter()
-    mesh_path = Path(args.mesh)
+    mesh_path = example_mesh_path() if args.mesh == "example" else Path(args.mesh)
     out_path = Path(args.output)
     if not mesh_path.exists():
         raise MeshError(f"input mesh not found: {str(mesh_path)!r}")

@@ -55,8 +55,9 @@ Methods (measured in ``docs/eigensolver.md`` with ``scripts/bench_eigen.py``)
     n ≤ :data:`DENSE_MAX_N`.
 ``"auto"``
     ``"dense"`` when ``n <= max(250, 5 k)`` (the measured crossover) or when ``k`` is so close
-    to ``n`` that ARPACK cannot run (``2k + 1 > n``), otherwise ``"arpack_cholmod"`` (``"arpack_superlu"`` when ``sksparse_minimal``
-    is not importable; the explicit CHOLMOD methods fall back to SuperLU likewise, with a warning).
+    to ``n`` that ARPACK cannot run (``2k + 1 > n``), otherwise ``"arpack_cholmod"``
+    (``"arpack_superlu"`` when ``sksparse_minimal`` is not importable; the explicit CHOLMOD
+    methods fall back to SuperLU likewise, with a warning).
 """
 
 from __future__ import annotations
@@ -358,10 +359,14 @@ def _factorize(L: sp.csr_matrix, m: np.ndarray, sigma: float, cholmod: bool):
             F = _SparseCholesky(A)
         except ValueError as exc:
             raise _not_pd_error(sigma, str(exc)) from None
-        if not F._solver.is_ll():  # simplicial LDLᵀ succeeds on indefinite matrices: check D
-            dinv = F.solve_D(np.ones(n))
-            if not np.all(dinv > 0.0):
-                raise _not_pd_error(sigma, "negative pivot in the LDLᵀ factor")
+        # CHOLMOD picks a simplicial LDLᵀ for small matrices, which "succeeds" on indefinite
+        # ones: require D > 0 (D = I for an LLᵀ factor).
+        if not np.all(F.solve_D(np.ones(n)) > 0.0):
+            raise _not_pd_error(sigma, "non-positive pivot in the LDLᵀ factor")
+        try:  # simplicial LLᵀ solves are ~1.5x faster than supernodal with reference BLAS
+            F._solver.change_factor(1, 0)
+        except Exception:  # pragma: no cover - private API of sksparse_minimal; optional
+            pass
 
         def solve(b: np.ndarray) -> np.ndarray:
             return F.solve_A(np.ascontiguousarray(b, dtype=np.float64))
@@ -389,6 +394,13 @@ def _deflation(labels: np.ndarray | None, m: np.ndarray):
     sq = np.sqrt(m)
     cm = np.bincount(labels, weights=m)
     zhat = sq / np.sqrt(cm[labels])  # column c of Ẑ restricted to its support
+
+    if cm.shape[0] == 1:  # connected: a single dot product
+
+        def project1(y: np.ndarray) -> np.ndarray:
+            return y - zhat * (zhat @ y)
+
+        return project1
 
     def project(y: np.ndarray) -> np.ndarray:
         if y.ndim == 1:
