@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
                     name, str(n), cost, m,
                     fmt(tm["eigensolve"], ".2f"), fmt(tm["reduction"], ".2f"),
                     fmt(tm["total"], ".2f"),
-                    fmt(rep.laplacian_norm, ".3g"), fmt(rep.orthogonality_norm, ".3g"),
+                    fmt(rep.laplacian_norm, ".4g"), fmt(rep.orthogonality_norm, ".3g"),
                     fmt(100 * rep.eigenvalue_error_mean, ".2f"),
                     fmt(100 * rep.eigenvalue_error_max, ".2f"),
                     fmt(tm["reduction"] / t_q if t_q else None, ".1f"),

@@ -372,10 +372,15 @@ def _factorize(L: sp.csr_matrix, m: np.ndarray, sigma: float, cholmod: bool):
             return F.solve_A(np.ascontiguousarray(b, dtype=np.float64))
 
         return solve
+    # COLAMD ordering (never MMD_AT_PLUS_A: minutes on unordered meshes). Symmetric mode with
+    # diagonal pivots keeps Pᵀ(L − σM)P = LDLᵀ, so the signs of diag(U) = D give the inertia.
     try:
-        lu = sla.splu(A, permc_spec="COLAMD")
+        lu = sla.splu(A, permc_spec="COLAMD", diag_pivot_thresh=0.0,
+                      options={"SymmetricMode": True})
     except RuntimeError as exc:  # "Factor is exactly singular"
         raise _not_pd_error(sigma, str(exc)) from None
+    if np.array_equal(lu.perm_r, lu.perm_c) and not np.all(lu.U.diagonal() > 0.0):
+        raise _not_pd_error(sigma, "non-positive pivot in the LU factor")
     return lu.solve
 
 
@@ -438,6 +443,11 @@ def _solve_dense(L: sp.csr_matrix, m: np.ndarray, k: int) -> tuple[np.ndarray, n
                        check_finite=False)
     except (la.LinAlgError, ValueError) as exc:
         raise EigenSolverError(f"dense eigh failed: {exc}") from None
+    if w[0] < -1e-8 * max(float(np.max(np.abs(w))), 1.0 / float(m.sum())):
+        raise EigenSolverError(
+            f"dense: negative eigenvalue {w[0]:.3g}; L is not positive semi-definite "
+            "(check the mesh for degenerate or flipped triangles)"
+        )
     return w, Y * isq[:, None]
 
 
