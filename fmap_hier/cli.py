@@ -32,7 +32,7 @@ from simplify.result import Simplification
 
 PROG = "fmap-hier"
 COSTS = ("spectral", "qem", "edge_length")
-PLACEMENTS = ("optimal", "midpoint")
+PLACEMENTS = ("optimal", "midpoint", "quadric")
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -51,6 +51,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
     return value
 
 
@@ -116,8 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "map C spans; the coarse mesh gets min(K, N) (default: %(default)s)")
     p.add_argument("--placement", choices=PLACEMENTS, default="optimal",
                    help="where the vertex that replaces a collapsed edge goes: 'optimal' (the "
-                        "cost's own optimal position) or 'midpoint' (the edge midpoint) "
+                        "cost's own optimal position: for the spectral cost the best point of a "
+                        "3-point parabola on the edge), 'midpoint' (the edge midpoint), or "
+                        "'quadric' (spectral cost only: also try the QEM minimiser off the edge) "
                         "(default: %(default)s)")
+    p.add_argument("--mass-weight", type=_non_negative_float, default=0.0, metavar="W",
+                   help="weight of the mass-preservation term added to the spectral cost "
+                        "(0 = the paper's cost; 1 is a good value: lower ||C||_D and eigenvalue "
+                        "error, see the README) (default: %(default)s)")
     p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
                    help="HDF5 result file to write (required); replaced atomically if it exists")
     p.add_argument("--mesh-out", metavar="COARSE_MESH",
@@ -183,7 +199,8 @@ def _cmd_simplify(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SimplificationWarning)
         result = simplify_mesh(V, F, n_target, cost=args.cost, k=args.k,
-                               placement=args.placement, progress=not args.quiet)
+                               placement=args.placement, mass_weight=args.mass_weight,
+                               progress=not args.quiet)
     for w in caught:  # the engine's own warnings, as one clean line each
         if issubclass(w.category, SimplificationWarning):
             print(f"{PROG}: warning: {w.message}", file=err)
@@ -216,8 +233,8 @@ def _print_summary(out: TextIO, args: argparse.Namespace, result: Simplification
         f"fine mesh:    {n_fine} vertices, {n_fine_faces} faces",
         f"coarse mesh:  {result.n_coarse} vertices, {int(result.faces.shape[0])} faces "
         f"(target {n_target})",
-        f"settings:     cost={result.cost}, placement={args.placement}, K={rep.k_fine}, "
-        f"coarse K={rep.k_coarse}",
+        f"settings:     cost={result.cost}, placement={result.placement}, "
+        f"mass_weight={result.mass_weight:g}, K={rep.k_fine}, coarse K={rep.k_coarse}",
         f"collapses:    {result.n_collapses} done, {result.n_rejections} rejected, "
         f"{result.n_reevaluations} re-evaluated",
         f"energy E:     {result.energy:.6g}",

@@ -82,7 +82,7 @@ REQUIRED_ATTRS: tuple[str, ...] = (
 
 _RESERVED_ATTRS = frozenset(
     {"format", "format_version", "n_reevaluations", "scale", "package_version", "input_file",
-     "input_sha256", *REQUIRED_ATTRS}
+     "input_sha256", "placement", "mass_weight", *REQUIRED_ATTRS}
 )
 
 
@@ -202,6 +202,8 @@ def save_simplification(
         "format": FORMAT,
         "format_version": np.int64(FORMAT_VERSION),
         "cost": str(result.cost),
+        "placement": str(result.placement),
+        "mass_weight": np.float64(result.mass_weight),
         "k": np.int64(result.k),
         "n_fine": np.int64(result.n_fine),
         "n_coarse": np.int64(result.n_coarse),
@@ -354,6 +356,8 @@ def _load(fh: h5py.File) -> Simplification:
         fmap=fmap,
         energy=float(attrs["energy"]),
         cost=str(attrs["cost"]),
+        placement=str(attrs.get("placement", "optimal")),
+        mass_weight=float(attrs.get("mass_weight", 0.0)),
         k=int(attrs["k"]),
         n_collapses=int(attrs["n_collapses"]),
         n_rejections=int(attrs["n_rejections"]),

@@ -25,6 +25,7 @@ COST_EDGE_LENGTH = 2
 
 PLACEMENT_OPTIMAL = 0
 PLACEMENT_MIDPOINT = 1
+PLACEMENT_QUADRIC = 2  # spectral cost only: the parabola samples plus the QEM minimiser (ours)
 
 STATUS_CHUNK_DONE = 0
 STATUS_TARGET_REACHED = 1
@@ -84,6 +85,8 @@ State = namedtuple(
         "LPF",  # (n, K) current L̃ (P F)
         "mass",  # (n,) current M̃ diagonal
         "Ev",  # (n,) current per-vertex energy E_v
+        "rho",  # (n,) fine mass represented by each coarse vertex (Σ M over its cluster)
+        "mass_weight",  # (1,) μ of the optional mass-preservation term (0: the paper's cost)
         "Q",  # (n, 10) quadrics (QEM cost)
         "group",  # (n,) merge-tree node of each live vertex
         "tree_child",  # (n, 2) children of internal merge-tree node n + t
@@ -284,7 +287,7 @@ def _geometry_valid(a, b, X, F, O, nO, NF, tmp):
     return True
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _add_face_contributions(PF, X, i0, i1, i2, OUT, MASS, l0, l1, l2, sign):
     """Add sign × (face (i0, i1, i2)'s part of L̃·PF) to OUT rows l0..l2 and sign × area/3
     to MASS[l0..l2]."""
@@ -388,8 +391,9 @@ def _release(loc, H, nh, cand):
 
 
 @njit(cache=True, error_model="numpy")
-def _spectral_base(X, F, PF, LPF, mass, Ev, loc, H, nh, O, nO, base, bmass):
-    """L̃PF rows and masses of H with every face of O taken out; returns Σ_{v∈H} E_v.
+def _spectral_base(X, F, PF, LPF, mass, Ev, rho, mu, loc, H, nh, O, nO, base, bmass):
+    """L̃PF rows and masses of H with every face of O taken out; returns Σ_{v∈H} E_v
+    (+ μ Σ_{v∈H} T_v with the mass term T_v of :func:`_mass_term`).
 
     All faces of a (H[0]) are in O, so its row is exactly zero (set so, not left as rounding
     residue).
@@ -402,6 +406,8 @@ def _spectral_base(X, F, PF, LPF, mass, Ev, loc, H, nh, O, nO, base, bmass):
             base[h, k] = LPF[v, k]
         bmass[h] = mass[v]
         eold += Ev[v]
+        if mu > 0.0:
+            eold += mu * _mass_term(mass[v], rho[v], PF, v)
     for o in range(nO):
         f = O[o]
         i0 = F[f, 0]
@@ -414,20 +420,74 @@ def _spectral_base(X, F, PF, LPF, mass, Ev, loc, H, nh, O, nO, base, bmass):
     return eold
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, inline="always")
+def _sq_norm(A, v):
+    """‖A[v]‖² with four partial sums (see :func:`_row_energy`)."""
+    K = A.shape[1]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    k = 0
+    while k + 4 <= K:
+        s0 += A[v, k] * A[v, k]
+        s1 += A[v, k + 1] * A[v, k + 1]
+        s2 += A[v, k + 2] * A[v, k + 2]
+        s3 += A[v, k + 3] * A[v, k + 3]
+        k += 4
+    while k < K:
+        s0 += A[v, k] * A[v, k]
+        k += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mass_term(m, r, PF, v):
+    """T_v = (M̃_v − ρ_v)² ‖PF_v‖⁴ (ours, optional).
+
+    With C = Φ̃ᵀM̃PΦ and PΦ ≈ in the span of Φ̃, CᵀC − I ≈ Σ_v (M̃_v − ρ_v) p_v p_vᵀ, where ρ_v is
+    the fine mass merged into v (the quadrature that makes (PΦ)ᵀ diag(ρ) (PΦ) ≈ I). Dropping
+    the cross terms between vertices (the rows p_v are nearly orthogonal), ‖CᵀC − I‖²_F ≈ Σ_v T_v:
+    a local surrogate of the orthogonality norm ‖C‖_D² that the paper's E does not see (E only
+    bounds ‖C‖_L).
+    """
+    s = _sq_norm(PF, v)
+    d = m - r
+    return d * d * s * s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _row_energy(m, PZ, v, OUT, h):
     """m ‖PZ[v] − OUT[h]/m‖²."""
+    # Four partial sums in a fixed order: vectorisable without fastmath, so the result does
+    # not depend on how the compiler inlined or vectorised the caller (bit-reproducibility).
     inv = 1.0 / m
-    s = 0.0
-    for k in range(PZ.shape[1]):
-        r = PZ[v, k] - OUT[h, k] * inv
-        s += r * r
-    return m * s
+    K = PZ.shape[1]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    k = 0
+    while k + 4 <= K:
+        r0 = PZ[v, k] - OUT[h, k] * inv
+        r1 = PZ[v, k + 1] - OUT[h, k + 1] * inv
+        r2 = PZ[v, k + 2] - OUT[h, k + 2] * inv
+        r3 = PZ[v, k + 3] - OUT[h, k + 3] * inv
+        s0 += r0 * r0
+        s1 += r1 * r1
+        s2 += r2 * r2
+        s3 += r3 * r3
+        k += 4
+    while k < K:
+        r0 = PZ[v, k] - OUT[h, k] * inv
+        s0 += r0 * r0
+        k += 1
+    return m * ((s0 + s1) + (s2 + s3))
 
 
 @njit(cache=True, error_model="numpy")
-def _spectral_delta(a, b, alpha, X, PF, PZ, H, nh, loc, NF, nNF, base, bmass, cur, cmass,
-                    eold):
+def _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF, base, bmass, cur,
+                    cmass, eold):
     """ΔE of collapsing (a, b) with placement α at the position in X[cand] (after _gather
     and _spectral_base)."""
     K = PF.shape[1]
@@ -453,6 +513,9 @@ def _spectral_delta(a, b, alpha, X, PF, PZ, H, nh, loc, NF, nNF, base, bmass, cu
             return np.inf
         v = cand if h == 0 else H[h]
         enew += _row_energy(m, PZ, v, cur, h)
+        if mu > 0.0:
+            r = rho[a] + rho[b] if h == 0 else rho[v]
+            enew += mu * _mass_term(m, r, PF, v)
     return enew - eold
 
 
@@ -502,6 +565,18 @@ def _lerp(X, a, b, alpha, c):
         X[c, d] = (1.0 - alpha) * X[a, d] + alpha * X[b, d]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _segment_parameter(X, a, b, c):
+    """Parameter of X[c] projected on the segment [X[a], X[b]], clamped to [0, 1]."""
+    num = 0.0
+    den = 0.0
+    for d in range(3):
+        seg = X[b, d] - X[a, d]
+        num += (X[c, d] - X[a, d]) * seg
+        den += seg * seg
+    return min(max(num / den, 0.0), 1.0) if den > 0.0 else 0.5
+
+
 @njit(cache=True, inline="always")
 def _copy3(X, src, out):
     out[0] = X[src, 0]
@@ -544,8 +619,10 @@ def _evaluate(S, W, a, b, out_x):
     cost_kind = params[0]
     placement = params[1]
     if reason == 1 and cost_kind == COST_SPECTRAL:
-        eold = _spectral_base(X, F, PF, S.LPF, S.mass, S.Ev, loc, H, nh, O, nO, W.base,
-                              W.bmass)
+        mu = S.mass_weight[0]
+        rho = S.rho
+        eold = _spectral_base(X, F, PF, S.LPF, S.mass, S.Ev, rho, mu, loc, H, nh, O, nO,
+                              W.base, W.bmass)
         costs = W.costs
         n_alpha = 1 if placement == PLACEMENT_MIDPOINT else 3
         for i in range(3):
@@ -566,14 +643,32 @@ def _evaluate(S, W, a, b, out_x):
                     break
             _lerp(X, a, b, alpha, cand)
             if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
-                c = _spectral_delta(a, b, alpha, X, PF, PZ, H, nh, loc, NF, nNF, W.base,
-                                    W.bmass, W.cur, W.cmass, eold)
+                c = _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF,
+                                    W.base, W.bmass, W.cur, W.cmass, eold)
                 if i < 3:
                     costs[i] = c
                 if c < best:
                     best = c
                     best_alpha = alpha
                     _copy3(X, cand, out_x)
+        if placement == PLACEMENT_QUADRIC:
+            # Off-segment candidate: the quadric minimiser keeps the surface where segment
+            # placements cut convex regions inward (area loss); P uses its projection on the
+            # segment, as for the QEM cost.
+            q = W.q
+            for j in range(10):
+                q[j] = S.Q[a, j] + S.Q[b, j]
+            if _qem_optimum(q, tmp[0]):
+                for d in range(3):
+                    X[cand, d] = tmp[0, d]
+                alpha = _segment_parameter(X, a, b, cand)
+                if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
+                    c = _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF,
+                                        W.base, W.bmass, W.cur, W.cmass, eold)
+                    if c < best:
+                        best = c
+                        best_alpha = alpha
+                        _copy3(X, cand, out_x)
     elif reason == 1 and cost_kind == COST_QEM:
         q = W.q
         for j in range(10):
@@ -593,13 +688,9 @@ def _evaluate(S, W, a, b, out_x):
                 _copy3(X, cand, out_x)
         if used_optimum:
             # P uses the optimum's parameter projected on the segment.
-            num = 0.0
-            den = 0.0
             for d in range(3):
-                seg = X[b, d] - X[a, d]
-                num += (out_x[d] - X[a, d]) * seg
-                den += seg * seg
-            best_alpha = min(max(num / den, 0.0), 1.0) if den > 0.0 else 0.5
+                X[cand, d] = out_x[d]
+            best_alpha = _segment_parameter(X, a, b, cand)
     elif reason == 1:
         if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
             s = 0.0
@@ -649,10 +740,11 @@ def delta_at(S, W, a, b, alpha):
     ok = W.prep[3] > 0 and common == W.prep[3] and W.prep[2] > 0
     ok = ok and not (S.boundary[a] and S.boundary[b] and W.prep[3] == 2)
     if ok and _geometry_valid(a, b, X, S.F, W.O, W.prep[1], W.NF, W.tmp):
-        eold = _spectral_base(X, S.F, S.PF, S.LPF, S.mass, S.Ev, W.loc, W.H, nh, W.O,
-                              W.prep[1], W.base, W.bmass)
-        out = _spectral_delta(a, b, alpha, X, S.PF, S.PZ, W.H, nh, W.loc, W.NF, W.prep[2],
-                              W.base, W.bmass, W.cur, W.cmass, eold)
+        mu = S.mass_weight[0]
+        eold = _spectral_base(X, S.F, S.PF, S.LPF, S.mass, S.Ev, S.rho, mu, W.loc, W.H, nh,
+                              W.O, W.prep[1], W.base, W.bmass)
+        out = _spectral_delta(a, b, alpha, X, S.PF, S.PZ, S.rho, mu, W.H, nh, W.loc, W.NF,
+                              W.prep[2], W.base, W.bmass, W.cur, W.cmass, eold)
     _release(W.loc, W.H, nh, cand)
     return out
 
@@ -661,7 +753,7 @@ def delta_at(S, W, a, b, alpha):
 # Per-vertex quantities recomputed from scratch.
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _recompute_vertex(v, X, F, vf, vfc, PF, PZ, LPF, mass, Ev):
     """Exact L̃PF row, mass and E_v of vertex v from its incident faces."""
     K = PF.shape[1]
@@ -829,6 +921,8 @@ def collapse(S, W, e, alpha, x):
         PZ[a, k] = (1.0 - alpha) * PZ[a, k] + alpha * PZ[b, k]
     for j in range(10):
         S.Q[a, j] += S.Q[b, j]
+    S.rho[a] += S.rho[b]
+    S.rho[b] = 0.0
     # Faces: delete the edge's faces, re-point b's other faces to a.
     for i in range(vfc[b]):
         f = vf[b, i]

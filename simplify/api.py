@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from numbers import Integral
+from numbers import Integral, Real
 
 import numpy as np
 
@@ -16,6 +16,10 @@ from simplify.operators import laplacian_operators, normalize_area
 from simplify.result import Simplification
 from simplify.validation import validate_mesh
 
+#: μ = MASS_WEIGHT_SCALE · K · w: with M-orthonormal bases at unit area E grows like K³ and the
+#: mass term like K², so this keeps one w meaningful across K (w = 1 ↔ μ = 10⁶ at K = 100).
+MASS_WEIGHT_SCALE = 1e4
+
 
 def simplify_mesh(
     V: np.ndarray,
@@ -25,6 +29,7 @@ def simplify_mesh(
     cost: str = "spectral",
     k: int = 100,
     placement: str = "optimal",
+    mass_weight: float = 0.0,
     progress: bool = False,
 ) -> Simplification:
     """Simplify a triangle mesh to ``n_vertices`` vertices by greedy edge collapse.
@@ -34,7 +39,10 @@ def simplify_mesh(
     collapsed in order of increasing cost until ``n_vertices`` remain:
 
     * ``"spectral"`` (Lescoat et al. 2020): ΔE of E = ‖PZ − M̃⁻¹L̃PF‖²_M̃, Z = M⁻¹LΦ, placement
-      on the segment by a 3-point parabola (``placement="optimal"``) or the midpoint;
+      on the segment by a 3-point parabola (``placement="optimal"``) or the midpoint; ours,
+      optional: ``placement="quadric"`` also tries the QEM minimiser off the segment, and
+      ``mass_weight`` w > 0 adds μ Σ_v (M̃_v − ρ_v)² ‖PF_v‖⁴ with μ = 10⁴·K·w (ρ_v the fine mass
+      merged into v), a local surrogate of ‖C‖_D² — see the README's measurements;
     * ``"qem"``: Garland–Heckbert quadrics (area-weighted, with boundary planes), placement at
       the quadric minimiser (``"optimal"``) or the midpoint; P uses the minimiser's parameter
       projected on the segment;
@@ -52,7 +60,9 @@ def simplify_mesh(
         cost: "spectral", "qem" or "edge_length".
         k: number K of fine eigenpairs kept by the spectral cost and used for the reduced
             functional map.
-        placement: "optimal" or "midpoint".
+        placement: "optimal", "midpoint", or (spectral cost only) "quadric".
+        mass_weight: weight w ≥ 0 of the mass-preservation term (spectral cost only; 0 is the
+            paper's cost).
         progress: show a tqdm progress bar.
 
     Returns:
@@ -68,6 +78,14 @@ def simplify_mesh(
     if placement not in PLACEMENTS:
         raise SimplificationError(
             f"unknown placement {placement!r}; choose one of {sorted(PLACEMENTS)}")
+    if placement == "quadric" and cost != "spectral":
+        raise SimplificationError('placement="quadric" is an option of the spectral cost; the '
+                                  'qem cost already places vertices at the quadric minimiser')
+    if (isinstance(mass_weight, bool) or not isinstance(mass_weight, Real)
+            or not np.isfinite(mass_weight) or mass_weight < 0):
+        raise SimplificationError(f"mass_weight must be a finite number ≥ 0, got {mass_weight!r}")
+    if mass_weight > 0 and cost != "spectral":
+        raise SimplificationError("mass_weight applies to the spectral cost only")
     if isinstance(k, bool) or not isinstance(k, Integral) or k < 1:
         raise SimplificationError(f"k must be a positive integer, got {k!r}")
     if isinstance(n_vertices, bool) or not isinstance(n_vertices, Integral):
@@ -101,7 +119,8 @@ def simplify_mesh(
 
     t0 = time.perf_counter()
     engine = CollapseEngine(Vu, F, cost=cost, placement=placement,
-                            basis=evecs if cost == "spectral" else None)
+                            basis=evecs if cost == "spectral" else None,
+                            mass_weight=MASS_WEIGHT_SCALE * k * float(mass_weight))
     reached = engine.run(n_vertices, progress=progress, desc=f"simplify ({cost})")
     out = engine.output(reached)
     t_red = time.perf_counter() - t0
@@ -132,6 +151,8 @@ def simplify_mesh(
         fmap=fmap,
         energy=energy,
         cost=cost,
+        placement=placement,
+        mass_weight=float(mass_weight),
         k=k,
         n_collapses=out.n_collapses,
         n_rejections=out.n_rejections,

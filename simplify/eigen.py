@@ -109,6 +109,7 @@ _SEED = 0x5EED_F4A9
 _DEFAULT_SIGMA_UNIT_AREA = -1e-3
 _ORTHO_TOL = 1e-12  # re-orthonormalise when max |ΦᵀMΦ − I| exceeds this
 _LOBPCG_MAXITER = 200
+_MAX_COMPLETION_PASSES = 8
 _warned_no_cholmod = False
 
 
@@ -419,11 +420,11 @@ def _deflation(labels: np.ndarray | None, m: np.ndarray):
     return project
 
 
-def _start_vector(n: int, m: np.ndarray, labels: np.ndarray | None) -> np.ndarray:
+def _start_vector(n: int, m: np.ndarray, project, stream: int = 0) -> np.ndarray:
     """Deterministic ARPACK start vector in ψ coordinates (√m-weighted constant + seeded noise)."""
-    rng = np.random.default_rng(_SEED)
+    rng = np.random.default_rng([_SEED, stream])
     v = np.sqrt(m / m.sum()) + rng.standard_normal(n) / np.sqrt(n)
-    v = _deflation(labels, m)(v)
+    v = project(v)
     return v / np.linalg.norm(v)
 
 
@@ -451,29 +452,23 @@ def _solve_dense(L: sp.csr_matrix, m: np.ndarray, k: int) -> tuple[np.ndarray, n
     return w, Y * isq[:, None]
 
 
-def _solve_arpack(L, m, kk, sigma, tol, labels, cholmod):
+def _eigsh(solve, m, kk, sigma, tol, project, v0, avail):
+    """ARPACK shift-invert on D⁻¹LD⁻¹ restricted by ``project``; eigenvectors in ψ = Dφ."""
     n = m.shape[0]
     sq = np.sqrt(m)
-    solve = _factorize(L, m, sigma, cholmod)
-    project = _deflation(labels, m)
-    c = 0 if labels is None else int(labels.max()) + 1
 
-    def opinv(x: np.ndarray) -> np.ndarray:
+    def opinv(x: np.ndarray) -> np.ndarray:  # (D⁻¹LD⁻¹ − σI)⁻¹ = D (L − σM)⁻¹ D
         x = np.ravel(x)
         return project(sq * solve(sq * project(x)))
 
-    isq = 1.0 / sq
-
-    def amul(x: np.ndarray) -> np.ndarray:  # D⁻¹ L D⁻¹ (unused by mode 3, for completeness)
-        x = np.ravel(x)
-        return isq * (L @ (isq * x))
+    def amul(x: np.ndarray) -> np.ndarray:  # never called in mode 3, present for completeness
+        raise NotImplementedError  # pragma: no cover
 
     OPinv = sla.LinearOperator((n, n), matvec=opinv, dtype=np.float64)
     A = sla.LinearOperator((n, n), matvec=amul, dtype=np.float64)
-    ncv = min(n - c, max(2 * kk + 1, 20))
-    v0 = _start_vector(n, m, labels)
+    ncv = min(avail, max(2 * kk + 1, 20))
     try:
-        w, Y = sla.eigsh(A, k=kk, sigma=sigma, which="LM", OPinv=OPinv, v0=v0, ncv=ncv,
+        return sla.eigsh(A, k=kk, sigma=sigma, which="LM", OPinv=OPinv, v0=v0, ncv=ncv,
                          tol=tol)
     except sla.ArpackNoConvergence as exc:
         got = 0 if exc.eigenvalues is None else len(exc.eigenvalues)
@@ -486,7 +481,79 @@ def _solve_arpack(L, m, kk, sigma, tol, labels, cholmod):
     except sla.ArpackError as exc:
         raise EigenSolverError(f"ARPACK failed ({exc}); n = {n}, k = {kk}, sigma = {sigma:.3g}; "
                                "try method='dense' or a different sigma") from None
-    return w, Y * isq[:, None]
+
+
+def _count_missing(L, m, w, c):
+    """Eigenvalues below max(w) that the solver missed, by Sylvester's law of inertia.
+
+    Factorises ``L − τM`` (τ just below max(w)) with symmetric diagonal pivoting, so the number
+    of negative pivots is the number of eigenvalues below τ. Returns None when that cannot be
+    decided (singular shift, off-diagonal pivoting).
+    """
+    lam = float(np.max(w)) if w.size else 0.0
+    if lam <= 0.0:
+        return None
+    tau = lam * (1.0 - 1e-8)
+    A = (L - tau * sp.diags(m, format="csr")).tocsc()
+    try:
+        lu = sla.splu(A, permc_spec="COLAMD", diag_pivot_thresh=0.0,
+                      options={"SymmetricMode": True})
+    except RuntimeError:
+        return None
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return None
+    below = int(np.count_nonzero(lu.U.diagonal() < 0.0))
+    return below - (c + int(np.count_nonzero(w < tau)))
+
+
+def _complete(L, m, w, Y, kk, c, solve, sigma, tol, project):
+    """Find eigenpairs a single-vector Krylov method missed inside exactly degenerate eigenspaces.
+
+    Lanczos from one start vector sees one direction per eigenspace and finds further copies of
+    a multiple eigenvalue only through rounding, which can fail on exactly symmetric meshes. The
+    inertia count detects that; each pass then reruns ARPACK in the complement of everything
+    found so far (fresh seeded start) and merges.
+    """
+    n = m.shape[0]
+    for attempt in range(1, _MAX_COMPLETION_PASSES + 2):
+        missing = _count_missing(L, m, w, c)
+        if not missing or missing < 0:
+            return w, Y
+        if attempt > _MAX_COMPLETION_PASSES:
+            break
+        avail = n - c - Y.shape[1]
+        k2 = min(missing + 2, avail - 1)
+        if k2 < 1:
+            break
+        Q = Y
+
+        def proj2(y: np.ndarray, Q: np.ndarray = Q) -> np.ndarray:
+            y = project(y)
+            return y - Q @ (Q.T @ y)
+
+        v0 = _start_vector(n, m, proj2, stream=attempt)
+        w2, Y2 = _eigsh(solve, m, k2, sigma, tol, proj2, v0, avail)
+        tau = float(np.max(w)) * (1.0 - 1e-8)
+        if not np.any(w2 < tau):  # nothing new below λ_k: trust what we have
+            return w, Y
+        W = np.concatenate([w, w2])
+        order = np.argsort(W, kind="stable")[:kk]
+        w, Y = W[order], np.hstack([Y, Y2])[:, order]
+    raise EigenSolverError(
+        f"{missing} eigenvalue(s) below λ_k = {float(np.max(w)):.6g} were missed inside "
+        "(nearly) degenerate eigenspaces; use method='dense' (small n) or lobpcg_cholmod"
+    )
+
+
+def _solve_arpack(L, m, kk, sigma, tol, labels, cholmod):
+    n = m.shape[0]
+    solve = _factorize(L, m, sigma, cholmod)
+    project = _deflation(labels, m)
+    c = 0 if labels is None else int(labels.max()) + 1
+    v0 = _start_vector(n, m, project)
+    w, Y = _eigsh(solve, m, kk, sigma, tol, project, v0, n - c)
+    w, Y = _complete(L, m, w, Y, kk, c, solve, sigma, tol, project)
+    return w, Y / np.sqrt(m)[:, None]
 
 
 def _solve_lobpcg(L, m, kk, sigma, tol, labels):
@@ -520,7 +587,10 @@ def _solve_lobpcg(L, m, kk, sigma, tol, labels):
         w, Y = sla.lobpcg(L, X, B=M, M=prec, Y=Z, tol=atol, maxiter=_LOBPCG_MAXITER,
                           largest=False)
     order = np.argsort(w, kind="stable")[:kk]
-    return w[order], Y[:, order]
+    w, Y = w[order], Y[:, order]
+    sq = np.sqrt(m)
+    w, Y = _complete(L, m, w, Y * sq[:, None], kk, c, solve, sigma, tol, _deflation(labels, m))
+    return w, Y / sq[:, None]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -18,7 +18,8 @@ from simplify import _kernels as kern
 
 COSTS = {"spectral": kern.COST_SPECTRAL, "qem": kern.COST_QEM,
          "edge_length": kern.COST_EDGE_LENGTH}
-PLACEMENTS = {"optimal": kern.PLACEMENT_OPTIMAL, "midpoint": kern.PLACEMENT_MIDPOINT}
+PLACEMENTS = {"optimal": kern.PLACEMENT_OPTIMAL, "midpoint": kern.PLACEMENT_MIDPOINT,
+              "quadric": kern.PLACEMENT_QUADRIC}
 MIN_COMPONENT_VERTICES = 4
 
 
@@ -80,11 +81,14 @@ class CollapseEngine:
             when popped (revision stamps). On TOSCA cat0 (27,894 → 600, K = 100) radius 2 gave
             ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 / 2.78 in 33 s, radius 1
             1026 / 3.19 in 7 s: exact greedy order is not better, the 1-ring is what matters.
+        mass_weight: μ ≥ 0 of the optional mass-preservation term μ Σ_v (M̃_v − ρ_v)² ‖PF_v‖⁴
+            added to the spectral cost (ours; 0 is the paper's cost). ρ_v is the fine mass merged
+            into v; the term is a local surrogate of ‖C‖_D² (see ``_kernels._mass_term``).
     """
 
     def __init__(self, V: np.ndarray, F: np.ndarray, *, cost: str = "spectral",
                  placement: str = "optimal", basis: np.ndarray | None = None,
-                 eager_radius: int = 2) -> None:
+                 eager_radius: int = 2, mass_weight: float = 0.0) -> None:
         F = np.ascontiguousarray(F, dtype=np.int64).copy()
         n = V.shape[0]
         # Row n of X, PF and PZ is the kernels' scratch row for a candidate collapse.
@@ -123,7 +127,8 @@ class CollapseEngine:
             rev=np.zeros(n, dtype=np.int64), v_alive=np.ones(n, dtype=bool), boundary=boundary,
             comp=comp, comp_size=np.bincount(comp).astype(np.int64),
             PF=PF, PZ=np.zeros_like(PF), LPF=np.zeros((n, K)), mass=np.zeros(n),
-            Ev=np.zeros(n), Q=np.zeros((n, 10)), group=np.arange(n, dtype=np.int64),
+            Ev=np.zeros(n), rho=np.zeros(n), mass_weight=np.array([float(mass_weight)]),
+            Q=np.zeros((n, 10)), group=np.arange(n, dtype=np.int64),
             tree_child=np.full((max(n - 1, 1), 2), -1, dtype=np.int64),
             tree_weight=np.zeros((max(n - 1, 1), 2)),
             counters=np.zeros(kern.N_COUNTERS, dtype=np.int64),
@@ -136,7 +141,8 @@ class CollapseEngine:
         self._scratch = kern.make_scratch(n, capf, K)
         if spectral:
             kern.init_spectral(self.state)
-        elif cost == "qem":
+            self.state.rho[:] = self.state.mass
+        if cost == "qem" or placement == "quadric":
             kern.init_quadrics(self.state)
         self._queued = False
 

@@ -26,6 +26,8 @@ class Simplification:
         fmap: (K̃, K) reduced functional map C_{X,X̃} = Φ̃ᵀ M̃ P Φ.
         energy: final value of E = ‖PZ − M̃⁻¹L̃PF‖²_M̃ (at unit area; 0 at the start).
         cost: the collapse cost used ("spectral", "qem" or "edge_length").
+        placement: "optimal", "midpoint" or "quadric".
+        mass_weight: weight w of the mass-preservation term (0: the paper's cost).
         k: number of fine eigenpairs K.
         n_collapses: number of collapses performed (= n − m).
         n_rejections: candidate collapses popped from the queue and rejected as invalid.
@@ -52,6 +54,8 @@ class Simplification:
     n_reevaluations: int
     reached_target: bool
     timings: dict[str, float] = field(default_factory=dict)
+    placement: str = "optimal"
+    mass_weight: float = 0.0
     fine_eigenvectors: np.ndarray | None = None
     coarse_eigenvectors: np.ndarray | None = None
     scale: float = 1.0

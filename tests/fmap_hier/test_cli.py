@@ -219,7 +219,8 @@ def test_arguments_are_passed_through(tmp_path: Path, stub_engine: dict[str, Any
     assert rc == 0, stderr
     assert stub_engine["read"] == (mesh, True)
     assert stub_engine["simplify"] == (3, {"cost": "edge_length", "k": 7,
-                                           "placement": "midpoint", "progress": True})
+                                           "placement": "midpoint", "mass_weight": 0.0,
+                                           "progress": True})
     assert stub_engine["written"] == [tmp_path / "c.ply"]
     assert load_simplification(out).n_coarse == 3
     assert read_attributes(out)["input_sha256"] == sha256_file(mesh)
@@ -237,7 +238,8 @@ def test_defaults_and_quiet(tmp_path: Path, stub_engine: dict[str, Any],
     assert stdout == ""
     assert stub_engine["read"] == (mesh, False)
     assert stub_engine["simplify"] == (5, {"cost": "spectral", "k": 100,
-                                           "placement": "optimal", "progress": False})
+                                           "placement": "optimal", "mass_weight": 0.0,
+                                           "progress": False})
 
 
 def test_unreached_target_is_reported(tmp_path: Path, stub_engine: dict[str, Any],

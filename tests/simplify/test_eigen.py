@@ -216,6 +216,19 @@ def test_sphere_multiplicities(seed, method):
     assert np.max(np.abs(X.T @ (m[:, None] * X) - np.eye(16))) < 1e-8
 
 
+@pytest.mark.parametrize("k", [26, 40])
+@pytest.mark.parametrize("method", SPARSE)
+def test_exactly_degenerate_spectrum_is_complete(method, k):
+    """Icosahedral symmetry gives exact multiplicities (3, 4, 5); single-vector Lanczos can miss
+    copies, which the inertia check must detect and repair: same spectrum as dense LAPACK."""
+    L, m = operators(*icosphere(3))
+    wd, _ = laplacian_eigenpairs(L, m, k, method="dense")
+    w, X = laplacian_eigenpairs(L, m, k, method=method)
+    np.testing.assert_allclose(w[1:], wd[1:], rtol=1e-9)
+    assert np.max(np.abs(X.T @ (m[:, None] * X) - np.eye(k))) < 1e-8
+    assert np.max(residuals(L, m, w, X)) < 1e-8
+
+
 # --------------------------------------------------------------------------- size edge cases
 
 
@@ -235,7 +248,7 @@ def test_auto_uses_dense_for_small_meshes(bumpy, monkeypatch):
     called = []
     orig = eigen._solve_dense
     monkeypatch.setattr(eigen, "_solve_dense", lambda *a: called.append(1) or orig(*a))
-    laplacian_eigenpairs(L, m, 100)  # n = 642 <= 5 k
+    laplacian_eigenpairs(L, m, 130)  # n = 642 <= 5 k
     assert called
     called.clear()
     laplacian_eigenpairs(L, m, 10)  # n = 642 > 250 and > 5 k

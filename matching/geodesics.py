@@ -1,0 +1,79 @@
+"""Geodesic distances on triangle meshes: the project's one implementation.
+
+Two methods:
+
+* ``"heat"`` — the heat method (Crane et al. 2013) through potpourri3d's prefactored solver:
+  one sparse solve pair per source, fast, smooth, a few percent off the exact distance.
+* ``"exact"`` — exact polyhedral geodesics (Mitchell–Mount–Papadimitriou, libigl's
+  ``exact_geodesic``): slower, used where exactness matters (evaluation on small sets).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from matching.knn import MatchingError
+
+METHODS = ("heat", "exact")
+#: Largest mesh for which a dense (n × n) geodesic matrix is built (8 · n² bytes: 32 MB at 2,000).
+MAX_DENSE_VERTICES = 2500
+
+
+def geodesic_distances(V: np.ndarray, F: np.ndarray, sources: np.ndarray, *,
+                       method: str = "heat") -> np.ndarray:
+    """Distances from each source vertex to every vertex.
+
+    Args:
+        V: (n, 3) positions. F: (f, 3) triangles (a valid manifold mesh).
+        sources: (s,) vertex indices.
+        method: "heat" or "exact".
+
+    Returns:
+        (s, n) float64 distances, in the units of V.
+    """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    sources = np.atleast_1d(np.asarray(sources))
+    n = V.shape[0]
+    if method not in METHODS:
+        raise MatchingError(f"unknown geodesic method {method!r}; choose one of {METHODS}")
+    if sources.ndim != 1 or not np.issubdtype(sources.dtype, np.integer):
+        raise MatchingError("sources must be a 1-D array of vertex indices")
+    if sources.size and (sources.min() < 0 or sources.max() >= n):
+        raise MatchingError(f"source indices must lie in [0, {n})")
+    out = np.empty((sources.size, n))
+    if method == "heat":
+        import potpourri3d as pp3d
+
+        solver = pp3d.MeshHeatMethodDistanceSolver(V, F)
+        for i, s in enumerate(sources):
+            out[i] = solver.compute_distance(int(s))
+    else:
+        import igl
+
+        Fi = F.astype(np.int64)
+        targets = np.arange(n, dtype=np.int64)
+        empty = np.zeros(0, dtype=np.int64)
+        for i, s in enumerate(sources):
+            out[i] = igl.exact_geodesic(V, Fi, np.array([s], dtype=np.int64), empty,
+                                        targets, empty)
+    return out
+
+
+def geodesic_matrix(V: np.ndarray, F: np.ndarray, *, method: str = "heat",
+                    symmetrize: bool = True) -> np.ndarray:
+    """Dense (n × n) all-pairs geodesic distances, for proxies of up to MAX_DENSE_VERTICES.
+
+    The heat method is not exactly symmetric; ``symmetrize`` averages D and Dᵀ.
+    """
+    n = np.asarray(V).shape[0]
+    if n > MAX_DENSE_VERTICES:
+        raise MatchingError(
+            f"a dense geodesic matrix of a {n}-vertex mesh needs {8 * n * n / 2**30:.1f} GiB; "
+            f"it is meant for proxies of at most {MAX_DENSE_VERTICES} vertices — simplify the "
+            f"mesh first (simplify.simplify_mesh)")
+    D = geodesic_distances(V, F, np.arange(n), method=method)
+    if symmetrize:
+        D = 0.5 * (D + D.T)
+    np.fill_diagonal(D, 0.0)
+    return D

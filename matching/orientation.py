@@ -1,0 +1,206 @@
+r"""Per-face gradients and the orientation-aware operators of Ren et al. 2018 (BCICP).
+
+Gradients of piecewise-linear functions
+    On a triangle t = (i, j, k) with unit normal n_t (right-hand rule on the vertex order) and
+    area a_t, the hat function of corner i has the constant gradient
+    ∇φ_i = n_t × (x_k − x_j) / (2 a_t): the edge opposite i rotated by 90° in the face plane,
+    pointing towards i with length 1 / height. A vertex function f has ∇f|_t = Σ_c f(F[t,c]) ∇φ_c.
+
+Orientation operator of a descriptor d
+    With J the 90° rotation of the tangent plane, J v = n × v, the operator
+
+    .. math::  (\mathcal{O}_d f)(x) = \langle J \nabla d, \nabla f \rangle (x)
+
+    is evaluated per face and averaged to the vertices with area weights,
+    (𝒪_d f)_i = Σ_{t∋i} a_t ⟨n_t × ∇d_t, ∇f_t⟩ / Σ_{t∋i} a_t. Projected into an M-orthonormal
+    basis (Φᵀ M Φ = I), G_d = Φᵀ M 𝒪_d Φ (k × k). Under an isometry the Jacobian commutes with J
+    when the map preserves orientation and anti-commutes with it when it reverses it, so a
+    functional map of a direct isometry satisfies C G1_d = G2_d C and one of a mirror isometry
+    C G1_d = −G2_d C: this is the term that lets intrinsic descriptors tell a shape from its
+    mirror image. On a closed mesh the rotated gradient field is discretely divergence-free, so
+    the row and the column of G_d that belong to the constant function vanish (up to rounding).
+
+The operators need consistently oriented faces on both shapes (all normals outward, say).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from matching.knn import MatchingError
+
+__all__ = [
+    "face_gradients",
+    "face_normals_and_areas",
+    "gradient_operator",
+    "hat_gradients",
+    "orientation_operator",
+    "orientation_operators",
+    "rotated_gradients",
+]
+
+
+def _check_mesh(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F)
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise MatchingError(f"V must be an (n, 3) array, got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
+        raise MatchingError(f"F must be a non-empty (f, 3) array, got shape {F.shape}")
+    if not np.issubdtype(F.dtype, np.integer):
+        raise MatchingError(f"F must hold integers, got dtype {F.dtype}")
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        raise MatchingError(f"F indices must lie in [0, {V.shape[0]}), found "
+                            f"[{F.min()}, {F.max()}]")
+    if not np.isfinite(V).all():
+        raise MatchingError("V contains NaN or inf")
+    return V, F.astype(np.int64, copy=False)
+
+
+def _check_vertex_array(name: str, a: np.ndarray, n: int) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] != n:
+        raise MatchingError(f"{name} must have {n} rows (one per vertex), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise MatchingError(f"{name} contains NaN or inf")
+    return a
+
+
+def face_normals_and_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face normals (f, 3) (right-hand rule on F's vertex order) and face areas (f,).
+
+    Degenerate (zero-area) faces get a zero normal.
+    """
+    V, F = _check_mesh(V, F)
+    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    norm = np.linalg.norm(cross, axis=1)
+    normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
+    return normals, 0.5 * norm
+
+
+def hat_gradients(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Gradients of the three hat functions of every face, (f, 3 corners, 3 coordinates).
+
+    ``H[t, c]`` = ∇φ_{F[t, c]} on face t = n_t × (x_{c+2} − x_{c+1}) / (2 a_t) (corners mod 3);
+    zero on degenerate faces.
+    """
+    V, F = _check_mesh(V, F)
+    normals, areas = face_normals_and_areas(V, F)
+    P = V[F]  # (f, 3, 3)
+    opposite = np.roll(P, -2, axis=1) - np.roll(P, -1, axis=1)  # x_{c+2} − x_{c+1}
+    inv2a = np.divide(0.5, areas, out=np.zeros_like(areas), where=areas > 0)
+    return np.cross(normals[:, None, :], opposite) * inv2a[:, None, None]
+
+
+def gradient_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """Sparse per-face gradient operator (3f, n), rows stacked [x; y; z] as in ``igl.grad``.
+
+    ``(G @ f).reshape(3, f).T`` is the (f, 3) array of face gradients of the vertex function f.
+    """
+    V, F = _check_mesh(V, F)
+    H = hat_gradients(V, F)
+    nf = F.shape[0]
+    rows = (np.arange(3)[:, None, None] * nf + np.arange(nf)[None, :, None])  # (3, f, 1)
+    rows = np.broadcast_to(rows, (3, nf, 3))
+    cols = np.broadcast_to(F[None], (3, nf, 3))
+    vals = H.transpose(2, 0, 1)  # (xyz, f, corner)
+    return sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * nf, len(V)))
+
+
+def face_gradients(V: np.ndarray, F: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Face gradients of vertex functions: (f, 3) for values (n,), (f, 3, p) for values (n, p)."""
+    V, F = _check_mesh(V, F)
+    squeeze = np.ndim(values) == 1
+    values = _check_vertex_array("values", values, V.shape[0])
+    grads = np.einsum("tcx,tcp->txp", hat_gradients(V, F), values[F])
+    return grads[:, :, 0] if squeeze else grads
+
+
+def rotated_gradients(V: np.ndarray, F: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """J∇f = n × ∇f per face: (f, 3) for values (n,), (f, 3, p) for values (n, p)."""
+    V, F = _check_mesh(V, F)
+    normals, _ = face_normals_and_areas(V, F)
+    grads = face_gradients(V, F, values)
+    if grads.ndim == 2:
+        return np.cross(normals, grads)
+    return np.cross(normals[:, :, None], grads, axisa=1, axisb=1, axisc=1)
+
+
+def _vertex_average_weights(F: np.ndarray, areas: np.ndarray, n: int) -> np.ndarray:
+    """w[t, c] = a_t / Σ_{s∋F[t,c]} a_s: the area-weighted face-to-vertex average."""
+    total = np.bincount(F.ravel(), weights=np.repeat(areas, 3), minlength=n)
+    inv = np.divide(1.0, total, out=np.zeros_like(total), where=total > 0)
+    return areas[:, None] * inv[F]
+
+
+def orientation_operator(V: np.ndarray, F: np.ndarray, field: np.ndarray) -> sp.csr_matrix:
+    """Sparse (n, n) operator f ↦ vertex average of ⟨field, ∇f⟩ for a face vector field (f, 3).
+
+    Per face the value is ⟨field_t, ∇f_t⟩; vertex i receives Σ_{t∋i} a_t (…)_t / Σ_{t∋i} a_t.
+    With ``field = rotated_gradients(V, F, d)`` this is the orientation operator 𝒪_d of the
+    module docstring (full resolution; :func:`orientation_operators` gives its projection
+    without forming it).
+    """
+    V, F = _check_mesh(V, F)
+    field = np.asarray(field, dtype=np.float64)
+    if field.shape != F.shape:
+        raise MatchingError(f"field must have shape {F.shape} (one 3-vector per face), got "
+                            f"{field.shape}")
+    n, nf = V.shape[0], F.shape[0]
+    _, areas = face_normals_and_areas(V, F)
+    # Face-level operator: row t, column F[t, c] holds ⟨field_t, ∇φ_c⟩.
+    per_face = sp.csr_matrix((np.einsum("tx,tcx->tc", field, hat_gradients(V, F)).ravel(),
+                              (np.repeat(np.arange(nf), 3), F.ravel())), shape=(nf, n))
+    w = _vertex_average_weights(F, areas, n)
+    average = sp.csr_matrix((w.ravel(), (F.ravel(), np.repeat(np.arange(nf), 3))),
+                            shape=(n, nf))
+    return (average @ per_face).tocsr()
+
+
+def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs: np.ndarray,
+                          mass: np.ndarray, *, k: int | None = None) -> np.ndarray:
+    """Projected orientation operators G_j = Φᵀ M 𝒪_{d_j} Φ, shape (p, k, k).
+
+    Args:
+        V: (n, 3), F: (f, 3) the mesh, faces consistently oriented.
+        descr: (n, p) descriptors d_j (or (n,) for one).
+        evecs: (n, ≥k) basis Φ, M-orthonormal (Φᵀ M Φ = I).
+        mass: (n,) lumped mass diagonal M.
+        k: basis size (default: all columns of ``evecs``).
+
+    Returns:
+        (p, k, k) float64; G_j[a, b] = Σ_i M_ii φ_a(i) (𝒪_{d_j} φ_b)(i).
+
+    Cost: O(f k² p) dense arithmetic (one (k × f)(f × k) product per descriptor) and O(f k)
+    memory; the (n, n) operators are never formed.
+    """
+    V, F = _check_mesh(V, F)
+    n = V.shape[0]
+    descr = _check_vertex_array("descr", descr, n)
+    evecs = _check_vertex_array("evecs", evecs, n)
+    k = evecs.shape[1] if k is None else int(k)
+    if not 1 <= k <= evecs.shape[1]:
+        raise MatchingError(f"k must lie in [1, {evecs.shape[1]}], got {k}")
+    basis = evecs[:, :k]
+    mass = np.asarray(mass, dtype=np.float64)
+    if mass.shape != (n,) or not np.isfinite(mass).all() or (mass < 0).any():
+        raise MatchingError(f"mass must be a finite non-negative ({n},) array")
+
+    normals, areas = face_normals_and_areas(V, F)
+    H = hat_gradients(V, F)
+    grad_basis = np.einsum("tcx,tck->txk", H, basis[F])  # (f, 3, k): ∇φ_b per face
+    # Φᵀ M (average) collapses to one weighted sum of basis rows per face:
+    # left[t, a] = Σ_c M_{F[t,c]} w[t, c] φ_a(F[t, c]).
+    w = _vertex_average_weights(F, areas, n) * mass[F]
+    left = np.einsum("tc,tck->tk", w, basis[F])
+    rot = np.cross(normals[:, :, None], np.einsum("tcx,tcp->txp", H, descr[F]),
+                   axisa=1, axisb=1, axisc=1)  # (f, 3, p): n × ∇d_j
+    ops = np.empty((descr.shape[1], k, k))
+    for j in range(descr.shape[1]):
+        # (𝒪_j φ_b)|_t = ⟨J∇d_j, ∇φ_b⟩_t for all b at once: (f, k).
+        face_vals = np.einsum("tx,txk->tk", rot[:, :, j], grad_basis)
+        ops[j] = left.T @ face_vals
+    return ops

@@ -1,0 +1,185 @@
+"""ZoomOut spectral upsampling of a functional map (Melzi et al. 2019).
+
+Starting from a (k0 × k0) map, each step converts the current (k × k) map to a point map and
+fits the (k' × k') map of that point map, k' = min(k + step, k_final):
+
+    p2p_21 = fmap_to_p2p(C_k)                         (nearest neighbours, Φ[:, :k])
+    C_k'   = Φ2[:, :k']ᵀ M2 Φ1[p2p_21, :k']           (p2p_to_fmap)
+
+then a last full-resolution point map is taken from C_{k_final}. The bases are M-orthonormal
+(Φᵀ M Φ = I), so the fit is the M2-weighted least-squares solution of Φ2 C ≈ Φ1[p2p].
+
+Accelerated variant (the paper's Sec. 4.3): with ``subsample`` the nearest-neighbour step
+runs on s1 ⊂ shape 1 and s2 ⊂ shape 2 samples only (s × s instead of n2 × n1 distances), and
+the map is the weighted least-squares fit on the samples,
+
+    C_k' = argmin_C Σ_{j∈s2} a_j ‖Φ2[j, :k'] C − Φ1[p2p[j], :k']‖²,
+
+with a_j the mass of sample j's Voronoi cell (the M2 mass of the vertices nearest to it in the
+sampling embedding), so the sample sum is a quadrature of the integral the full fit
+computes. The samples are farthest-point samples of the spectral embedding Φ[:, :k0] unless
+given explicitly (e.g. farthest-point samples of the vertex positions).
+
+``energies`` (one per step, in step order, of the map C_k' each step fits): the orthogonality
+defect ‖C_kᵀ C_k − I_k‖²_F / k, the per-scale term of the
+energy Σ_k ‖C_kᵀ C_k − I‖²_F / k that Melzi et al. show ZoomOut decreases implicitly. It is
+zero for an exact isometry (a permutation map) and is *not* guaranteed to decrease step by step
+— ZoomOut is not a descent method of one fixed energy, the dimension changes every step — but
+it decreases on near-isometric pairs refined from a reasonable initial map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.icp import (
+    RefineResult,
+    check_basis,
+    check_count,
+    check_fmap,
+    check_weights,
+)
+from matching.knn import MatchingError, nearest_neighbors
+
+
+def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarray:
+    """Greedy farthest-point sampling of ``n`` rows of X in Euclidean distance.
+
+    The first sample is a row chosen by ``np.random.default_rng(seed)``; each next sample is
+    the row farthest from the samples so far (ties → lowest index). Deterministic for a
+    given seed; O(n · len(X) · d).
+
+    Args:
+        X: (m, d) points, e.g. vertex positions or a spectral embedding.
+        n: number of samples, 1 ≤ n ≤ m.
+        seed: seed of the first sample.
+
+    Returns:
+        (n,) int64 distinct row indices, in selection order.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[0] < 1:
+        raise MatchingError(f"farthest_point_sampling needs an (m, d) array, got {X.shape}")
+    if not np.isfinite(X).all():
+        raise MatchingError("farthest_point_sampling: X contains NaN or inf")
+    n = check_count("n", n, 1)
+    if n > X.shape[0]:
+        raise MatchingError(f"cannot sample {n} of {X.shape[0]} points")
+    samples = np.empty(n, dtype=np.int64)
+    samples[0] = np.random.default_rng(seed).integers(X.shape[0])
+    # Squared distance of every point to its nearest sample so far; a chosen sample has 0 and
+    # can never be chosen again while an unsampled point has positive distance (duplicates of
+    # a sample, distance 0, are only chosen once nothing else is left).
+    dist = np.einsum("ij,ij->i", X - X[samples[0]], X - X[samples[0]])
+    dist[samples[0]] = -1.0
+    for j in range(1, n):
+        samples[j] = int(np.argmax(dist))
+        diff = X - X[samples[j]]
+        np.minimum(dist, np.einsum("ij,ij->i", diff, diff), out=dist)
+        dist[samples[:j + 1]] = -1.0
+    return samples
+
+
+def _check_samples(name: str, sub: np.ndarray, n: int) -> np.ndarray:
+    sub = np.asarray(sub)
+    if sub.ndim != 1 or sub.size < 1 or not np.issubdtype(sub.dtype, np.integer):
+        raise MatchingError(f"{name} must be a non-empty 1-D integer index array")
+    if sub.min() < 0 or sub.max() >= n:
+        raise MatchingError(f"{name} values must lie in [0, {n})")
+    if np.unique(sub).size != sub.size:
+        raise MatchingError(f"{name} has repeated indices")
+    return sub.astype(np.int64, copy=False)
+
+
+def _voronoi_masses(embedding: np.ndarray, samples: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    """Mass of each sample's Voronoi cell (nearest sample in ``embedding``)."""
+    cell = nearest_neighbors(embedding, embedding[samples])
+    return np.bincount(cell, weights=mass, minlength=samples.size)
+
+
+def orthogonality_defect(fmap: np.ndarray) -> float:
+    """‖Cᵀ C − I‖²_F / k1 for a (k2, k1) map."""
+    G = fmap.T @ fmap
+    G[np.diag_indices_from(G)] -= 1.0
+    return float(np.sum(G * G) / fmap.shape[1])
+
+
+def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray, *,
+            k_final: int, step: int = 1,
+            subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
+            adjoint: bool = False, seed: int = 0) -> RefineResult:
+    """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
+
+    Args:
+        fmap_12: (k0, k0) initial map C_12, k0 ≤ k_final.
+        evecs1: (n1, ≥k_final) M1-orthonormal eigenvectors of shape 1.
+        evecs2: (n2, ≥k_final) M2-orthonormal eigenvectors of shape 2.
+        mass2: (n2,) lumped masses of shape 2.
+        k_final: size of the returned map.
+        step: size increase per step (the last step is clipped to k_final).
+        subsample: None (every vertex), an int s (s farthest-point samples per shape of the
+            spectral embedding Φ[:, :k0], s ≥ k_final), or explicit sample indices
+            ``(s1, s2)``; see the module docstring.
+        adjoint: nearest neighbours of rows of Φ2 C among rows of Φ1 (see ``fmap_to_p2p``).
+        seed: seed of the farthest-point sampling (int ``subsample`` only).
+
+    Returns:
+        :class:`RefineResult`: the (k_final × k_final) map, the full-resolution point map it
+        induces, and ``energies`` = the orthogonality defect ‖C_kᵀ C_k − I‖²_F / k of the map
+        each step fits (module docstring), ``n_iterations`` = number of steps.
+
+    Raises:
+        MatchingError: non-square or non-finite map, k0 > k_final, too few eigenvectors, NaNs,
+            bad masses, step < 1, bad or too few samples.
+    """
+    fmap_12 = check_fmap(fmap_12, square=True)
+    k0 = fmap_12.shape[0]
+    k_final = check_count("k_final", k_final, 1)
+    step = check_count("step", step, 1)
+    if k0 > k_final:
+        raise MatchingError(f"the initial map is {k0} × {k0}, larger than k_final={k_final}")
+    evecs1 = check_basis("evecs1", evecs1, k_final)
+    evecs2 = check_basis("evecs2", evecs2, k_final)
+    mass2 = check_weights("mass2", mass2, evecs2.shape[0])
+
+    if subsample is None:
+        basis1, basis2 = evecs1, evecs2
+        sub1 = None
+    else:
+        if isinstance(subsample, tuple) and len(subsample) == 2:
+            sub1 = _check_samples("subsample[0]", subsample[0], evecs1.shape[0])
+            sub2 = _check_samples("subsample[1]", subsample[1], evecs2.shape[0])
+        else:
+            s = check_count("subsample", subsample, 1)
+            if s > min(evecs1.shape[0], evecs2.shape[0]):
+                raise MatchingError(f"subsample={s} exceeds the vertex count")
+            sub1 = farthest_point_sampling(evecs1[:, :k0], s, seed=seed)
+            sub2 = farthest_point_sampling(evecs2[:, :k0], s, seed=seed)
+        if sub2.size < k_final:
+            raise MatchingError(f"{sub2.size} samples on shape 2 cannot determine a "
+                                f"{k_final} × {k_final} map; use at least k_final samples")
+        basis1, basis2 = evecs1[sub1], evecs2[sub2]
+        # √(cell mass) row scaling turns the weighted least squares into a plain one.
+        root_w = np.sqrt(_voronoi_masses(evecs2[:, :k0], sub2, mass2))[:, None]
+
+    C = fmap_12
+    k = k0
+    energies: list[float] = []
+    while k < k_final:
+        k_next = min(k + step, k_final)
+        p2p = fmap_to_p2p(C, basis1, basis2, adjoint=adjoint)
+        if sub1 is None:
+            C = p2p_to_fmap(p2p, basis1[:, :k_next], basis2[:, :k_next], mass2)
+        else:
+            A = root_w * basis2[:, :k_next]
+            B = root_w * basis1[p2p, :k_next]
+            C, _, rank, _ = np.linalg.lstsq(A, B, rcond=None)
+            if rank < k_next:
+                raise MatchingError(f"the {sub2.size} samples do not determine a {k_next} × "
+                                    f"{k_next} map (rank {rank}); use more samples")
+        energies.append(orthogonality_defect(C))
+        k = k_next
+    p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint)
+    return RefineResult(fmap_12=C, p2p_21=p2p_full, energies=np.asarray(energies),
+                        n_iterations=len(energies))

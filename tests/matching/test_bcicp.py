@@ -1,0 +1,213 @@
+"""BCICP refinement: repairs a noisy map between a mesh and a rotated, permuted copy of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from meshes import icosphere
+
+from matching.bcicp import (
+    bcicp_refine,
+    consistent_fmaps,
+    joint_nearest_neighbors,
+    point_map_coverage,
+    repair_point_maps,
+    roundtrip_fraction,
+)
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
+from matching.knn import MatchingError
+from simplify.eigen import laplacian_eigenpairs
+from simplify.operators import cotangent_stiffness, normalize_area, vertex_masses
+
+K = 20
+
+
+def _asymmetric_blob() -> tuple[np.ndarray, np.ndarray]:
+    """A 642-vertex sphere pushed into a lumpy, elongated shape with no symmetry."""
+    V, F = icosphere(3)
+    x, y, z = V.T
+    r = 1.0 + 0.35 * np.exp(-8 * ((x - 0.8) ** 2 + y ** 2 + z ** 2)) \
+        + 0.2 * np.exp(-10 * (x ** 2 + (y - 0.7) ** 2 + (z - 0.5) ** 2)) + 0.1 * x * y
+    V = V * r[:, None] * np.array([1.6, 1.0, 0.8])
+    return normalize_area(V, F)[0], F
+
+
+def _spectrum(V, F):
+    mass = vertex_masses(V, F)
+    evals, evecs = laplacian_eigenpairs(cotangent_stiffness(V, F), mass, K)
+    return evals, evecs, mass
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """Shape 1, and shape 2 = shape 1 rotated and with its vertices permuted.
+
+    Vertex i of shape 2 is vertex perm[i] of shape 1, so the true p2p_21 is perm and the true
+    p2p_12 its inverse.
+    """
+    V1, F1 = _asymmetric_blob()
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(len(V1))
+    inv = np.argsort(perm)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q *= np.sign(np.linalg.det(Q))                  # a rotation, so orientation is kept
+    V2, F2 = V1[perm] @ Q.T, inv[F1]
+    D1 = geodesic_matrix(V1, F1)
+    D2 = geodesic_matrix(V2, F2)
+    return dict(V1=V1, F1=F1, V2=V2, F2=F2, s1=_spectrum(V1, F1), s2=_spectrum(V2, F2),
+                D1=D1, D2=D2, true_21=perm, true_12=inv)
+
+
+def _noisy(true: np.ndarray, n_target: int, seed: int) -> np.ndarray:
+    """The true map with 20 % of the vertices sent to random vertices."""
+    rng = np.random.default_rng(seed)
+    p = true.copy()
+    idx = rng.choice(len(p), len(p) // 5, replace=False)
+    p[idx] = rng.integers(0, n_target, idx.size)
+    return p
+
+
+def _mean_error(p2p_21, pair) -> float:
+    return float(pair["D1"][p2p_21, pair["true_21"]].mean())
+
+
+def _run(pair, **kw):
+    return bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
+                        *pair["s2"], geodesics1=pair["D1"], geodesics2=pair["D2"], **kw)
+
+
+def test_refinement_repairs_noisy_map(pair):
+    n1, n2 = len(pair["V1"]), len(pair["V2"])
+    p21 = _noisy(pair["true_21"], n1, 1)
+    p12 = _noisy(pair["true_12"], n2, 2)
+    res = _run(pair, p2p_21=p21, p2p_12=p12, n_iter=3)
+    init, last = res.history[0], res.history[-1]
+    assert len(res.history) == 4
+    # history[0] describes the initial maps.
+    assert init.coverage_21 == pytest.approx(point_map_coverage(p21, n1))
+    assert init.coverage_12 == pytest.approx(point_map_coverage(p12, n2))
+    assert last.coverage_12 > init.coverage_12 + 0.1
+    assert last.coverage_21 > init.coverage_21 + 0.1
+    assert last.bijectivity > init.bijectivity + 0.2
+    assert last.roundtrip_error < 0.5 * init.roundtrip_error
+    err0, err = _mean_error(p21, pair), _mean_error(res.p2p_21, pair)
+    assert err < 0.25 * err0
+    err12_0 = pair["D2"][p12, pair["true_12"]].mean()
+    assert pair["D2"][res.p2p_12, pair["true_12"]].mean() < 0.25 * err12_0
+    # Exact copy: the refined maps are (almost) the true bijection and orientation-preserving.
+    assert np.mean(res.p2p_21 == pair["true_21"]) > 0.9
+    assert last.flipped_fraction < 0.02
+    # The returned functional maps are those of the returned point maps.
+    np.testing.assert_allclose(res.fmap_12, p2p_to_fmap(res.p2p_21, pair["s1"][1],
+                                                        pair["s2"][1], pair["s2"][2]))
+    assert res.fmap_21.shape == (K, K)
+    assert res.n_repaired.shape == (3,)
+    assert res.coverage.shape == (4, 2)
+    assert set(res.timings) >= {"geodesics", "iterations", "total"}
+
+
+def test_refinement_from_fmap_only(pair):
+    """Starting from a functional map (the p2p init is derived from it)."""
+    C12 = p2p_to_fmap(pair["true_21"], pair["s1"][1], pair["s2"][1], pair["s2"][2])
+    C12 = C12 + 0.1 * np.random.default_rng(3).normal(size=C12.shape)
+    res = _run(pair, fmap_12=C12, n_iter=2, orientation=False)
+    init = bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
+                        *pair["s2"], geodesics1=pair["D1"], geodesics2=pair["D2"],
+                        fmap_12=C12, n_iter=0)
+    np.testing.assert_array_equal(init.p2p_21, fmap_to_p2p(C12, pair["s1"][1], pair["s2"][1]))
+    assert res.history[-1].bijectivity > res.history[0].bijectivity
+    assert _mean_error(res.p2p_21, pair) < 0.5 * _mean_error(init.p2p_21, pair)
+
+
+def test_spatial_repair_alone_improves_noisy_map(pair):
+    """The repairs without any spectral step: continuity/outliers re-mapped, coverage filled."""
+    n1, n2 = len(pair["V1"]), len(pair["V2"])
+    p21 = _noisy(pair["true_21"], n1, 4)
+    p12 = _noisy(pair["true_12"], n2, 5)
+    rep = repair_point_maps(pair["V1"], pair["F1"], pair["s1"][2], pair["V2"], pair["F2"],
+                            pair["s2"][2], p2p_21=p21, p2p_12=p12, n_rounds=2,
+                            geodesics1=pair["D1"], geodesics2=pair["D2"])
+    assert _mean_error(rep.p2p_21, pair) < 0.3 * _mean_error(p21, pair)
+    assert point_map_coverage(rep.p2p_21, n1) > point_map_coverage(p21, n1)
+    assert point_map_coverage(rep.p2p_12, n2) > point_map_coverage(p12, n2)
+    assert rep.n_continuity_repaired > 0.1 * (n1 + n2)
+    # The true map needs no repair and comes back (almost) untouched.
+    ok = repair_point_maps(pair["V1"], pair["F1"], pair["s1"][2], pair["V2"], pair["F2"],
+                           pair["s2"][2], p2p_21=pair["true_21"], p2p_12=pair["true_12"],
+                           geodesics1=pair["D1"], geodesics2=pair["D2"])
+    assert np.mean(ok.p2p_21 == pair["true_21"]) > 0.98
+
+
+def test_consistent_fmaps_are_orthogonal_inverses():
+    rng = np.random.default_rng(0)
+    Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    C12, C21 = consistent_fmaps(Q, Q.T)
+    np.testing.assert_allclose(C12, Q, atol=1e-12)
+    A, B = consistent_fmaps(Q + 0.1 * rng.normal(size=(6, 6)), Q.T)
+    np.testing.assert_allclose(A @ A.T, np.eye(6), atol=1e-12)
+    np.testing.assert_allclose(B, A.T)
+    with pytest.raises(MatchingError):
+        consistent_fmaps(np.eye(3), np.eye(4))
+
+
+def test_joint_nearest_neighbors_identity(pair):
+    evecs = pair["s1"][1]
+    p21, p12 = joint_nearest_neighbors(np.eye(K), np.eye(K), evecs, evecs)
+    n = len(evecs)
+    assert np.mean(p21 == np.arange(n)) > 0.99
+    assert roundtrip_fraction(p12, p21) > 0.99
+
+
+def test_size_guard_raises_before_any_work(monkeypatch):
+    import matching.bcicp as bcicp
+
+    def fail(*args, **kwargs):
+        raise AssertionError("geodesics must not be computed for an oversized mesh")
+
+    monkeypatch.setattr(bcicp, "geodesic_matrix", fail)
+    n = MAX_DENSE_VERTICES + 1
+    V = np.zeros((n, 3))
+    F = np.array([[0, 1, 2]])
+    evecs, evals, mass = np.zeros((n, 3)), np.zeros(3), np.ones(n)
+    with pytest.raises(MatchingError, match="2,000 vertices"):
+        bcicp_refine(V, F, evals, evecs, mass, V, F, evals, evecs, mass,
+                     fmap_12=np.eye(3))
+    with pytest.raises(MatchingError, match="proxies"):
+        repair_point_maps(V, F, mass, V, F, mass, p2p_21=np.zeros(n, dtype=int),
+                          p2p_12=np.zeros(n, dtype=int))
+
+
+def test_bad_inputs(pair, monkeypatch):
+    import matching.bcicp as bcicp
+
+    monkeypatch.setattr(bcicp, "geodesic_matrix", None)      # all must fail before geodesics
+    V1, F1, V2, F2 = pair["V1"], pair["F1"], pair["V2"], pair["F2"]
+    e1, P1, m1 = pair["s1"]
+    e2, P2, m2 = pair["s2"]
+    n1, n2 = len(V1), len(V2)
+    C = np.eye(K)
+    base = dict(V1=V1, F1=F1, evals1=e1, evecs1=P1, mass1=m1, V2=V2, F2=F2, evals2=e2,
+                evecs2=P2, mass2=m2)
+    cases = [
+        dict(),                                                   # no init at all
+        dict(fmap_12=np.eye(K + 5)),                              # more than the basis
+        dict(fmap_12=C, fmap_21=np.eye(K - 1)),                   # wrong C_21 shape
+        dict(fmap_12=np.full((K, K), np.nan)),
+        dict(p2p_21=np.full(n2, n1)),                             # index out of range
+        dict(p2p_21=np.zeros(n2 - 1, dtype=int)),                 # wrong length
+        dict(fmap_12=C, n_iter=-1),
+        dict(fmap_12=C, k=0),
+        dict(fmap_12=C, continuity_threshold=0.5),
+        dict(fmap_12=C, geodesics1=np.zeros((3, 3))),
+        dict(fmap_12=C, mass1=-m1),
+        dict(fmap_12=C, V1=V1[:, :2]),
+        dict(fmap_12=C, F1=F1 + n1),
+        dict(fmap_12=C, evecs2=P2[:-1]),
+    ]
+    for case in cases:
+        kw = {**base, **case}
+        args = [kw.pop(name) for name in ("V1", "F1", "evals1", "evecs1", "mass1", "V2", "F2",
+                                          "evals2", "evecs2", "mass2")]
+        with pytest.raises(MatchingError):
+            bcicp_refine(*args, **kw)
