@@ -130,10 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "3-point parabola on the edge), 'midpoint' (the edge midpoint), or "
                         "'quadric' (spectral cost only: also try the QEM minimiser off the edge) "
                         "(default: %(default)s)")
-    p.add_argument("--mass-weight", type=_non_negative_float, default=0.0, metavar="W",
+    p.add_argument("--mass-weight", type=_non_negative_float, default=None, metavar="W",
                    help="weight of the mass-preservation term added to the spectral cost "
-                        "(0 = the paper's cost; 1 is a good value: lower ||C||_D and eigenvalue "
-                        "error, see the README) (default: %(default)s)")
+                        "(0 = exactly the paper's cost; default 1 for the spectral cost, which "
+                        "measured lower ||C||_L and ||C||_D than the paper's cost, see the "
+                        "README; not used by the other costs)")
     p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
                    help="HDF5 result file to write (required); replaced atomically if it exists")
     p.add_argument("--mesh-out", metavar="COARSE_MESH",

@@ -48,14 +48,17 @@ One iteration
    * *Orientation* (``orientation=True``): a source triangle (a, b, c) whose image
      (T(a), T(b), T(c)) is oriented against the target's vertex normals — relative to the
      dominant orientation of the whole map, so that a globally reversed convention is tolerated
-     — is flipped; vertices most of whose non-degenerate triangles are flipped are "bad" too.
+     — is flipped; vertices with at least two flipped triangles, making at least a third of
+     their non-degenerate ones, are "bad" too (an image swap of two adjacent vertices flips
+     two of each one's triangles and breaks no edge).
    * *Re-mapping from the boundary*: bad vertices are re-mapped layer by layer, from those with
      the most trusted neighbours inwards. A vertex b is sent to the target vertex y minimising
      the distance-preservation (stress) residual with respect to its trusted 2-ring neighbours
      j, :math:`\sum_j (D_t(y, T(j)) - s\,D_s(b, j))^2 / (|J| h_t^2)`, plus
      ``coverage_weight`` when y is already the image of a trusted vertex (which breaks the
      mirror ambiguity of a one-sided stencil in favour of the hole) and, with ``orientation``,
-     ``orientation_weight`` × the fraction of b's triangles that y would flip. Unlike the
+     ``orientation_weight`` × the fraction of b's triangles that y would flip, minus
+     ``inverse_weight`` when the other direction maps y back to b. Unlike the
      geodesic median (sum of distances), the stress extrapolates the neighbours' displacement
      into a hole instead of collapsing it onto its rim.
    * *Coverage*: while target vertices are not hit, a source vertex x that shares its image
@@ -63,8 +66,8 @@ One iteration
      ``coverage_radius · h_target`` away from its image, choosing per y the x whose stress
      increases least (a bonus favours x = the inverse map's partner of y), and accepting the
      move when the stress increase is at most ``coverage_slack``. Each round moves at most one
-     preimage away from any shared image, so no covered vertex becomes uncovered and coverage
-     rises monotonically.
+     preimage away from any shared image, so no covered vertex becomes uncovered: this step
+     only ever raises the coverage.
 
 The returned ``fmap_12`` / ``fmap_21`` are those of the final point maps (``Φ2ᵀ M2 Φ1[p2p_21]``
 and ``Φ1ᵀ M1 Φ2[p2p_12]``, without the Procrustes projection). :func:`repair_point_maps` runs
@@ -72,11 +75,15 @@ step 3 alone.
 
 Everything is vectorised: the stress cost of r vertices against all n_target candidates is a
 sparse (r × n_target) @ dense (n_target × n_target) product, the orientation test two (· × 3) @
-(3 × n_target) products, the conflicts of a coverage round two ``np.unique`` calls. The Python
-loops run over iterations, boundary layers and coverage rounds, never over vertices.
+(3 × n_target) products, the coverage candidates a gather over the sparse pairs of target vertices
+within the move radius, and the conflicts of a coverage round three ``np.unique`` calls. The
+Python loops run over iterations, boundary layers and coverage rounds, never over vertices.
 
-Size: dense geodesic matrices cost 8 n² bytes each; BCICP is meant for proxies of a few hundred
-to ~2,000 vertices (:data:`matching.geodesics.MAX_DENSE_VERTICES` is the hard limit).
+Size and cost: the geodesic matrices and their squares take 4 · 8 n² bytes (about 130 MB at
+2,000 vertices); BCICP is meant for proxies of a few hundred to ~2,000 vertices
+(:data:`matching.geodesics.MAX_DENSE_VERTICES` is the hard limit, checked before any work).
+Measured on 600-vertex TOSCA cat proxies: ~0.2 s per iteration plus ~0.3 s of heat-method
+geodesics for both meshes; ~1 s per iteration and ~5 s of geodesics at 2,000 vertices.
 """
 
 from __future__ import annotations
@@ -398,7 +405,7 @@ def _bad_vertices(p2p: np.ndarray, src: _Side, tgt: _Side, scale: float, thresho
         for c in range(3):
             n_flip += np.bincount(src.F[:, c], weights=flipped, minlength=n)
             n_valid += np.bincount(src.F[:, c], weights=valid, minlength=n)
-        flip_bad = (2 * n_flip > n_valid) & (n_flip >= 2) & ~bad
+        flip_bad = (3 * n_flip >= n_valid) & (n_flip >= 2) & ~bad
     return bad, flip_bad, flipped_fraction, sign
 
 
@@ -438,6 +445,34 @@ def _remap_from_boundary(p2p: np.ndarray, p2p_back: np.ndarray, bad: np.ndarray,
     return p2p
 
 
+def _csr_expand(A: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All (position in ``rows``, column) pairs of the stored entries of ``A[rows]``."""
+    starts = A.indptr[rows]
+    lens = A.indptr[rows + 1] - starts
+    pos = np.repeat(np.arange(rows.size), lens)
+    offsets = np.arange(pos.size) - np.repeat(np.cumsum(lens) - lens, lens)
+    return pos, A.indices[np.repeat(starts, lens) + offsets]
+
+
+def _pair_stress(xs: np.ndarray, ys: np.ndarray, p2p: np.ndarray, src: _Side, tgt: _Side,
+                 scale: float) -> np.ndarray:
+    """Stress of placing source vertex xs[p] at target vertex ys[p] (see :func:`_stress_cost`),
+    w.r.t. all its 2-ring neighbours, for a list of pairs: (p,)."""
+    pos, j = _csr_expand(src.ring2, xs)
+    res = tgt.D[ys[pos], p2p[j]] - scale * src.D[xs[pos], j]
+    count = np.bincount(pos, minlength=xs.size)
+    return np.bincount(pos, weights=res * res, minlength=xs.size) / (
+        np.maximum(count, 1) * tgt.h ** 2)
+
+
+def _first_occurrence(keys: np.ndarray) -> np.ndarray:
+    """Mask of the first occurrence of each value of ``keys``."""
+    _, first = np.unique(keys, return_index=True)
+    mask = np.zeros(keys.size, dtype=bool)
+    mask[first] = True
+    return mask
+
+
 def _repair_coverage(p2p: np.ndarray, p2p_back: np.ndarray, src: _Side, tgt: _Side,
                      scale: float, radius: float, slack: float, max_rounds: int
                      ) -> tuple[np.ndarray, int]:
@@ -448,45 +483,33 @@ def _repair_coverage(p2p: np.ndarray, p2p_back: np.ndarray, src: _Side, tgt: _Si
     """
     p2p = p2p.copy()
     moved = np.zeros(src.n, dtype=bool)
-    everyone = np.ones(src.n, dtype=bool)
+    if max_rounds == 0:
+        return p2p, 0
+    # Target pairs within the move radius (sparse, built once per call).
+    near = sp.csr_matrix(tgt.D <= radius)
     for _ in range(max_rounds):
         count = np.bincount(p2p, minlength=tgt.n)
-        U = np.flatnonzero(count == 0)
-        X = np.flatnonzero(count[p2p] >= 2)
-        if U.size == 0 or X.size == 0:
+        X = np.flatnonzero(count[p2p] >= 2)              # sources sharing their image
+        if X.size == 0 or count.min() > 0:
             break
-        # Stress of each movable x at the uncovered vertices and at its current image.
-        cols = np.unique(np.r_[U, p2p[X]])
-        col = np.full(tgt.n, -1, dtype=np.int64)
-        col[cols] = np.arange(cols.size)
-        cost, _ = _stress_cost(X, everyone, p2p, src, tgt, scale, cols)
-        delta = cost[:, col[U]] - cost[np.arange(X.size), col[p2p[X]]][:, None]   # (|X|, |U|)
-        delta[tgt.D[p2p[X]][:, U] > radius] = np.inf
+        # Candidate moves: x → an uncovered target vertex y near its current image.
+        pos, ys = _csr_expand(near, p2p[X])
+        keep = count[ys] == 0
+        xs, ys = X[pos[keep]], ys[keep]
+        if xs.size == 0:
+            break
+        gain = (_pair_stress(xs, ys, p2p, src, tgt, scale)
+                - _pair_stress(xs, p2p[xs], p2p, src, tgt, scale))
         # The inverse map's opinion: y's partner x = p2p_back[y] is a preferred candidate.
-        pos = np.full(src.n, -1, dtype=np.int64)
-        pos[X] = np.arange(X.size)
-        partner = pos[p2p_back[U]]
-        has = partner >= 0
-        delta[partner[has], np.flatnonzero(has)] -= 0.5 * slack
-        best = np.argmin(delta, axis=0)                                      # per uncovered y
-        gain = delta[best, np.arange(U.size)]
+        gain[p2p_back[ys] == xs] -= 0.5 * slack
         ok = gain <= slack
-        if not ok.any():
-            break
-        xs, ys, gain = X[best[ok]], U[ok], gain[ok]
+        xs, ys, gain = xs[ok], ys[ok], gain[ok]
         order = np.argsort(gain, kind="stable")
         xs, ys = xs[order], ys[order]
-        # One move per source vertex, and at most one preimage leaves each shared image per
-        # round (its count is >= 2, so it stays covered).
-        _, first = np.unique(xs, return_index=True)
-        sel = np.zeros(xs.size, dtype=bool)
-        sel[first] = True
-        src_img = p2p[xs]
-        _, first_img = np.unique(np.where(sel, src_img, -1 - np.arange(xs.size)),
-                                 return_index=True)
-        sel2 = np.zeros(xs.size, dtype=bool)
-        sel2[first_img] = True
-        sel &= sel2
+        # Keep a move only if it is the best one for its target y, for its source x and for
+        # the shared image it leaves: at most one preimage leaves each shared image per round
+        # (its count is >= 2, so it stays covered), and no target receives two vertices.
+        sel = _first_occurrence(ys) & _first_occurrence(xs) & _first_occurrence(p2p[xs])
         if not sel.any():
             break
         p2p[xs[sel]] = ys[sel]
@@ -717,7 +740,8 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
             (BCICP is meant for proxies of a few hundred to ~2,000 vertices); typically at unit
             area.
         evals1, evecs1, mass1: (K1,), (n1, K1) Φ1 M1-orthonormal (Φ1ᵀ M1 Φ1 = I), (n1,) lumped
-            mass; likewise for shape 2.
+            mass; likewise for shape 2. The eigenvalues are only validated (the refinement
+            works with the eigenvectors), for a signature shared with the other refiners.
         fmap_12: (k2, k1) initial C_12. Needed unless ``p2p_21`` is given.
         fmap_21: (k1, k2) initial C_21; default C_12ᵀ (the inverse of an orthogonal map).
         p2p_21: (n2,) initial map 2 → 1; default ``fmap_to_p2p(C_12)`` (pyFM's nearest

@@ -28,21 +28,29 @@ Energy (all terms quadratic in C)
     them as given.
 
 Automatic orientation weight
-    pyFM rescales the orientation weight by comparing the terms at the identity map; the
-    brief's "value at the initial point" cannot be used here because the orientation term and
-    its gradient vanish at the default initial point (the constant function has zero gradient,
-    and the rotated gradient fields are divergence-free, so row 0 and column 0 of every G_j are
-    zero). The rule used instead compares the terms at a *random* map: the expected value of a
+    pyFM rescales the orientation weight by comparing the terms at the identity map; "the value
+    at the initial point" cannot be used here because the orientation term and its gradient
+    vanish at the default initial point (the constant function has zero gradient, and the
+    rotated gradient fields are divergence-free, so row 0 and column 0 of every G_j are zero).
+    The rule used instead compares the terms at a *random* map: the expected value of a
     quadratic term ½ vec(C)ᵀ H vec(C) over maps drawn uniformly from a sphere is proportional to
     tr(H), so ``w_orient=None`` sets
 
-    .. math::  w_{orient} = \frac{w_{descr}\,\mathrm{tr} H_{descr} + w_{lap}\,\mathrm{tr} H_{lap}
-               + w_{dcomm}\,\mathrm{tr} H_{dcomm}}{\mathrm{tr} H_{orient}},
+    .. math::  w_{orient} = \rho\,\frac{w_{descr}\,\mathrm{tr} H_{descr}
+               + w_{lap}\,\mathrm{tr} H_{lap} + w_{dcomm}\,\mathrm{tr} H_{dcomm}}
+               {\mathrm{tr} H_{orient}},
 
-    i.e. the orientation term weighs as much as all the other terms together for a typical map.
-    Unlike the identity, the rule does not depend on the eigenvectors' signs. The traces are
-    closed-form (:meth:`FmapEnergy.hessian_traces`). ``w_orient=0`` disables the term; with
-    ``w_orient=None`` it is also disabled when the meshes are not given.
+    i.e. for a typical map the orientation term weighs ρ times all the other terms together.
+    Unlike the identity, the rule does not depend on the eigenvectors' signs; the traces are
+    closed-form (:meth:`FmapEnergy.hessian_traces`). ρ = ``orient_ratio`` defaults to
+    :data:`AUTO_ORIENT_RATIO` = 0.1, measured on 10 TOSCA 5K pairs (cats, centaurs, dogs,
+    horses; WKS, 20 descriptors): the mean Euclidean point-map error (unit area) was
+    0.100 / 0.077 / 0.074 / 0.075 / 0.106 for ρ = 0 / 0.003 / 0.01 / 0.1 / 1 at k = 30,
+    0.110 / 0.066 / 0.066 / 0.086 for ρ = 0 / 0.03 / 0.1 / 1 at k = 50, and 0.181 / 0.093 / 0.090
+    for ρ = 0 / 0.1 / 1 at k = 30 without descriptor commutativity — a broad optimum, with ρ = 0.1
+    near-best in every setting; with ρ > 0 the direct truth beat the mirrored one on all 10 pairs.
+    ``w_orient=0`` disables the term; with ``w_orient=None`` it is also disabled when the meshes
+    are not given.
 
 Optimisation
     scipy's L-BFGS-B on vec(C) with the analytic gradient. Gradients of the commutativity terms
@@ -69,6 +77,7 @@ from matching.knn import MatchingError
 from matching.orientation import orientation_operators
 
 __all__ = [
+    "AUTO_ORIENT_RATIO",
     "FmapEnergy",
     "FmapFit",
     "automatic_orient_weight",
@@ -82,6 +91,8 @@ __all__ = [
 ]
 
 TERMS = ("descr", "lap", "dcomm", "orient")
+#: ρ of the automatic orientation weight (module docstring).
+AUTO_ORIENT_RATIO = 0.1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -403,19 +414,22 @@ def _meshes_given(V1, F1, V2, F2) -> bool:
     return all(given)
 
 
-def automatic_orient_weight(energy: FmapEnergy) -> float:
-    """The automatic orientation weight of the module docstring (0 without orientation ops)."""
+def automatic_orient_weight(energy: FmapEnergy, ratio: float = AUTO_ORIENT_RATIO) -> float:
+    """The automatic orientation weight ρ Σ w tr H / tr H_orient of the module docstring, from
+    the weights of the other terms set in ``energy`` (0 without orientation operators)."""
+    ratio = _check_weight("orient_ratio", ratio)
     tr = energy.hessian_traces()
     if tr["orient"] <= 0:
         return 0.0
     native = sum(energy.weights[name] * tr[name] for name in ("descr", "lap", "dcomm"))
-    return native / tr["orient"]
+    return ratio * native / tr["orient"]
 
 
 def fit_fmap(descr1: np.ndarray, descr2: np.ndarray, evals1: np.ndarray, evecs1: np.ndarray,
              mass1: np.ndarray, evals2: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray, *,
              k1: int, k2: int, w_descr: float = 1e-1, w_lap: float = 1e-3, w_dcomm: float = 1.0,
-             w_orient: float | None = None, orient_reversing: bool = False,
+             w_orient: float | None = None, orient_ratio: float = AUTO_ORIENT_RATIO,
+             orient_reversing: bool = False,
              V1: np.ndarray | None = None, F1: np.ndarray | None = None,
              V2: np.ndarray | None = None, F2: np.ndarray | None = None,
              x0: np.ndarray | None = None, normalize_descriptors: bool = True,
@@ -431,6 +445,7 @@ def fit_fmap(descr1: np.ndarray, descr2: np.ndarray, evals1: np.ndarray, evecs1:
             descriptor commutativity (pyFM's defaults).
         w_orient: orientation weight; None = automatic (module docstring), 0 = off. A positive
             value requires the meshes.
+        orient_ratio: ρ of the automatic rule (used when ``w_orient`` is None).
         orient_reversing: favour orientation-reversing (mirror) maps instead.
         V1, F1, V2, F2: the meshes (faces consistently oriented on both), for the orientation
             term; same vertex order as the eigenvectors.
@@ -452,13 +467,14 @@ def fit_fmap(descr1: np.ndarray, descr2: np.ndarray, evals1: np.ndarray, evecs1:
     with limits:
         return _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, k1=k1,
                          k2=k2, w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
-                         w_orient=w_orient, orient_reversing=orient_reversing, V1=V1, F1=F1,
+                         w_orient=w_orient, orient_ratio=orient_ratio,
+                         orient_reversing=orient_reversing, V1=V1, F1=F1,
                          V2=V2, F2=F2, x0=x0, normalize_descriptors=normalize_descriptors,
                          maxiter=maxiter, gtol=gtol)
 
 
 def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k1, k2, w_descr,
-              w_lap, w_dcomm, w_orient, orient_reversing, V1, F1, V2, F2, x0,
+              w_lap, w_dcomm, w_orient, orient_ratio, orient_reversing, V1, F1, V2, F2, x0,
               normalize_descriptors, maxiter, gtol) -> FmapFit:
     t0 = time.perf_counter()
     evecs1, mass1, k1 = _check_basis("evecs1", evecs1, mass1, k1)
@@ -481,6 +497,7 @@ def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k
     w_descr = _check_weight("w_descr", w_descr)
     w_lap = _check_weight("w_lap", w_lap)
     w_dcomm = _check_weight("w_dcomm", w_dcomm)
+    orient_ratio = _check_weight("orient_ratio", orient_ratio)
     has_meshes = _meshes_given(V1, F1, V2, F2)
     if w_orient is not None:
         w_orient = _check_weight("w_orient", w_orient)
@@ -514,8 +531,8 @@ def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k
                         orient_reversing=orient_reversing, w_descr=w_descr, w_lap=w_lap,
                         w_dcomm=w_dcomm, w_orient=0.0)
     if use_orient:
-        energy.weights["orient"] = (automatic_orient_weight(energy) if w_orient is None
-                                    else w_orient)
+        energy.weights["orient"] = (automatic_orient_weight(energy, orient_ratio)
+                                    if w_orient is None else w_orient)
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         value, grad = energy(x.reshape(k2, k1))

@@ -37,7 +37,15 @@ from simplify import read_mesh, simplify_mesh, spectral_report
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_MESHES = (REPO.parent / "shared" / "data" / "tosca_fullres" / "cat0.off",)
 WARMUP_MESH = REPO / "fmap_hier" / "data" / "spot.obj"
-ALL_COSTS = ("spectral", "qem", "edge_length")
+#: Benchmarked variants: the default spectral cost (with the mass-preservation term), the
+#: paper's cost exactly (mass_weight = 0), and the same engine's baselines.
+VARIANTS = {
+    "spectral": {"cost": "spectral"},
+    "spectral-paper": {"cost": "spectral", "mass_weight": 0.0},
+    "qem": {"cost": "qem"},
+    "edge_length": {"cost": "edge_length"},
+}
+ALL_COSTS = tuple(VARIANTS)
 TEXT_COLS = (0, 2)
 
 
@@ -69,7 +77,7 @@ def warm_up(costs: list[str]) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for cost in costs:
-            simplify_mesh(V, F, target, cost=cost, k=10, progress=False)
+            simplify_mesh(V, F, target, k=10, progress=False, **VARIANTS[cost])
 
 
 def fmt(x: float | None, spec: str) -> str:
@@ -162,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             for cost in costs:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
-                    res = simplify_mesh(V, F, args.vertices, cost=cost, k=args.k,
-                                        progress=False)
+                    res = simplify_mesh(V, F, args.vertices, k=args.k, progress=False,
+                                        **VARIANTS[cost])
                 for w in caught:
                     print(f"  warning ({cost}): {w.message}")
                 rep = spectral_report(res.fmap, res.fine_eigenvalues, res.coarse_eigenvalues)

@@ -19,6 +19,7 @@ from simplify.validation import validate_mesh
 #: μ = MASS_WEIGHT_SCALE · K · w: with M-orthonormal bases at unit area E grows like K³ and the
 #: mass term like K², so this keeps one w meaningful across K (w = 1 ↔ μ = 10⁶ at K = 100).
 MASS_WEIGHT_SCALE = 1e4
+DEFAULT_MASS_WEIGHT = 1.0
 
 
 def simplify_mesh(
@@ -29,7 +30,7 @@ def simplify_mesh(
     cost: str = "spectral",
     k: int = 100,
     placement: str = "optimal",
-    mass_weight: float = 0.0,
+    mass_weight: float | None = None,
     progress: bool = False,
 ) -> Simplification:
     """Simplify a triangle mesh to ``n_vertices`` vertices by greedy edge collapse.
@@ -61,8 +62,10 @@ def simplify_mesh(
         k: number K of fine eigenpairs kept by the spectral cost and used for the reduced
             functional map.
         placement: "optimal", "midpoint", or (spectral cost only) "quadric".
-        mass_weight: weight w ≥ 0 of the mass-preservation term (spectral cost only; 0 is the
-            paper's cost).
+        mass_weight: weight w ≥ 0 of the mass-preservation term (spectral cost only). ``None``
+            (default) means w = DEFAULT_MASS_WEIGHT = 1 for the spectral cost: on the 8 meshes
+            of the README's table it lowered both ‖C‖_L and ‖C‖_D against the paper's cost.
+            ``0`` is exactly the paper's cost.
         progress: show a tqdm progress bar.
 
     Returns:
@@ -81,6 +84,8 @@ def simplify_mesh(
     if placement == "quadric" and cost != "spectral":
         raise SimplificationError('placement="quadric" is an option of the spectral cost; the '
                                   'qem cost already places vertices at the quadric minimiser')
+    if mass_weight is None:
+        mass_weight = DEFAULT_MASS_WEIGHT if cost == "spectral" else 0.0
     if (isinstance(mass_weight, bool) or not isinstance(mass_weight, Real)
             or not np.isfinite(mass_weight) or mass_weight < 0):
         raise SimplificationError(f"mass_weight must be a finite number ≥ 0, got {mass_weight!r}")

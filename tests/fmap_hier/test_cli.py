@@ -219,7 +219,7 @@ def test_arguments_are_passed_through(tmp_path: Path, stub_engine: dict[str, Any
     assert rc == 0, stderr
     assert stub_engine["read"] == (mesh, True)
     assert stub_engine["simplify"] == (3, {"cost": "edge_length", "k": 7,
-                                           "placement": "midpoint", "mass_weight": 0.0,
+                                           "placement": "midpoint", "mass_weight": None,
                                            "progress": True})
     assert stub_engine["written"] == [tmp_path / "c.ply"]
     assert load_simplification(out).n_coarse == 3
@@ -238,7 +238,7 @@ def test_defaults_and_quiet(tmp_path: Path, stub_engine: dict[str, Any],
     assert stdout == ""
     assert stub_engine["read"] == (mesh, False)
     assert stub_engine["simplify"] == (5, {"cost": "spectral", "k": 100,
-                                           "placement": "optimal", "mass_weight": 0.0,
+                                           "placement": "optimal", "mass_weight": None,
                                            "progress": False})
 
 

@@ -139,6 +139,33 @@ def test_spatial_repair_alone_improves_noisy_map(pair):
     assert np.mean(ok.p2p_21 == pair["true_21"]) > 0.98
 
 
+def test_orientation_repair_undoes_local_swaps(pair):
+    """Swapping the images of two adjacent vertices breaks no edge (continuity cannot see it)
+    but flips their triangles; only the orientation-aware repair puts them back."""
+    D1, F1 = pair["D1"], pair["F1"]
+    E = np.unique(np.sort(F1[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    rng = np.random.default_rng(0)
+    swaps: list[tuple[int, int]] = []
+    for a, b in E[rng.permutation(len(E))]:
+        if not swaps or D1[np.r_[a, b]][:, np.ravel(swaps)].min() > 0.2:   # well apart
+            swaps.append((a, b))
+        if len(swaps) == 8:
+            break
+    a, b = np.array(swaps).T
+    p12 = pair["true_12"].copy()
+    p12[a], p12[b] = pair["true_12"][b], pair["true_12"][a]
+    kw = dict(p2p_21=pair["true_21"], p2p_12=p12, geodesics1=D1, geodesics2=pair["D2"],
+              n_rounds=2)
+    args = (pair["V1"], F1, pair["s1"][2], pair["V2"], pair["F2"], pair["s2"][2])
+    fixed = repair_point_maps(*args, orientation=True, **kw)
+    blind = repair_point_maps(*args, orientation=False, **kw)
+    wrong = np.sum(p12 != pair["true_12"])
+    assert wrong == 16
+    assert np.sum(blind.p2p_12 != pair["true_12"]) == wrong
+    assert np.sum(fixed.p2p_12 != pair["true_12"]) <= 2
+    assert fixed.n_orientation_repaired >= 14
+
+
 def test_consistent_fmaps_are_orthogonal_inverses():
     rng = np.random.default_rng(0)
     Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))

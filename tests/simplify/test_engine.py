@@ -104,3 +104,56 @@ def test_qem_keeps_a_plane_flat():
     assert engine.run(60)
     Vc, _, _ = engine.current_mesh()
     np.testing.assert_allclose(Vc[:, 2], 0.0, atol=1e-12)
+
+
+def test_mass_term_local_delta_equals_global_difference():
+    V, F = icosphere(3)
+    Vu, _ = normalize_area(V, F)
+    L, m = laplacian_operators(Vu, F)
+    _, phi = laplacian_eigenpairs(L, m, 12)
+    mu = 1e5
+    engine = CollapseEngine(Vu, F, cost="spectral", basis=phi, mass_weight=mu)
+
+    def objective():
+        S = engine.state
+        Vc, Fc, alive = engine.current_mesh()
+        E = spectral_energy(Vc, Fc, S.PF[alive], S.PZ[alive])[0]
+        mc = laplacian_operators(Vc, Fc)[1]
+        # ρ: the fine mass merged into each coarse vertex, from the binary assignment.
+        rho = np.bincount(engine.output(True).assignment, weights=m, minlength=alive.size)
+        p2 = (S.PF[alive] ** 2).sum(axis=1)
+        return E + mu * ((mc - rho) ** 2 * p2**2).sum()
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    while checked < 15:
+        S = engine.state
+        e = int(rng.integers(S.e_uv.shape[0]))
+        if not S.e_alive[e]:
+            continue
+        a, b = (int(v) for v in S.e_uv[e])
+        alpha = float(rng.choice([0.0, 0.5, 1.0, rng.uniform()]))
+        delta = engine.delta_energy(a, b, alpha)
+        if not np.isfinite(delta):
+            continue
+        before = objective()
+        engine.collapse_edge(a, b, alpha)
+        assert delta == pytest.approx(objective() - before, rel=1e-7, abs=1e-9)
+        checked += 1
+
+
+def test_quadric_placement_keeps_valid_mesh_and_restriction():
+    V, F = icosphere(3)
+    Vu, _ = normalize_area(V, F)
+    L, m = laplacian_operators(Vu, F)
+    _, phi = laplacian_eigenpairs(L, m, 10)
+    engine = CollapseEngine(Vu, F, cost="spectral", basis=phi, placement="quadric")
+    assert engine.run(120)
+    out = engine.output(True)
+    np.testing.assert_allclose(np.asarray(out.restriction.sum(axis=1)).ravel(), 1.0,
+                               atol=1e-12)
+    np.testing.assert_allclose(out.restriction @ phi, out.restricted_basis, atol=1e-12)
+    # Off-segment placements keep a sphere's vertices close to the sphere (radius r = 1 in
+    # the input's units; unit area shrinks it by sqrt(4π)).
+    radius = 1.0 / np.sqrt(4 * np.pi)
+    np.testing.assert_array_less(np.linalg.norm(out.vertices, axis=1), 1.02 * radius)
