@@ -1,6 +1,65 @@
-"""Functional-map matching between two triangle meshes (built in a later issue).
+"""Functional-map matching between two triangle meshes.
 
-Conventions: a functional map ``C_12`` is a (k2, k1) array mapping coefficients of functions on
-shape 1 to shape 2 in M-orthonormal eigenbases; a point map ``p2p_21`` has length n2 and gives,
-for each vertex of shape 2, a vertex of shape 1.
+Conventions (pyFM's, followed everywhere): a functional map ``C_12`` is a (k2 × k1) array that
+maps coefficients of functions on shape 1 to shape 2, in eigenbases that are M-orthonormal
+(Φᵀ M Φ = I, lumped mass, unit-area meshes); a point map ``p2p_21`` has length n2 and gives,
+for each vertex of shape 2, a vertex of shape 1 (it pulls functions back: f2 = f1[p2p_21]).
+
+``matching`` may use ``simplify``'s mesh, operator and eigensolver helpers, never its collapse
+engine, and never imports ``fmap_hier``.
 """
+
+from matching.api import REFINEMENTS, MatchResult, Spectrum, match_meshes, mesh_spectrum
+from matching.bcicp import BCICPResult, bcicp_refine
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.descriptors import descriptors, hks, wks
+from matching.evaluation import (
+    MatchEvaluation,
+    bijectivity,
+    coverage,
+    cumulative_error_curve,
+    evaluate_map,
+    geodesic_errors,
+    read_vts,
+    symmetric_geodesic_errors,
+)
+from matching.fmap_solve import FmapFit, fit_fmap
+from matching.geodesics import geodesic_distances, geodesic_matrix
+from matching.icp import RefineResult, icp_refine
+from matching.knn import MatchingError, nearest_neighbors
+from matching.pmf import PMFResult, pmf
+from matching.zoomout import zoomout
+
+__all__ = [
+    "REFINEMENTS",
+    "BCICPResult",
+    "FmapFit",
+    "MatchEvaluation",
+    "MatchResult",
+    "MatchingError",
+    "PMFResult",
+    "RefineResult",
+    "Spectrum",
+    "bcicp_refine",
+    "bijectivity",
+    "coverage",
+    "cumulative_error_curve",
+    "descriptors",
+    "evaluate_map",
+    "fit_fmap",
+    "fmap_to_p2p",
+    "geodesic_distances",
+    "geodesic_errors",
+    "geodesic_matrix",
+    "hks",
+    "icp_refine",
+    "match_meshes",
+    "mesh_spectrum",
+    "nearest_neighbors",
+    "p2p_to_fmap",
+    "pmf",
+    "read_vts",
+    "symmetric_geodesic_errors",
+    "wks",
+    "zoomout",
+]

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from meshes import icosphere, tetrahedron
 
 from simplify import mesh_io
 from simplify.errors import MeshError
@@ -21,37 +22,6 @@ ARMADILLO = Path("/work/shared/data/single/armadillo.obj")
 # --------------------------------------------------------------------------------------------
 # Meshes and helpers
 # --------------------------------------------------------------------------------------------
-
-
-def tetrahedron() -> tuple[np.ndarray, np.ndarray]:
-    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
-    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
-    return V, F
-
-
-def icosphere(level: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Unit icosphere with ``level`` midpoint subdivisions (20 * 4**level faces)."""
-    t = (1 + 5**0.5) / 2
-    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]],
-                 dtype=np.float64)
-    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
-                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
-                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
-                  [8, 6, 7], [9, 8, 1]])
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    for _ in range(level):
-        E = np.sort(np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
-        uniq, inv = np.unique(E, axis=0, return_inverse=True)
-        mid = V[uniq].mean(axis=1)
-        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        m = len(V) + inv.reshape(-1, 3)
-        V = np.vstack([V, mid])
-        a, b, c = F.T
-        ab, bc, ca = m.T
-        F = np.concatenate([np.stack(x, axis=1) for x in
-                            ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
-    return V, F
 
 
 def noisy_sphere(level: int = 2, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from meshes import grid, icosphere, octahedron, tetrahedron, two_tetrahedra
 
 from simplify.errors import FmapHierError, MeshError
 from simplify.validation import (
@@ -19,70 +20,6 @@ from simplify.validation import (
 # --------------------------------------------------------------------------------------------
 # Small meshes
 # --------------------------------------------------------------------------------------------
-
-
-def tetrahedron() -> tuple[np.ndarray, np.ndarray]:
-    """Outward-oriented tetrahedron, (4, 3) and (4, 3)."""
-    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
-    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
-    return V, F
-
-
-def orient_outward(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Flip faces of a star-shaped (around the origin) mesh so that normals point outward."""
-    P = V[F]
-    normal = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    flip = (normal * P.mean(axis=1)).sum(axis=1) < 0
-    F = F.copy()
-    F[flip] = F[flip][:, ::-1]
-    return F
-
-
-def octahedron() -> tuple[np.ndarray, np.ndarray]:
-    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-    F = np.array([[a, b, c] for a in (0, 1) for b in (2, 3) for c in (4, 5)])
-    return V, orient_outward(V, F)
-
-
-def icosphere(level: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Unit icosphere: icosahedron with ``level`` midpoint subdivisions (20 * 4**level faces)."""
-    t = (1 + 5**0.5) / 2
-    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]],
-                 dtype=np.float64)
-    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
-                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
-                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
-                  [8, 6, 7], [9, 8, 1]])
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    for _ in range(level):
-        E = np.sort(np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
-        uniq, inv = np.unique(E, axis=0, return_inverse=True)
-        mid = V[uniq].mean(axis=1)
-        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-        m = len(V) + inv.reshape(-1, 3)  # midpoint of edge (c, c+1) of each face
-        V = np.vstack([V, mid])
-        a, b, c = F.T
-        ab, bc, ca = m.T
-        F = np.concatenate([np.stack(x, axis=1) for x in
-                            ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
-    return V, F
-
-
-def grid(m: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Planar m x m vertex grid (a disc with boundary), consistently oriented."""
-    x, y = np.meshgrid(np.arange(m, dtype=float), np.arange(m, dtype=float), indexing="ij")
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(m * m)], axis=1)
-    i, j = np.meshgrid(np.arange(m - 1), np.arange(m - 1), indexing="ij")
-    v00 = (i * m + j).ravel()
-    v10, v01, v11 = v00 + m, v00 + 1, v00 + m + 1
-    F = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
-    return V, F
-
-
-def two_tetrahedra() -> tuple[np.ndarray, np.ndarray]:
-    V, F = tetrahedron()
-    return np.vstack([V, V + 3.0]), np.vstack([F, F + 4])
 
 
 def bowtie_cones() -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,191 @@
+"""``match_meshes``: direct (non-hierarchical) functional-map matching of two meshes.
+
+This is the baseline the hierarchical pipeline must beat, and the building block it runs on the
+proxies. Conventions: C_12 is (k2 × k1), maps coefficients on shape 1 to shape 2 in
+M-orthonormal eigenbases; p2p_21 gives, for each vertex of shape 2, a vertex of shape 1.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from numbers import Integral
+
+import numpy as np
+
+from matching.bcicp import bcicp_refine
+from matching.conversions import fmap_to_p2p
+from matching.descriptors import descriptors
+from matching.fmap_solve import fit_fmap
+from matching.icp import icp_refine
+from matching.knn import MatchingError
+from matching.pmf import pmf
+from matching.zoomout import zoomout
+from simplify.eigen import laplacian_eigenpairs
+from simplify.operators import laplacian_operators, normalize_area
+from simplify.validation import validate_mesh
+
+REFINEMENTS = ("zoomout", "icp", "bcicp", "pmf", "none")
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """Eigenpairs of a mesh at unit area: ``evals`` (k,), ``evecs`` (n, k) M-orthonormal,
+    ``mass`` (n,) lumped mass, all for the mesh scaled to unit total area."""
+
+    evals: np.ndarray
+    evecs: np.ndarray
+    mass: np.ndarray
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """A correspondence between shape 1 and shape 2.
+
+    Attributes:
+        fmap_12: (k2, k1) refined functional map C_12.
+        p2p_21: (n2,) for each vertex of shape 2 a vertex of shape 1.
+        fmap_init: (k_init, k_init) the map estimated from descriptors before refinement.
+        refine: the refinement used.
+        timings: seconds per stage ("eigensolve", "descriptors", "init", "refine", "total").
+        p2p_12: (n1,) the reverse point map when the refinement provides one (BCICP), else None.
+    """
+
+    fmap_12: np.ndarray
+    p2p_21: np.ndarray
+    fmap_init: np.ndarray
+    refine: str
+    timings: dict[str, float] = field(default_factory=dict)
+    p2p_12: np.ndarray | None = None
+
+
+def mesh_spectrum(V: np.ndarray, F: np.ndarray, k: int) -> tuple[np.ndarray, Spectrum]:
+    """Unit-area positions (n, 3) and the K = ``k`` smallest eigenpairs of a validated mesh."""
+    Vu, _ = normalize_area(V, F)
+    L, mass = laplacian_operators(Vu, F)
+    evals, evecs = laplacian_eigenpairs(L, mass, k)
+    return Vu, Spectrum(evals, evecs, mass)
+
+
+def _check_spectrum(name: str, spectrum: Spectrum, n: int, k: int) -> Spectrum:
+    evals = np.asarray(spectrum.evals, dtype=np.float64)
+    evecs = np.asarray(spectrum.evecs, dtype=np.float64)
+    mass = np.asarray(spectrum.mass, dtype=np.float64)
+    if evecs.ndim != 2 or evecs.shape[0] != n or evals.shape != (evecs.shape[1],):
+        raise MatchingError(f"{name}: eigenvectors must be ({n}, k) with k eigenvalues, got "
+                            f"{evecs.shape} and {evals.shape}")
+    if evecs.shape[1] < k:
+        raise MatchingError(f"{name}: {evecs.shape[1]} eigenpairs given, {k} are needed")
+    if mass.shape != (n,) or not (mass > 0).all():
+        raise MatchingError(f"{name}: mass must be ({n},) and positive")
+    if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
+        raise MatchingError(f"{name}: the eigenpairs contain NaN or inf")
+    return Spectrum(evals, evecs, mass)
+
+
+def match_meshes(
+    V1: np.ndarray,
+    F1: np.ndarray,
+    V2: np.ndarray,
+    F2: np.ndarray,
+    *,
+    refine: str = "zoomout",
+    k: int = 100,
+    k_init: int = 30,
+    spectrum1: Spectrum | None = None,
+    spectrum2: Spectrum | None = None,
+    descriptor: str = "wks",
+    n_descr: int = 100,
+    subsample: int = 5,
+    orientation: bool = True,
+    progress: bool = False,
+) -> MatchResult:
+    """Match shape 1 to shape 2 with functional maps.
+
+    Pipeline: both meshes at unit area → K eigenpairs (the project's eigensolver, unless
+    given) → WKS/HKS descriptors → C_12 of size ``k_init`` by least squares with Laplacian and
+    descriptor commutativity and the orientation-preserving term (L-BFGS-B) → refinement:
+    ``"zoomout"`` (spectral upsampling from ``k_init`` to ``k``), ``"icp"`` (at ``k_init``),
+    ``"bcicp"`` (BCICP-style, proxies up to ~2,000 vertices), ``"pmf"`` (Product Manifold
+    Filter, equal sizes only) or ``"none"``.
+
+    Args:
+        V1, F1: shape 1, (n1, 3) and (f1, 3). V2, F2: shape 2.
+        refine: one of REFINEMENTS.
+        k: eigenpairs used (ZoomOut's final size; BCICP/PMF's basis size).
+        k_init: size of the descriptor-based initial map.
+        spectrum1, spectrum2: precomputed unit-area :class:`Spectrum` of each shape (≥ k pairs).
+        descriptor: "wks" or "hks". n_descr, subsample: descriptor count and column stride.
+        orientation: use the orientation-preserving term (prevents left/right flips).
+        progress: progress bars where the refinement supports them.
+
+    Returns:
+        :class:`MatchResult`.
+    """
+    t_start = time.perf_counter()
+    if refine not in REFINEMENTS:
+        raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
+    for name, value in (("k", k), ("k_init", k_init)):
+        if isinstance(value, bool) or not isinstance(value, Integral) or value < 2:
+            raise MatchingError(f"{name} must be an integer ≥ 2, got {value!r}")
+    if k_init > k:
+        raise MatchingError(f"k_init = {k_init} exceeds k = {k}")
+    V1, F1 = validate_mesh(V1, F1)
+    V2, F2 = validate_mesh(V2, F2)
+    n1, n2 = V1.shape[0], V2.shape[0]
+    if k >= min(n1, n2):
+        raise MatchingError(f"k = {k} needs meshes with more than {k} vertices "
+                            f"(got {n1} and {n2})")
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    if spectrum1 is None:
+        V1, spectrum1 = mesh_spectrum(V1, F1, k)
+    else:
+        V1 = normalize_area(V1, F1)[0]
+        spectrum1 = _check_spectrum("spectrum1", spectrum1, n1, k)
+    if spectrum2 is None:
+        V2, spectrum2 = mesh_spectrum(V2, F2, k)
+    else:
+        V2 = normalize_area(V2, F2)[0]
+        spectrum2 = _check_spectrum("spectrum2", spectrum2, n2, k)
+    timings["eigensolve"] = time.perf_counter() - t0
+    ev1, phi1, m1 = spectrum1.evals[:k], spectrum1.evecs[:, :k], spectrum1.mass
+    ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass
+
+    t0 = time.perf_counter()
+    d1 = descriptors(ev1, phi1, m1, kind=descriptor, n_descr=n_descr, subsample=subsample)
+    d2 = descriptors(ev2, phi2, m2, kind=descriptor, n_descr=n_descr, subsample=subsample)
+    timings["descriptors"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    mesh_kw = {"V1": V1, "F1": F1, "V2": V2, "F2": F2} if orientation else {}
+    fit = fit_fmap(d1, d2, ev1, phi1, m1, ev2, phi2, m2, k1=k_init, k2=k_init,
+                   w_orient=None if orientation else 0.0, **mesh_kw)
+    C0 = fit.fmap_12
+    timings["init"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    p2p_12 = None
+    if refine == "none":
+        C, p2p = C0, fmap_to_p2p(C0, phi1, phi2)
+    elif refine == "icp":
+        res = icp_refine(C0, phi1[:, :k_init], phi2[:, :k_init])
+        C, p2p = res.fmap_12, res.p2p_21
+    elif refine == "zoomout":
+        res = zoomout(C0, phi1, phi2, m2, k_final=k)
+        C, p2p = res.fmap_12, res.p2p_21
+    elif refine == "bcicp":
+        res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=C0,
+                           k=k_init, progress=progress)
+        C, p2p, p2p_12 = res.fmap_12, res.p2p_21, res.p2p_12
+    else:  # pmf
+        if n1 != n2:
+            raise MatchingError(f"the Product Manifold Filter needs shapes of equal size, got "
+                                f"{n1} and {n2} vertices; use refine='bcicp' or 'zoomout'")
+        res = pmf(ev1, phi1, m1, ev2, phi2, m2, p2p_init_21=fmap_to_p2p(C0, phi1, phi2), k=k)
+        C, p2p = res.fmap_12, res.p2p_21
+    timings["refine"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    return MatchResult(fmap_12=C, p2p_21=p2p, fmap_init=C0, refine=refine, timings=timings,
+                       p2p_12=p2p_12)

@@ -1,0 +1,87 @@
+"""match_meshes end to end: a known isometry is recovered; bad requests are refused."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from matching.api import Spectrum, match_meshes, mesh_spectrum
+from matching.knn import MatchingError
+from simplify import read_mesh, simplify_mesh
+
+SPOT = Path(__file__).resolve().parents[2] / "fmap_hier" / "data" / "spot.obj"
+
+
+@pytest.fixture(scope="module")
+def spot_pair():
+    """A 900-vertex Spot and a rotated, translated, vertex-permuted copy with known truth."""
+    V, F = read_mesh(SPOT)
+    coarse = simplify_mesh(V, F, 900, cost="qem", k=5)
+    V1, F1 = coarse.vertices, coarse.faces
+    rng = np.random.default_rng(7)
+    Q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    Q *= np.sign(np.linalg.det(Q))  # a rotation, not a reflection
+    perm = rng.permutation(V1.shape[0])  # vertex i of shape 2 is vertex perm[i] of shape 1
+    inv = np.argsort(perm)
+    V2 = V1[perm] @ Q.T + [0.3, -1.0, 2.0]
+    F2 = inv[F1]
+    return V1, F1, V2, F2, perm
+
+
+def _error(V1, p2p, truth):
+    """Mean Euclidean distance of the mapped points to the true ones, relative to the size."""
+    scale = np.linalg.norm(V1.max(0) - V1.min(0))
+    return np.linalg.norm(V1[p2p] - V1[truth], axis=1).mean() / scale
+
+
+@pytest.mark.parametrize("refine", ["zoomout", "icp", "none"])
+def test_isometry_is_recovered(spot_pair, refine):
+    V1, F1, V2, F2, perm = spot_pair
+    res = match_meshes(V1, F1, V2, F2, refine=refine, k=40, k_init=20)
+    assert res.p2p_21.shape == (V2.shape[0],)
+    assert res.fmap_12.shape[0] == res.fmap_12.shape[1]
+    bound = 0.01 if refine == "zoomout" else 0.03
+    assert _error(V1, res.p2p_21, perm) < bound
+    assert set(res.timings) >= {"eigensolve", "init", "refine", "total"}
+    if refine == "zoomout":
+        assert (res.p2p_21 == perm).mean() > 0.9
+
+
+def test_precomputed_spectra_are_used(spot_pair):
+    V1, F1, V2, F2, perm = spot_pair
+    s1 = mesh_spectrum(V1, F1, 40)[1]
+    s2 = mesh_spectrum(V2, F2, 40)[1]
+    a = match_meshes(V1, F1, V2, F2, k=40, k_init=20, spectrum1=s1, spectrum2=s2)
+    b = match_meshes(V1, F1, V2, F2, k=40, k_init=20)
+    assert np.array_equal(a.p2p_21, b.p2p_21)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"refine": "magic"}, "unknown refinement"),
+        ({"k": 1}, "integer"),
+        ({"k": 20, "k_init": 30}, "exceeds"),
+        ({"k": 5000}, "more than"),
+        ({"refine": "pmf", "k": 20, "k_init": 10}, "equal size"),
+    ],
+)
+def test_bad_requests(spot_pair, kwargs, match):
+    V1, F1, V2, F2, _ = spot_pair
+    if kwargs.get("refine") == "pmf":
+        smaller = simplify_mesh(V2, F2, 850, cost="edge_length", k=5)
+        V2, F2 = smaller.vertices, smaller.faces
+    with pytest.raises(MatchingError, match=match):
+        match_meshes(V1, F1, V2, F2, **kwargs)
+
+
+def test_bad_spectrum_is_refused(spot_pair):
+    V1, F1, V2, F2, _ = spot_pair
+    s1 = mesh_spectrum(V1, F1, 10)[1]
+    with pytest.raises(MatchingError, match="eigenpairs given"):
+        match_meshes(V1, F1, V2, F2, k=20, k_init=10, spectrum1=s1)
+    bad = Spectrum(s1.evals, np.full_like(s1.evecs, np.nan), s1.mass)
+    with pytest.raises(MatchingError, match="NaN"):
+        match_meshes(V1, F1, V2, F2, k=10, k_init=5, spectrum1=bad)
