@@ -59,16 +59,19 @@ class PMFResult:
 
 
 def default_time_schedule(evals1: np.ndarray, evals2: np.ndarray, n_iter: int) -> np.ndarray:
-    """Geometrically decreasing times from 30/λ to 1/λ, λ = the largest eigenvalue used.
+    """Geometrically decreasing times from 3/λ to 0.3/λ, λ = the largest eigenvalue used.
 
-    At t = 1/λ_k the last basis function is damped by e⁻¹, so the truncated kernel is about as
-    sharp as k eigenpairs can make it; t = 30/λ_k keeps only the lowest frequencies (a broad,
-    robust first filter). For unit-area shapes λ_k ≈ 4πk (Weyl).
+    At t = 3/λ_k the top basis functions are damped by e⁻³ (a broad first filter); at
+    t = 0.3/λ_k by e^−0.3 only, so the last filters are about as sharp as k eigenpairs allow.
+    For unit-area shapes λ_k ≈ 4πk (Weyl). Chosen on spot.obj (2,930 vertices) against a
+    jittered, permuted copy from the HKS initialisation: broader starts (10/λ, 30/λ) were no
+    more accurate and made the assignments 2–5× slower (flat score matrices are the hard case
+    for the assignment solver).
     """
     lam = float(max(evals1[-1], evals2[-1]))
     if not lam > 0:
         raise MatchingError("the largest eigenvalue must be positive to set diffusion times")
-    return np.geomspace(30.0 / lam, 1.0 / lam, n_iter)
+    return np.geomspace(3.0 / lam, 0.3 / lam, n_iter)
 
 
 def heat_kernel_signature(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -112,7 +115,7 @@ def _check_spectrum(name: str, evals: np.ndarray, evecs: np.ndarray, mass: np.nd
 
 def pmf(evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray, evals2: np.ndarray,
         evecs2: np.ndarray, mass2: np.ndarray, *, p2p_init_21: np.ndarray | None = None,
-        n_iter: int = 10, t_schedule: np.ndarray | None = None,
+        n_iter: int = 6, t_schedule: np.ndarray | None = None,
         k: int | None = None) -> PMFResult:
     """Bijective map between two equal-size shapes by the Product Manifold Filter.
 
@@ -173,5 +176,5 @@ def pmf(evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray, evals2: np.nd
         G = psi2.T @ psi1[p2p]
         # f_t(Π) = tr(Πᵀ K2 Π K1) = ‖D2^{1/2} G D1^{1/2}‖²_F.
         scores[it] = float(np.sum(G * G * np.outer(d2, d1)))
-    return PMFResult(p2p_21=p2p, fmap_12=p2p_to_fmap(p2p, evecs1, evecs2, mass2), scores=scores, times=times,
-                     n_iterations=times.size)
+    return PMFResult(p2p_21=p2p, fmap_12=p2p_to_fmap(p2p, evecs1, evecs2, mass2),
+                     scores=scores, times=times, n_iterations=times.size)

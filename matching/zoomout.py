@@ -9,28 +9,29 @@ fits the (k' × k') map of that point map, k' = min(k + step, k_final):
 then a last full-resolution point map is taken from C_{k_final}. The bases are M-orthonormal
 (Φᵀ M Φ = I), so the fit is the M2-weighted least-squares solution of Φ2 C ≈ Φ1[p2p].
 
-Accelerated variant (the paper's Sec. 4.3): with ``subsample`` the nearest-neighbour step
+Accelerated variant (the paper's sampling speed-up): with ``subsample`` the nearest-neighbour step
 runs on s1 ⊂ shape 1 and s2 ⊂ shape 2 samples only (s × s instead of n2 × n1 distances), and
 the map is the weighted least-squares fit on the samples,
 
     C_k' = argmin_C Σ_{j∈s2} a_j ‖Φ2[j, :k'] C − Φ1[p2p[j], :k']‖²,
 
 with a_j the mass of sample j's Voronoi cell (the M2 mass of the vertices nearest to it in the
-sampling embedding), so the sample sum is a quadrature of the integral the full fit
-computes. The samples are farthest-point samples of the spectral embedding Φ[:, :k0] unless
-given explicitly (e.g. farthest-point samples of the vertex positions).
+spectral embedding Φ2[:, :k0], also for explicit samples), so the sample sum is a quadrature of
+the integral the full fit computes. The samples are farthest-point samples of the spectral
+embeddings Φ[:, :k0] unless given explicitly (e.g. farthest-point samples of the positions).
 
 ``energies`` (one per step, in step order, of the map C_k' each step fits): the orthogonality
-defect ‖C_kᵀ C_k − I_k‖²_F / k, the per-scale term of the
-energy Σ_k ‖C_kᵀ C_k − I‖²_F / k that Melzi et al. show ZoomOut decreases implicitly. It is
-zero for an exact isometry (a permutation map) and is *not* guaranteed to decrease step by step
-— ZoomOut is not a descent method of one fixed energy, the dimension changes every step — but
-it decreases on near-isometric pairs refined from a reasonable initial map.
+defect ‖C_kᵀ C_k − I_k‖²_F / k, the per-scale term of the energy Σ_k ‖C_kᵀ C_k − I‖²_F / k to which
+Melzi et al. relate ZoomOut. It is zero for an exact isometry (a permutation map) and is
+*not* guaranteed to decrease step by step — ZoomOut is not a descent method of one fixed energy,
+the dimension changes every step — but it does decrease on exactly isometric pairs refined from
+a reasonable initial map (tests/matching/test_refine.py); on TOSCA cats it need not.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.icp import (
@@ -68,16 +69,18 @@ def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarr
         raise MatchingError(f"cannot sample {n} of {X.shape[0]} points")
     samples = np.empty(n, dtype=np.int64)
     samples[0] = np.random.default_rng(seed).integers(X.shape[0])
-    # Squared distance of every point to its nearest sample so far; a chosen sample has 0 and
-    # can never be chosen again while an unsampled point has positive distance (duplicates of
-    # a sample, distance 0, are only chosen once nothing else is left).
-    dist = np.einsum("ij,ij->i", X - X[samples[0]], X - X[samples[0]])
-    dist[samples[0]] = -1.0
-    for j in range(1, n):
-        samples[j] = int(np.argmax(dist))
-        diff = X - X[samples[j]]
-        np.minimum(dist, np.einsum("ij,ij->i", diff, diff), out=dist)
-        dist[samples[:j + 1]] = -1.0
+    # dist = squared distance of every point to its nearest sample so far, updated with
+    # ‖x − s‖² = ‖x‖² − 2 x·s + ‖s‖² (one matrix-vector product, no (m, d) temporaries).
+    # Chosen samples are set to −1 so they are never picked again (duplicates of a sample, at
+    # distance 0, are only chosen once nothing farther is left).
+    sq = np.einsum("ij,ij->i", X, X)
+    dist = np.full(X.shape[0], np.inf)
+    for j in range(n):
+        if j:
+            samples[j] = int(np.argmax(dist))
+        s = samples[j]
+        np.minimum(dist, np.maximum(sq - 2.0 * (X @ X[s]) + sq[s], 0.0), out=dist)
+        dist[s] = -1.0  # stays −1: the update only takes minima with values >= 0
     return samples
 
 
@@ -147,7 +150,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         basis1, basis2 = evecs1, evecs2
         sub1 = None
     else:
-        if isinstance(subsample, tuple) and len(subsample) == 2:
+        if not isinstance(subsample, (int, np.integer)):
+            if len(subsample) != 2:
+                raise MatchingError("subsample must be an int or a pair (s1, s2) of index arrays")
             sub1 = _check_samples("subsample[0]", subsample[0], evecs1.shape[0])
             sub2 = _check_samples("subsample[1]", subsample[1], evecs2.shape[0])
         else:
@@ -160,8 +165,17 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             raise MatchingError(f"{sub2.size} samples on shape 2 cannot determine a "
                                 f"{k_final} × {k_final} map; use at least k_final samples")
         basis1, basis2 = evecs1[sub1], evecs2[sub2]
-        # √(cell mass) row scaling turns the weighted least squares into a plain one.
+        # √(cell mass) row scaling turns the weighted least squares into a plain one, solved by
+        # one QR of the sample basis: the QR of its leading k columns is the leading block of
+        # Q and R, so every step's fit is a product and a triangular solve.
         root_w = np.sqrt(_voronoi_masses(evecs2[:, :k0], sub2, mass2))[:, None]
+        Q, R = np.linalg.qr(root_w * basis2)
+        Qw = Q * root_w  # ((√w Φ2s)[:, :k] C = √w Φ1[p2p]) ⟺ R_k C = (Q_k √w)ᵀ Φ1[p2p]
+        diag = np.abs(np.diag(R))
+        if diag.min() <= 1e-10 * diag.max():
+            raise MatchingError(f"the {sub2.size} samples do not determine a {k_final} × "
+                                f"{k_final} map (rank-deficient sample basis); use more "
+                                f"or better spread samples")
 
     C = fmap_12
     k = k0
@@ -172,12 +186,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         if sub1 is None:
             C = p2p_to_fmap(p2p, basis1[:, :k_next], basis2[:, :k_next], mass2)
         else:
-            A = root_w * basis2[:, :k_next]
-            B = root_w * basis1[p2p, :k_next]
-            C, _, rank, _ = np.linalg.lstsq(A, B, rcond=None)
-            if rank < k_next:
-                raise MatchingError(f"the {sub2.size} samples do not determine a {k_next} × "
-                                    f"{k_next} map (rank {rank}); use more samples")
+            rhs = Qw[:, :k_next].T @ basis1[p2p, :k_next]
+            C = solve_triangular(R[:k_next, :k_next], rhs, lower=False)
         energies.append(orthogonality_defect(C))
         k = k_next
     p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint)

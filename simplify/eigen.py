@@ -36,6 +36,13 @@ Conventions
   Inside a degenerate eigenspace (e.g. the sphere's) the basis is whatever the solver returns.
 * Deterministic: fixed starting vectors (seeded), fixed BLAS thread count, no global RNG; the same
   input gives bit-identical output.
+* Completeness: single-vector Lanczos can miss copies of an *exactly* multiple eigenvalue
+  (symmetric meshes such as icospheres). After a sparse solve, Sylvester's law of inertia
+  (negative pivots of an LDLᵀ-type SuperLU factor of ``L − τM``, τ just below λ_k) counts the
+  eigenvalues below λ_k; missed ones are found by re-running ARPACK in the complement of those
+  already found. Costs one extra factorisation (~5 % at n = 28K).
+* Verified: the result's M-orthonormality and residuals ``‖Lφ − λMφ‖ / (|λ| ‖Mφ‖)`` are checked
+  before returning (failure raises :class:`~simplify.errors.EigenSolverError`).
 * Spectra in this project are computed at unit total area
   (:func:`simplify.operators.normalize_area`); the wrapper itself does not rescale anything.
 
@@ -72,7 +79,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from simplify.errors import EigenSolverError
 
@@ -94,9 +101,9 @@ __all__ = [
 METHODS = ("auto", "arpack_cholmod", "arpack_superlu", "lobpcg_cholmod", "dense")
 HAVE_CHOLMOD = _SparseCholesky is not None
 
-#: BLAS threads used inside the call (threadpoolctl). Measured: one thread is as fast as two on
-#: an idle 2-core machine for these problem sizes and several times faster when the other core
-#: is busy (see docs/eigensolver.md).
+#: BLAS threads used inside the call (threadpoolctl). Measured on the 2-core host: one thread is
+#: within ~25 % of two when the machine is quiet and 2.5–10× faster when the other core is busy
+#: (see docs/eigensolver.md).
 DEFAULT_THREADS = 1
 #: "auto" uses dense LAPACK when n <= max(DENSE_AUTO_MIN_N, DENSE_AUTO_PER_K * k): the measured
 #: crossover with ARPACK/CHOLMOD is n ≈ 250 (k = 20), 300 (k = 50), 450–600 (k = 100).
@@ -181,8 +188,8 @@ def laplacian_eigenpairs(
     tol = float(tol)
     if not np.isfinite(tol) or tol < 0.0:
         raise EigenSolverError(f"tol must be a finite number >= 0, got {tol}")
-    if threads is not None and (isinstance(threads, bool) or int(threads) != threads
-                                or int(threads) < 1):
+    if threads is not None and (isinstance(threads, (bool, np.bool_))
+                                or not isinstance(threads, (int, np.integer)) or threads < 1):
         raise EigenSolverError(f"threads must be a positive integer or None, got {threads!r}")
 
     with _blas_threads(threads):
@@ -201,7 +208,7 @@ def laplacian_eigenpairs(
         else:
             evals, evecs = _solve_lobpcg(Lc, m, k - c, sigma, tol, labels)
         if c:
-            z = _indicators(labels, ncomp, m)[:, : min(c, k)]
+            z = _indicators(labels, ncomp, m, count=min(c, k))
             zvals = np.einsum("ij,ij->j", z, Lc @ z)
             evals = np.concatenate([zvals, evals])
             evecs = np.hstack([z, evecs])
@@ -300,12 +307,15 @@ def _null_components(L: sp.csr_matrix) -> tuple[np.ndarray | None, int]:
     return remap[lab], int(ncomp)
 
 
-def _indicators(labels: np.ndarray, ncomp: int, m: np.ndarray) -> np.ndarray:
-    """(n, ncomp) M-orthonormal component indicators 1_C / sqrt(m(C))."""
+def _indicators(labels: np.ndarray, ncomp: int, m: np.ndarray,
+                count: int | None = None) -> np.ndarray:
+    """(n, count) M-orthonormal indicators 1_C / sqrt(m(C)) of the first ``count`` components."""
     n = labels.shape[0]
+    count = ncomp if count is None else count
     cm = np.bincount(labels, weights=m, minlength=ncomp)
-    Z = np.zeros((n, ncomp))
-    Z[np.arange(n), labels] = 1.0 / np.sqrt(cm[labels])
+    Z = np.zeros((n, count))
+    rows = np.flatnonzero(labels < count)
+    Z[rows, labels[rows]] = 1.0 / np.sqrt(cm[labels[rows]])
     return Z
 
 
@@ -334,12 +344,19 @@ def _resolve_method(method: str, n: int, k: int, c: int) -> str:
     return method
 
 
+_controller: ThreadpoolController | None = None
+
+
 @contextmanager
 def _blas_threads(threads: int | None) -> Iterator[None]:
+    """Limit BLAS threads inside the block (a cached controller: ~0.05 ms instead of ~0.5 ms)."""
+    global _controller
     if threads is None:
         yield
         return
-    with threadpool_limits(limits=int(threads), user_api="blas"):
+    if _controller is None:
+        _controller = ThreadpoolController()
+    with _controller.limit(limits=int(threads), user_api="blas"):
         yield
 
 

@@ -295,6 +295,8 @@ def _bad_inputs(L, m):
         ("sigma nan", (L, m, 4), {"sigma": np.nan}),
         ("tol < 0", (L, m, 4), {"tol": -1.0}),
         ("threads = 0", (L, m, 4), {"threads": 0}),
+        ("threads str", (L, m, 4), {"threads": "2"}),
+        ("threads float", (L, m, 4), {"threads": 1.5}),
     ]
 
 

@@ -1,0 +1,312 @@
+"""ICP, ZoomOut and PMF on a shape and its rigidly moved, vertex-permuted copy.
+
+The shape is an icosphere with a few radial Gaussian bumps of different sizes at random
+directions: no intrinsic symmetry, simple eigenvalues, so the true map is the only good one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from meshes import icosphere
+from scipy.optimize import linear_sum_assignment
+
+from matching.conversions import fmap_to_p2p
+from matching.icp import icp_energy, icp_refine, procrustes_fmap
+from matching.knn import MatchingError
+from matching.pmf import MAX_PMF_VERTICES, pmf
+from matching.zoomout import farthest_point_sampling, zoomout
+from simplify import cotangent_stiffness, laplacian_eigenpairs, normalize_area, vertex_masses
+
+K = 30
+
+
+def bumpy_sphere(level: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    V, F = icosphere(level)
+    rng = np.random.default_rng(1)
+    dirs = rng.normal(size=(5, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    amp = np.array([0.3, 0.2, 0.25, 0.15, 0.1])
+    width = np.array([0.3, 0.5, 0.2, 0.4, 0.6])
+    r = 1.0 + (amp * np.exp(-(1.0 - V @ dirs.T) / width**2)).sum(axis=1)
+    return V * r[:, None], F
+
+
+def spectrum(V, F, k):
+    V, _ = normalize_area(V, F)
+    mass = vertex_masses(V, F)
+    evals, evecs = laplacian_eigenpairs(cotangent_stiffness(V, F), mass, k)
+    return evals, evecs, mass
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """Shape 1, its moved + permuted copy (shape 2), eigenpairs with random signs on shape 2.
+
+    Vertex i of shape 2 is vertex perm[i] of shape 1, so the true p2p_21 is ``perm``.
+    """
+    V1, F1 = bumpy_sphere(3)
+    n = len(V1)
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(n)
+    inverse = np.empty(n, dtype=np.int64)
+    inverse[perm] = np.arange(n)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    V2 = (V1 @ Q.T + 1.0)[perm]
+    F2 = inverse[F1]
+    e1, P1, m1 = spectrum(V1, F1, K)
+    e2, P2, m2 = spectrum(V2, F2, K)
+    P2 = P2 * rng.choice([-1.0, 1.0], K)  # an equally valid basis; the true map is ±diag
+    C_true = P2.T @ (m2[:, None] * P1[perm])
+    return dict(V1=V1, perm=perm, e1=e1, P1=P1, m1=m1, e2=e2, P2=P2, m2=m2, C_true=C_true)
+
+
+def noisy_init(pair, k, noise, seed):
+    rng = np.random.default_rng(seed)
+    return pair["C_true"][:k, :k] + noise * rng.normal(size=(k, k))
+
+
+def mean_error(pair, p2p):
+    V1 = pair["V1"]
+    return float(np.linalg.norm(V1[p2p] - V1[pair["perm"]], axis=1).mean())
+
+
+def test_true_fmap_is_signed_identity(pair):
+    # Sanity of the fixture: the copy is exactly isometric, the true map a signed diagonal.
+    C = pair["C_true"]
+    assert np.allclose(np.abs(C), np.eye(K), atol=1e-8)
+
+
+# ----------------------------------------------------------------------------------- ZoomOut
+
+
+def test_zoomout_recovers_permutation_from_coarse_noisy_map(pair):
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    init = fmap_to_p2p(C0, pair["P1"], pair["P2"])
+    assert np.mean(init == pair["perm"]) < 0.2  # the init is far from the answer
+    res = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=K)
+    assert res.fmap_12.shape == (K, K)
+    assert res.n_iterations == K - 4 == res.energies.size
+    assert np.array_equal(res.p2p_21, pair["perm"])
+    assert np.allclose(np.abs(res.fmap_12), np.eye(K), atol=1e-6)
+
+
+def test_zoomout_orthogonality_defect_decreases_to_zero(pair):
+    # The recorded quantity is ‖C_kᵀ C_k − I‖²_F / k of each fitted map.
+    res = zoomout(noisy_init(pair, 4, 0.1, seed=4), pair["P1"], pair["P2"], pair["m2"],
+                  k_final=K)
+    assert np.all(np.diff(res.energies) <= 1e-12)
+    assert res.energies[0] > 1e-3 and res.energies[-1] < 1e-10
+
+
+def test_zoomout_larger_step_and_adjoint(pair):
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    res = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=K, step=3)
+    assert res.n_iterations == 9  # 4 → 7 → … → 28 → 30, the last step clipped
+    assert res.fmap_12.shape == (K, K)
+    assert np.array_equal(res.p2p_21, pair["perm"])
+    res = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=K, adjoint=True)
+    assert np.array_equal(res.p2p_21, pair["perm"])
+
+
+def test_zoomout_subsampled_improves_the_map(pair):
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    before = mean_error(pair, fmap_to_p2p(C0, pair["P1"], pair["P2"]))
+    res = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=20, subsample=300)
+    assert res.p2p_21.shape == pair["perm"].shape
+    assert mean_error(pair, res.p2p_21) < 0.25 * before
+
+
+def test_zoomout_explicit_samples_all_vertices_matches_full(pair):
+    # Every vertex as a sample: each Voronoi cell is the vertex itself, so the weighted
+    # least-squares fit is the M2-orthonormal projection and the result equals the full run.
+    n = pair["P1"].shape[0]
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    full = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=12)
+    sub = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=12,
+                  subsample=(np.arange(n), np.arange(n)))
+    assert np.allclose(full.fmap_12, sub.fmap_12, atol=1e-8)
+    assert np.array_equal(full.p2p_21, sub.p2p_21)
+
+
+def test_farthest_point_sampling_is_deterministic_and_greedy():
+    X = np.random.default_rng(3).normal(size=(200, 3))
+    s = farthest_point_sampling(X, 20, seed=7)
+    assert np.array_equal(s, farthest_point_sampling(X, 20, seed=7))
+    assert np.unique(s).size == 20
+    # Each new sample is the point farthest from the earlier ones.
+    for j in range(1, 20):
+        d = np.linalg.norm(X[:, None] - X[s[:j]][None], axis=2).min(axis=1)
+        assert np.isclose(d[s[j]], d.max())
+    with pytest.raises(MatchingError):
+        farthest_point_sampling(X, 201)
+    # Duplicated points: every row is still sampled exactly once.
+    D = np.vstack([X[:10], X[:10]])
+    assert np.array_equal(np.sort(farthest_point_sampling(D, 20)), np.arange(20))
+
+
+# --------------------------------------------------------------------------------------- ICP
+
+
+def test_icp_energy_never_increases_and_map_improves(pair):
+    C0 = noisy_init(pair, 20, 0.2, seed=2)
+    before = np.mean(fmap_to_p2p(C0, pair["P1"], pair["P2"]) == pair["perm"])
+    res = icp_refine(C0, pair["P1"], pair["P2"], n_iter=30, tol=0.0)
+    E = res.energies
+    assert E.size == res.n_iterations >= 2
+    assert np.all(np.diff(E) <= 1e-9 * E[0])
+    assert E[-1] < 0.5 * E[0]
+    assert np.allclose(res.fmap_12.T @ res.fmap_12, np.eye(20), atol=1e-10)
+    # The returned point map is the nearest-neighbour step of the final map: no worse.
+    assert icp_energy(res.fmap_12, res.p2p_21, pair["P1"][:, :20], pair["P2"][:, :20]) \
+        <= E[-1] * (1 + 1e-12)
+    assert np.mean(res.p2p_21 == pair["perm"]) > max(0.9, before)
+
+
+def test_icp_with_rotated_basis_recovers_nonsymmetric_map(pair):
+    # Any M2-orthonormal basis of the same span works for ICP; a random rotation makes the
+    # true map a dense non-symmetric orthogonal matrix (catches transposition mistakes).
+    k = 16
+    Q, _ = np.linalg.qr(np.random.default_rng(8).normal(size=(k, k)))
+    P2 = pair["P2"][:, :k] @ Q
+    C_true = P2.T @ (pair["m2"][:, None] * pair["P1"][pair["perm"], :k])
+    assert np.abs(C_true - C_true.T).max() > 0.5
+    C0 = C_true + 0.1 * np.random.default_rng(9).normal(size=(k, k))
+    res = icp_refine(C0, pair["P1"], P2, n_iter=20)
+    assert np.array_equal(res.p2p_21, pair["perm"])
+    assert np.allclose(res.fmap_12, C_true, atol=1e-8)
+    assert np.all(np.diff(res.energies) <= 1e-9 * res.energies[0])
+
+
+def test_icp_energy_matches_definition_and_procrustes_is_optimal(pair):
+    k = 8
+    rng = np.random.default_rng(10)
+    P1, P2, w = pair["P1"][:, :k], pair["P2"][:, :k], pair["m2"]
+    p2p = rng.integers(0, P1.shape[0], P2.shape[0])
+    C = np.linalg.qr(rng.normal(size=(k, k)))[0]
+    direct = sum(w[i] * np.sum((P2[i] - C @ P1[p2p[i]]) ** 2) for i in range(P2.shape[0]))
+    assert np.isclose(icp_energy(C, p2p, P1, P2, w), direct)
+    best = procrustes_fmap(p2p, P1, P2, w)
+    e_best = icp_energy(best, p2p, P1, P2, w)
+    for _ in range(20):  # no nearby orthogonal map does better
+        R = np.linalg.qr(np.eye(k) + 0.05 * rng.normal(size=(k, k)))[0]
+        assert e_best <= icp_energy(best @ R, p2p, P1, P2, w) + 1e-12
+
+
+def test_icp_weighted_adjoint_is_monotone(pair):
+    C0 = noisy_init(pair, 12, 0.3, seed=5)
+    res = icp_refine(C0, pair["P1"], pair["P2"], n_iter=15, tol=0.0, adjoint=True,
+                     mass2=pair["m2"])
+    assert np.all(np.diff(res.energies) <= 1e-9 * res.energies[0])
+
+
+def test_icp_stops_at_a_fixed_point(pair):
+    res = icp_refine(pair["C_true"][:10, :10], pair["P1"], pair["P2"], n_iter=50)
+    assert res.n_iterations == 1
+    assert np.array_equal(res.p2p_21, pair["perm"])
+    assert res.energies[0] < 1e-16
+
+
+# --------------------------------------------------------------------------------------- PMF
+
+
+def test_pmf_recovers_permutation_from_shuffled_init(pair):
+    perm = pair["perm"]
+    rng = np.random.default_rng(5)
+    init = perm.copy()
+    moved = rng.choice(perm.size, perm.size * 2 // 5, replace=False)
+    init[moved] = init[rng.permutation(moved)]
+    assert np.mean(init == perm) < 0.7
+    res = pmf(pair["e1"], pair["P1"], pair["m1"], pair["e2"], pair["P2"], pair["m2"],
+              p2p_init_21=init, n_iter=6)
+    assert np.array_equal(np.sort(res.p2p_21), np.arange(perm.size))  # bijective
+    assert np.array_equal(res.p2p_21, perm)
+    assert res.n_iterations == 6 and res.fmap_12.shape == (K, K)
+
+
+def test_pmf_default_init_and_fixed_time_monotone(pair):
+    res = pmf(pair["e1"], pair["P1"], pair["m1"], pair["e2"], pair["P2"], pair["m2"], n_iter=3)
+    assert np.array_equal(res.p2p_21, pair["perm"])
+    n = pair["perm"].size
+    t = np.full(5, 5.0 / pair["e1"][-1])
+    res = pmf(pair["e1"], pair["P1"], pair["m1"], pair["e2"], pair["P2"], pair["m2"],
+              p2p_init_21=np.random.default_rng(6).integers(0, n, n), t_schedule=t)
+    assert np.all(np.diff(res.scores) >= -1e-12 * res.scores[0])  # fixed t: f_t ascends
+    assert np.array_equal(res.times, t)
+
+
+def test_pmf_step_matches_dense_definition():
+    # One iteration = linear assignment maximising ⟨P, K2 Π K1⟩ with the dense kernels
+    # K = M^{1/2} Φ e^{−tΛ} Φᵀ M^{1/2}; scores = ⟨Π, K2 Π K1⟩ for the new Π.
+    rng = np.random.default_rng(11)
+    n, k, t = 40, 6, 0.3
+
+    def basis(seed):
+        r = np.random.default_rng(seed)
+        m = r.uniform(0.5, 1.5, n)
+        Q = np.linalg.qr(r.normal(size=(n, k)))[0]
+        return np.sort(r.uniform(0, 5, k)), Q / np.sqrt(m)[:, None], m  # Φᵀ M Φ = I
+
+    (e1, P1, m1), (e2, P2, m2) = basis(1), basis(2)
+    init = rng.integers(0, n, n)
+    res = pmf(e1, P1, m1, e2, P2, m2, p2p_init_21=init, t_schedule=[t])
+
+    def kernel(e, P, m):
+        psi = np.sqrt(m)[:, None] * P
+        return psi @ np.diag(np.exp(-t * e)) @ psi.T
+
+    K1, K2 = kernel(e1, P1, m1), kernel(e2, P2, m2)
+    Pi = np.zeros((n, n))
+    Pi[np.arange(n), init] = 1.0
+    _, expected = linear_sum_assignment(K2 @ Pi @ K1, maximize=True)
+    assert np.array_equal(res.p2p_21, expected)
+    Pi_new = np.zeros((n, n))
+    Pi_new[np.arange(n), expected] = 1.0
+    assert np.isclose(res.scores[0], np.sum(Pi_new * (K2 @ Pi_new @ K1)))
+
+
+def test_pmf_rejects_unequal_and_oversized():
+    rng = np.random.default_rng(0)
+    e = np.linspace(0.0, 10.0, 5)
+    P = rng.normal(size=(50, 5))
+    with pytest.raises(MatchingError, match="equal size"):
+        pmf(e, P, np.ones(50), e, P[:49], np.ones(49))
+    big = np.zeros((MAX_PMF_VERTICES + 1, 5))
+    m = np.ones(MAX_PMF_VERTICES + 1)
+    with pytest.raises(MatchingError, match="at most"):
+        pmf(e, big, m, e, big, m)
+    with pytest.raises(MatchingError):
+        pmf(e, P, np.ones(50), e, P, np.ones(50), k=6)
+    with pytest.raises(MatchingError):
+        pmf(e, P, np.ones(50), e, P, np.ones(50), p2p_init_21=np.full(50, 50))
+
+
+# -------------------------------------------------------------------------------- bad inputs
+
+
+def test_bad_inputs_raise_matching_error(pair):
+    P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
+    C = np.eye(6)
+    bad = P1.copy()
+    bad[3, 2] = np.nan
+    cases = [
+        lambda: icp_refine(np.eye(6, 5), P1, P2),               # not square
+        lambda: icp_refine(np.eye(K + 1), P1, P2),              # k too large
+        lambda: icp_refine(C, bad, P2),                         # NaN basis
+        lambda: icp_refine(C * np.nan, P1, P2),                 # NaN map
+        lambda: icp_refine(C, P1, P2, n_iter=0),
+        lambda: icp_refine(C, P1, P2, mass2=m2[:-1]),
+        lambda: zoomout(np.eye(6, 5), P1, P2, m2, k_final=10),
+        lambda: zoomout(C, P1, P2, m2, k_final=K + 1),          # too few eigenvectors
+        lambda: zoomout(C, P1, P2, m2, k_final=5),              # k0 > k_final
+        lambda: zoomout(C, bad, P2, m2, k_final=10),
+        lambda: zoomout(C, P1, P2, m2[:-1], k_final=10),
+        lambda: zoomout(C, P1, P2, -m2, k_final=10),
+        lambda: zoomout(C, P1, P2, m2, k_final=10, step=0),
+        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=5),  # fewer samples than k
+        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=(np.arange(20), np.full(20, -1))),
+        lambda: pmf(pair["e1"], bad, pair["m1"], pair["e2"], P2, m2),
+    ]
+    for case in cases:
+        with pytest.raises(MatchingError):
+            case()
