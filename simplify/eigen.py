@@ -22,9 +22,9 @@ Null space
 When ``L`` has zero row sums (every Laplacian does), the indicator function of each connected
 component of the graph of ``L`` is an exact null vector. These are computed directly, M-normalised
 (``1_C / sqrt(m(C))``) and returned first, ordered by the smallest vertex index of their component,
-with their Rayleigh quotient (≈ 1e-15) as eigenvalue; the sparse solvers then work in the
-M-orthogonal complement of that null space (deflation), so a mesh with ``c`` components yields
-``c`` (near-)zero eigenvalues robustly and deterministically. For a connected mesh ``evecs[:, 0]``
+with eigenvalue exactly ``0.0``; the sparse solvers then work in the M-orthogonal complement of
+that null space (deflation), so a mesh with ``c`` components yields ``c`` zero eigenvalues
+robustly and deterministically. For a connected mesh ``evecs[:, 0]``
 is exactly the constant ``1 / sqrt(sum(m))``.
 
 Conventions
@@ -209,8 +209,9 @@ def laplacian_eigenpairs(
             evals, evecs = _solve_lobpcg(Lc, m, k - c, sigma, tol, labels)
         if c:
             z = _indicators(labels, ncomp, m, count=min(c, k))
-            zvals = np.einsum("ij,ij->j", z, Lc @ z)
-            evals = np.concatenate([zvals, evals])
+            # exact null vectors (L 1_C = 0 up to rounding): eigenvalue 0.0 exactly, which also
+            # keeps them in component order through the final stable sort
+            evals = np.concatenate([np.zeros(z.shape[1]), evals])
             evecs = np.hstack([z, evecs])
         return _finalize(Lc, m, evals[:k], evecs[:, :k], n_null=min(c, k), tol=tol,
                          method=method)

@@ -175,6 +175,21 @@ def test_fewer_eigenpairs_than_components():
     assert np.ptp(X[: len(m) // 2, 0]) == 0.0 and np.all(X[len(m) // 2:, 0] == 0.0)
 
 
+@pytest.mark.parametrize("method", [*ALL, "auto"])
+def test_many_components_order_and_exact_zeros(method):
+    V, F = icosphere(1)
+    parts = [(V * (1.0 + 0.2 * i) + [3.0 * i, 0.0, 0.0], F + len(V) * i) for i in range(5)]
+    order = [3, 0, 4, 1, 2]  # vertex blocks shuffled: component order follows the lowest index
+    Vs = np.vstack([parts[i][0] for i in order])
+    Fs = np.vstack([parts[i][1] - len(V) * i + len(V) * j for j, i in enumerate(order)])
+    L, m = operators(Vs, Fs)
+    w, X = laplacian_eigenpairs(L, m, 8, method=method)
+    assert np.all(w[:5] == 0.0) and w[5] > 1.0
+    block = np.arange(len(m)) // len(V)
+    for j in range(5):
+        assert np.all(X[block == j, j] > 0) and np.all(X[block != j, j] == 0.0)
+
+
 def test_non_laplacian_operator_no_deflation(bumpy):
     """A Schrödinger-type L + diag(v) (no zero row sums): no constant mode, still correct."""
     L, m = bumpy
