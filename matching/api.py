@@ -98,6 +98,7 @@ def match_meshes(
     n_descr: int = 100,
     subsample: int = 5,
     orientation: bool = True,
+    zoomout_samples: int | None = 1000,
     progress: bool = False,
 ) -> MatchResult:
     """Match shape 1 to shape 2 with functional maps.
@@ -117,6 +118,11 @@ def match_meshes(
         spectrum1, spectrum2: precomputed unit-area :class:`Spectrum` of each shape (≥ k pairs).
         descriptor: "wks" or "hks". n_descr, subsample: descriptor count and column stride.
         orientation: use the orientation-preserving term (prevents left/right flips).
+        zoomout_samples: ZoomOut's accelerated variant (Melzi et al. 2019): the iterations run on
+            this many farthest-point samples of each shape's spectral embedding, the final point
+            map at full resolution. ``None`` (or meshes not larger than this) runs every step
+            at full resolution. On TOSCA-5K cats 1,000 samples gave the same error as full
+            resolution in a fifth of the time (README).
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -173,7 +179,10 @@ def match_meshes(
         res = icp_refine(C0, phi1[:, :k_init], phi2[:, :k_init])
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "zoomout":
-        res = zoomout(C0, phi1, phi2, m2, k_final=k)
+        samples = zoomout_samples
+        if samples is not None and min(n1, n2) <= samples:
+            samples = None
+        res = zoomout(C0, phi1, phi2, m2, k_final=k, subsample=samples)
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "bcicp":
         res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=C0,

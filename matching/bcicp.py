@@ -95,7 +95,18 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from matching.conversions import check_point_map, fmap_to_p2p, p2p_to_fmap
+from matching._checks import (
+    check_basis,
+    check_count,
+    check_evals,
+    check_fmap,
+    check_mesh,
+    check_nonnegative,
+    check_point_map,
+    check_weights,
+)
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
 from matching.knn import MatchingError, nearest_neighbors
 
@@ -106,9 +117,7 @@ __all__ = [
     "bcicp_refine",
     "consistent_fmaps",
     "joint_nearest_neighbors",
-    "point_map_coverage",
     "repair_point_maps",
-    "roundtrip_fraction",
 ]
 
 
@@ -185,29 +194,6 @@ class BCICPResult:
                          + h.n_orientation_repaired for h in self.history[1:]], dtype=np.int64)
 
 
-# ----------------------------------------------------------------------------- metrics
-
-
-def point_map_coverage(p2p: np.ndarray, n_target: int) -> float:
-    """Fraction of the ``n_target`` vertices that are the image of at least one vertex."""
-    p2p = np.asarray(p2p, dtype=np.int64)
-    if n_target <= 0:
-        raise MatchingError("point_map_coverage: n_target must be positive")
-    return float(np.unique(p2p).size) / n_target
-
-
-def roundtrip_fraction(p2p_12: np.ndarray, p2p_21: np.ndarray) -> float:
-    """Fraction of shape-1 vertices x with ``p2p_21[p2p_12[x]] == x`` (exact round trip).
-
-    Args:
-        p2p_12: (n1,) indices into shape 2.
-        p2p_21: (n2,) indices into shape 1.
-    """
-    p2p_12 = check_point_map(p2p_12, np.asarray(p2p_12).shape[0], np.asarray(p2p_21).shape[0])
-    p2p_21 = check_point_map(p2p_21, np.asarray(p2p_21).shape[0], p2p_12.shape[0])
-    return float(np.mean(p2p_21[p2p_12] == np.arange(p2p_12.shape[0])))
-
-
 # ----------------------------------------------------------------------------- spectral step
 
 
@@ -218,11 +204,8 @@ def consistent_fmaps(fmap_12: np.ndarray, fmap_21: np.ndarray) -> tuple[np.ndarr
     (semi-)orthogonal matrix nearest in Frobenius norm to the average of C_12 (k2 × k1) and the
     transpose of C_21 (k1 × k2), i.e. the functional map of an area-preserving bijection.
     """
-    fmap_12 = np.asarray(fmap_12, dtype=np.float64)
-    fmap_21 = np.asarray(fmap_21, dtype=np.float64)
-    if fmap_12.ndim != 2 or fmap_21.shape != fmap_12.T.shape:
-        raise MatchingError(f"consistent_fmaps needs (k2, k1) and (k1, k2) maps, got "
-                            f"{fmap_12.shape} and {fmap_21.shape}")
+    fmap_12 = check_fmap(fmap_12)
+    fmap_21 = check_fmap(fmap_21, name="fmap_21", shape=fmap_12.T.shape)
     U, _, Vt = np.linalg.svd(0.5 * (fmap_12 + fmap_21.T), full_matrices=False)
     Q = U @ Vt
     return Q, np.ascontiguousarray(Q.T)
@@ -540,44 +523,32 @@ def _repair_direction(p2p: np.ndarray, p2p_back: np.ndarray, src: _Side, tgt: _S
 # ----------------------------------------------------------------------------- validation
 
 
-def _check_mesh(name: str, V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 3:
-        raise MatchingError(f"V{name} must be an (n, 3) array with n >= 3, got {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0 or not np.issubdtype(F.dtype,
-                                                                               np.integer):
-        raise MatchingError(f"F{name} must be a non-empty (f, 3) integer array, got "
-                            f"{F.shape} {F.dtype}")
-    if not np.isfinite(V).all():
-        raise MatchingError(f"V{name} contains NaN or inf")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise MatchingError(f"F{name} indices must lie in [0, {V.shape[0]})")
-    return V, np.ascontiguousarray(F, dtype=np.int64)
+def _check_meshes(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray,
+                  caller: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Both meshes as arrays (:func:`matching._checks.check_mesh`), then the size guard, before
+    any other work (the geodesic matrices are the expensive part)."""
+    V1, F1 = check_mesh(V1, F1, "mesh 1")
+    V2, F2 = check_mesh(V2, F2, "mesh 2")
+    for name, n in (("1", V1.shape[0]), ("2", V2.shape[0])):
+        if n > MAX_DENSE_VERTICES:
+            raise MatchingError(
+                f"{caller}: mesh {name} has {n} vertices; BCICP needs dense n × n geodesic "
+                f"matrices and is meant for proxies of a few hundred to ~2,000 vertices (at most "
+                f"{MAX_DENSE_VERTICES}) — refine on simplified proxies "
+                f"(simplify.simplify_mesh) and transfer the map to the full meshes")
+    return V1, F1, V2, F2
 
 
 def _check_spectrum(name: str, n: int, evals: np.ndarray, evecs: np.ndarray,
                     mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    evecs = np.asarray(evecs, dtype=np.float64)
-    evals = np.asarray(evals, dtype=np.float64)
-    if evecs.ndim != 2 or evecs.shape[0] != n:
+    evecs = check_basis(f"evecs{name}", evecs)
+    if evecs.shape[0] != n:
         raise MatchingError(f"evecs{name} must be ({n}, K), got {evecs.shape}")
+    evals = check_evals(f"evals{name}", evals)
     if evals.shape != (evecs.shape[1],):
         raise MatchingError(f"evals{name} must have shape ({evecs.shape[1]},), got "
                             f"{evals.shape}")
-    if not (np.isfinite(evecs).all() and np.isfinite(evals).all()):
-        raise MatchingError(f"evecs{name} / evals{name} contain NaN or inf")
-    return evecs, _check_mass(name, mass, n)
-
-
-def _check_mass(name: str, mass: np.ndarray, n: int) -> np.ndarray:
-    mass = np.asarray(mass, dtype=np.float64)
-    if mass.shape != (n,):
-        raise MatchingError(f"mass{name} must be a lumped mass of shape ({n},), got "
-                            f"{mass.shape}")
-    if not (np.isfinite(mass).all() and (mass > 0).all()):
-        raise MatchingError(f"mass{name} must be finite and positive")
-    return mass
+    return evecs, check_weights(f"mass{name}", mass, n)
 
 
 def _check_geodesics(name: str, D: np.ndarray | None, n: int) -> np.ndarray | None:
@@ -613,16 +584,6 @@ class RepairResult:
     n_coverage_repaired: int = 0
 
 
-def _check_size(n1: int, n2: int, caller: str) -> None:
-    for name, n in (("1", n1), ("2", n2)):
-        if n > MAX_DENSE_VERTICES:
-            raise MatchingError(
-                f"{caller}: mesh {name} has {n} vertices; BCICP needs dense n × n geodesic "
-                f"matrices and is meant for proxies of a few hundred to ~2,000 vertices (at most "
-                f"{MAX_DENSE_VERTICES}) — refine on simplified proxies "
-                f"(simplify.simplify_mesh) and transfer the map to the full meshes")
-
-
 def _repair_options(orientation: bool, continuity_threshold: float,
                     max_component_fraction: float, coverage_radius: float,
                     coverage_slack: float, coverage_rounds: int, coverage_weight: float,
@@ -632,21 +593,15 @@ def _repair_options(orientation: bool, continuity_threshold: float,
     if not 0.0 <= max_component_fraction < 1.0:
         raise MatchingError(f"max_component_fraction must lie in [0, 1), got "
                             f"{max_component_fraction}")
-    if not isinstance(coverage_rounds, (int, np.integer)) or coverage_rounds < 0:
-        raise MatchingError(f"coverage_rounds must be a non-negative integer, got "
-                            f"{coverage_rounds!r}")
-    for name, value in (("coverage_radius", coverage_radius), ("coverage_slack", coverage_slack),
-                        ("coverage_weight", coverage_weight),
-                        ("orientation_weight", orientation_weight),
-                        ("inverse_weight", inverse_weight)):
-        if not (np.isfinite(value) and value >= 0):
-            raise MatchingError(f"{name} must be finite and non-negative, got {value}")
     return dict(threshold=float(continuity_threshold),
                 max_component_fraction=float(max_component_fraction),
-                orientation=bool(orientation), coverage_weight=float(coverage_weight),
-                orientation_weight=float(orientation_weight),
-                inverse_weight=float(inverse_weight), coverage_radius=float(coverage_radius),
-                coverage_slack=float(coverage_slack), coverage_rounds=int(coverage_rounds))
+                orientation=bool(orientation),
+                coverage_weight=check_nonnegative("coverage_weight", coverage_weight),
+                orientation_weight=check_nonnegative("orientation_weight", orientation_weight),
+                inverse_weight=check_nonnegative("inverse_weight", inverse_weight),
+                coverage_radius=check_nonnegative("coverage_radius", coverage_radius),
+                coverage_slack=check_nonnegative("coverage_slack", coverage_slack),
+                coverage_rounds=check_count("coverage_rounds", coverage_rounds, 0))
 
 
 def _geodesic_sides(V1, F1, mass1, D1, V2, F2, mass2, D2, method: str
@@ -695,15 +650,13 @@ def repair_point_maps(V1: np.ndarray, F1: np.ndarray, mass1: np.ndarray, V2: np.
     Returns:
         :class:`RepairResult`.
     """
-    V1, F1 = _check_mesh("1", V1, F1)
-    V2, F2 = _check_mesh("2", V2, F2)
+    V1, F1, V2, F2 = _check_meshes(V1, F1, V2, F2, "repair_point_maps")
     n1, n2 = V1.shape[0], V2.shape[0]
-    _check_size(n1, n2, "repair_point_maps")
-    mass1, mass2 = _check_mass("1", mass1, n1), _check_mass("2", mass2, n2)
+    mass1 = check_weights("mass1", mass1, n1)
+    mass2 = check_weights("mass2", mass2, n2)
     p2p_21 = check_point_map(p2p_21, n2, n1).copy()
     p2p_12 = check_point_map(p2p_12, n1, n2).copy()
-    if not isinstance(n_rounds, (int, np.integer)) or n_rounds < 0:
-        raise MatchingError(f"n_rounds must be a non-negative integer, got {n_rounds!r}")
+    n_rounds = check_count("n_rounds", n_rounds, 0)
     opts = _repair_options(orientation, continuity_threshold, max_component_fraction,
                            coverage_radius, coverage_slack, coverage_rounds, coverage_weight,
                            orientation_weight, inverse_weight)
@@ -777,14 +730,11 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
         before any computation); also what :func:`~matching.geodesics.geodesic_matrix` raises.
     """
     t_start = time.perf_counter()
-    V1, F1 = _check_mesh("1", V1, F1)
-    V2, F2 = _check_mesh("2", V2, F2)
+    V1, F1, V2, F2 = _check_meshes(V1, F1, V2, F2, "bcicp_refine")
     n1, n2 = V1.shape[0], V2.shape[0]
-    _check_size(n1, n2, "bcicp_refine")
     evecs1, mass1 = _check_spectrum("1", n1, evals1, evecs1, mass1)
     evecs2, mass2 = _check_spectrum("2", n2, evals2, evecs2, mass2)
-    if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
-        raise MatchingError(f"n_iter must be a non-negative integer, got {n_iter!r}")
+    n_iter = check_count("n_iter", n_iter, 0)
     opts = _repair_options(orientation, continuity_threshold, max_component_fraction,
                            coverage_radius, coverage_slack, coverage_rounds, coverage_weight,
                            orientation_weight, inverse_weight)
@@ -793,21 +743,14 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
 
     # Basis sizes.
     if fmap_12 is not None:
-        fmap_12 = np.asarray(fmap_12, dtype=np.float64)
-        if fmap_12.ndim != 2 or not np.isfinite(fmap_12).all():
-            raise MatchingError(f"fmap_12 must be a finite (k2, k1) array, got shape "
-                                f"{fmap_12.shape}")
+        fmap_12 = check_fmap(fmap_12)
         k2, k1 = fmap_12.shape
         if fmap_21 is not None:
-            fmap_21 = np.asarray(fmap_21, dtype=np.float64)
-            if fmap_21.shape != (k1, k2) or not np.isfinite(fmap_21).all():
-                raise MatchingError(f"fmap_21 must be a finite ({k1}, {k2}) array, got "
-                                    f"{fmap_21.shape}")
+            fmap_21 = check_fmap(fmap_21, name="fmap_21", shape=(k1, k2))
     else:
         k2 = k1 = min(evecs1.shape[1], evecs2.shape[1])
     if k is not None:
-        if not isinstance(k, (int, np.integer)) or k < 1:
-            raise MatchingError(f"k must be a positive integer, got {k!r}")
+        k = check_count("k", k, 1)
         if k > min(k1, k2):
             raise MatchingError(f"k = {k} exceeds the initial functional map's size "
                                 f"({k2}, {k1}) or the number of eigenvectors")
@@ -874,10 +817,9 @@ def _iteration_stats(it: int, p2p_21: np.ndarray, p2p_12: np.ndarray, S1: _Side,
                  + S2.D[np.arange(n2), rt2].mean() / np.sqrt(S2.area))
     flip = 0.5 * (_flip_fraction(p2p_12, S1, S2) + _flip_fraction(p2p_21, S2, S1))
     return BCICPIteration(
-        iteration=it, coverage_12=point_map_coverage(p2p_12, n2),
-        coverage_21=point_map_coverage(p2p_21, n1),
-        bijectivity=0.5 * (float(np.mean(rt1 == np.arange(n1)))
-                           + float(np.mean(rt2 == np.arange(n2)))),
+        iteration=it, coverage_12=coverage(p2p_12, n2), coverage_21=coverage(p2p_21, n1),
+        # mean of the two one-sided round-trip fractions (shape 1's, then shape 2's)
+        bijectivity=0.5 * (bijectivity(p2p_12, p2p_21) + bijectivity(p2p_21, p2p_12)),
         roundtrip_error=float(err), flipped_fraction=flip,
         n_continuity_repaired=int(counts[0]), n_orientation_repaired=int(counts[1]),
         n_coverage_repaired=int(counts[2]), seconds=seconds)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from matching._checks import check_basis, check_count, check_evals, check_indices, check_weights
 from matching.knn import MatchingError
 
 __all__ = [
@@ -62,25 +63,20 @@ _WKS_MARGIN = 2.0  # energies stay 2σ inside [log λ_min⁺, log λ_max]
 
 
 def _check_spectrum(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    evals = np.asarray(evals, dtype=np.float64)
-    evecs = np.asarray(evecs, dtype=np.float64)
-    if evals.ndim != 1 or evals.size == 0:
-        raise MatchingError(f"evals must be a non-empty (k,) array, got shape {evals.shape}")
-    if evecs.ndim != 2:
-        raise MatchingError(f"evecs must be an (n, k) array, got shape {evecs.shape}")
+    evals = check_evals("evals", evals)
+    evecs = check_basis("evecs", evecs)
     if evecs.shape[1] != evals.size:
         raise MatchingError(f"evals has {evals.size} values but evecs has {evecs.shape[1]} "
                             f"columns; pass matching eigenpairs (e.g. evals[:k], evecs[:, :k])")
-    if evecs.shape[0] == 0:
-        raise MatchingError("evecs has no rows (empty mesh)")
-    if not np.isfinite(evals).all():
-        raise MatchingError("evals contains NaN or inf")
-    if not np.isfinite(evecs).all():
-        raise MatchingError("evecs contains NaN or inf")
     scale = np.abs(evals).max()
     if (evals < -_ZERO_REL_TOL * max(scale, np.finfo(float).tiny)).any():
         raise MatchingError(f"evals must be >= 0 (Laplacian eigenvalues), found {evals.min():g}")
     return evals, evecs
+
+
+def _check_landmarks(landmarks: np.ndarray, n: int) -> np.ndarray:
+    """(p,) int64 vertex indices in [0, n); a single index is accepted as p = 1."""
+    return check_indices("landmarks", np.atleast_1d(landmarks), n)
 
 
 def _nonzero(evals: np.ndarray) -> np.ndarray:
@@ -107,25 +103,6 @@ def _check_samples(name: str, values: np.ndarray, *, positive: bool) -> np.ndarr
     return values
 
 
-def _check_count(name: str, value: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise MatchingError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _check_landmarks(landmarks: np.ndarray, n: int) -> np.ndarray:
-    landmarks = np.atleast_1d(np.asarray(landmarks))
-    if landmarks.ndim != 1 or landmarks.size == 0:
-        raise MatchingError(f"landmarks must be a non-empty 1-D array of vertex indices, got "
-                            f"shape {landmarks.shape}")
-    if not np.issubdtype(landmarks.dtype, np.integer):
-        raise MatchingError(f"landmarks must hold integers, got dtype {landmarks.dtype}")
-    if landmarks.min() < 0 or landmarks.max() >= n:
-        raise MatchingError(f"landmark indices must lie in [0, {n}), found "
-                            f"[{landmarks.min()}, {landmarks.max()}]")
-    return landmarks.astype(np.int64, copy=False)
-
-
 # ---------------------------------------------------------------------------------------------
 # sample ranges
 # ---------------------------------------------------------------------------------------------
@@ -133,7 +110,7 @@ def _check_landmarks(landmarks: np.ndarray, n: int) -> np.ndarray:
 
 def hks_times(evals: np.ndarray, n_times: int = 100) -> np.ndarray:
     """Automatic HKS times: (n_times,) log-spaced in [4 ln10 / λ_max, 4 ln10 / λ_min⁺]."""
-    n_times = _check_count("n_times", n_times)
+    n_times = check_count("n_times", n_times)
     evals = np.asarray(evals, dtype=np.float64)
     lo, hi = _positive_range(evals)
     return np.geomspace(_HKS_DECAY / hi, _HKS_DECAY / lo, n_times)
@@ -146,7 +123,7 @@ def wks_energies(evals: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, 
     [log λ_min⁺ + 2σ, log λ_max − 2σ] (for very few energies the interval can be reversed; it
     is used as is, as in the reference implementation).
     """
-    n_energies = _check_count("n_energies", n_energies)
+    n_energies = check_count("n_energies", n_energies)
     evals = np.asarray(evals, dtype=np.float64)
     lo, hi = _positive_range(evals)
     e_min, e_max = np.log(lo), np.log(hi)
@@ -319,13 +296,9 @@ def descriptors(evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, *, kind:
     n = evecs.shape[0]
     if kind not in KINDS:
         raise MatchingError(f"unknown descriptor kind {kind!r}; choose one of {KINDS}")
-    n_descr = _check_count("n_descr", n_descr)
-    step = 1 if subsample is None else _check_count("subsample", subsample)
-    mass = np.asarray(mass, dtype=np.float64)
-    if mass.shape != (n,):
-        raise MatchingError(f"mass must have shape ({n},), got {mass.shape}")
-    if not np.isfinite(mass).all() or (mass <= 0).any():
-        raise MatchingError("mass must be finite and positive")
+    n_descr = check_count("n_descr", n_descr)
+    step = 1 if subsample is None else check_count("subsample", subsample)
+    mass = check_weights("mass", mass, n)
 
     if kind == "wks":
         coefs = _wave_coefficients(evals, n_descr, None, None)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from matching.conversions import check_point_map
+from matching._checks import check_count, check_indices, check_mesh, check_point_map
 from matching.geodesics import geodesic_distances
 from matching.knn import MatchingError
 from simplify.operators import surface_area
@@ -96,36 +96,16 @@ def read_vts(path: str | os.PathLike) -> np.ndarray:
 
 def identity_ground_truth(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Ground truth of a shape and its vertex-aligned copy: ``(gt_1, gt_2) = (arange(n),) * 2``."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise MatchingError(f"n must be a positive integer, got {n!r}")
-    idx = np.arange(int(n), dtype=np.int64)
+    idx = np.arange(check_count("n", n, 1), dtype=np.int64)
     return idx, idx.copy()
 
 
-def _check_indices(name: str, idx: np.ndarray, n: int) -> np.ndarray:
-    idx = np.asarray(idx)
-    if idx.ndim != 1 or idx.size == 0:
-        raise MatchingError(f"{name} must be a non-empty 1-D index array, got shape {idx.shape}")
-    if not np.issubdtype(idx.dtype, np.integer):
-        raise MatchingError(f"{name} must hold integers, got dtype {idx.dtype}")
-    if idx.min() < 0 or idx.max() >= n:
-        raise MatchingError(f"{name} indices must lie in [0, {n}), found "
-                            f"[{idx.min()}, {idx.max()}]")
-    return idx.astype(np.int64, copy=False)
-
-
-def _check_mesh(V: np.ndarray, F: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
-        raise MatchingError(f"{name}: V must be an (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
-        raise MatchingError(f"{name}: F must be an (f, 3) array, got shape {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer) or F.min() < 0 or F.max() >= V.shape[0]:
-        raise MatchingError(f"{name}: F must hold vertex indices in [0, {V.shape[0]})")
-    if not np.isfinite(V).all():
-        raise MatchingError(f"{name}: V contains NaN or inf")
-    return V, F.astype(np.int64, copy=False)
+def _check_symmetric_truth(gt_1_sym: np.ndarray, gt_1: np.ndarray, n1: int) -> np.ndarray:
+    gt_1_sym = check_indices("gt_1_sym", gt_1_sym, n1)
+    if gt_1_sym.shape != gt_1.shape:
+        raise MatchingError(f"gt_1_sym must have the length of gt_1 ({gt_1.size}), got "
+                            f"{gt_1_sym.size}")
+    return gt_1_sym
 
 
 # ---------------------------------------------------------------------------------------------
@@ -161,14 +141,11 @@ def _distances_to_targets(V1: np.ndarray, F1: np.ndarray, predicted: np.ndarray,
 
 
 def _prepare(V1, F1, p2p_21, gt_1, gt_2):
-    V1, F1 = _check_mesh(V1, F1, "shape 1")
+    V1, F1 = check_mesh(V1, F1, "shape 1")
     n1 = V1.shape[0]
-    p2p_21 = np.asarray(p2p_21)
-    if p2p_21.ndim != 1:
-        raise MatchingError(f"p2p_21 must be a 1-D point map, got shape {p2p_21.shape}")
-    p2p_21 = check_point_map(p2p_21, p2p_21.shape[0], n1)
-    gt_1 = _check_indices("gt_1", gt_1, n1)
-    gt_2 = _check_indices("gt_2", gt_2, p2p_21.shape[0])
+    p2p_21 = check_indices("p2p_21", p2p_21, n1)
+    gt_1 = check_indices("gt_1", gt_1, n1)
+    gt_2 = check_indices("gt_2", gt_2, p2p_21.shape[0])
     if gt_1.shape != gt_2.shape:
         raise MatchingError(f"gt_1 and gt_2 must have the same length, got {gt_1.size} and "
                             f"{gt_2.size}")
@@ -218,10 +195,7 @@ def symmetric_geodesic_errors(V1: np.ndarray, F1: np.ndarray, p2p_21: np.ndarray
     sets share one geodesic solve per unique vertex of gt_1 ∪ gt_1_sym.
     """
     V1, F1, p2p_21, gt_1, gt_2 = _prepare(V1, F1, p2p_21, gt_1, gt_2)
-    gt_1_sym = _check_indices("gt_1_sym", gt_1_sym, V1.shape[0])
-    if gt_1_sym.shape != gt_1.shape:
-        raise MatchingError(f"gt_1_sym must have the length of gt_1 ({gt_1.size}), got "
-                            f"{gt_1_sym.size}")
+    gt_1_sym = _check_symmetric_truth(gt_1_sym, gt_1, V1.shape[0])
     scale = _area_scale(V1, F1, normalize)
     d, d_sym = _distances_to_targets(V1, F1, p2p_21[gt_2], [gt_1, gt_1_sym], method)
     return np.minimum(d, d_sym) * scale
@@ -307,14 +281,13 @@ def plot_cumulative_curves(curves: Mapping[str, np.ndarray], path: str | os.Path
 
 
 def coverage(p2p_21: np.ndarray, n1: int) -> float:
-    """Fraction of the n1 vertices of shape 1 that are the image of some vertex of shape 2."""
-    p2p_21 = np.asarray(p2p_21)
-    if p2p_21.ndim != 1 or p2p_21.size == 0:
-        raise MatchingError(f"p2p_21 must be a non-empty 1-D point map, got {p2p_21.shape}")
-    if isinstance(n1, bool) or not isinstance(n1, (int, np.integer)) or n1 < 1:
-        raise MatchingError(f"n1 must be a positive integer, got {n1!r}")
-    p2p_21 = check_point_map(p2p_21, p2p_21.size, int(n1))
-    hit = np.zeros(int(n1), dtype=bool)
+    """Fraction of the n1 vertices of shape 1 that are the image of some vertex of shape 2.
+
+    Either direction: ``coverage(p2p_12, n2)`` is the coverage of shape 2 by a map 1 → 2.
+    """
+    n1 = check_count("n1", n1, 1)
+    p2p_21 = check_indices("p2p_21", p2p_21, n1)
+    hit = np.zeros(n1, dtype=bool)
     hit[p2p_21] = True
     return float(hit.mean())
 
@@ -322,18 +295,18 @@ def coverage(p2p_21: np.ndarray, n1: int) -> float:
 def bijectivity(p2p_21: np.ndarray, p2p_12: np.ndarray) -> float:
     """Fraction of shape-2 vertices i that come back to themselves: p2p_12[p2p_21[i]] == i.
 
+    One-sided: ``bijectivity(p2p_12, p2p_21)`` is the round-trip fraction of shape 1's vertices
+    (BCICP reports the mean of both sides).
+
     Args:
         p2p_21: (n2,) values in [0, n1). p2p_12: (n1,) values in [0, n2).
     """
-    p2p_21 = np.asarray(p2p_21)
     p2p_12 = np.asarray(p2p_12)
-    if p2p_21.ndim != 1 or p2p_12.ndim != 1 or p2p_21.size == 0 or p2p_12.size == 0:
-        raise MatchingError(f"bijectivity needs two non-empty 1-D point maps, got "
-                            f"{p2p_21.shape} and {p2p_12.shape}")
-    n2, n1 = p2p_21.size, p2p_12.size
-    p2p_21 = check_point_map(p2p_21, n2, n1)
-    p2p_12 = check_point_map(p2p_12, n1, n2)
-    return float((p2p_12[p2p_21] == np.arange(n2)).mean())
+    if p2p_12.ndim != 1 or p2p_12.size == 0:
+        raise MatchingError(f"p2p_12 must be a non-empty 1-D point map, got {p2p_12.shape}")
+    p2p_21 = check_indices("p2p_21", p2p_21, p2p_12.size)
+    p2p_12 = check_indices("p2p_12", p2p_12, p2p_21.size)
+    return float((p2p_12[p2p_21] == np.arange(p2p_21.size)).mean())
 
 
 def _unique_edges(F: np.ndarray) -> np.ndarray:
@@ -353,8 +326,8 @@ def edge_distortion(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarr
     with p = p2p_21: 0 for an isometry realised vertex to vertex, about 1 for a map that
     collapses neighbourhoods to a point, larger for maps that tear them apart.
     """
-    V1, F1 = _check_mesh(V1, F1, "shape 1")
-    V2, F2 = _check_mesh(V2, F2, "shape 2")
+    V1, F1 = check_mesh(V1, F1, "shape 1")
+    V2, F2 = check_mesh(V2, F2, "shape 2")
     p2p_21 = check_point_map(p2p_21, V2.shape[0], V1.shape[0])
     V1 = V1 * _area_scale(V1, F1, True)
     V2 = V2 * _area_scale(V2, F2, True)
@@ -425,10 +398,7 @@ def evaluate_map(V1: np.ndarray, F1: np.ndarray, p2p_21: np.ndarray, gt_1: np.nd
     if gt_1_sym is None:
         (d,) = _distances_to_targets(V1, F1, predicted, [gt_1], method)
     else:
-        gt_1_sym = _check_indices("gt_1_sym", gt_1_sym, V1.shape[0])
-        if gt_1_sym.shape != gt_1.shape:
-            raise MatchingError(f"gt_1_sym must have the length of gt_1 ({gt_1.size}), got "
-                                f"{gt_1_sym.size}")
+        gt_1_sym = _check_symmetric_truth(gt_1_sym, gt_1, V1.shape[0])
         d, d_sym = _distances_to_targets(V1, F1, predicted, [gt_1, gt_1_sym], method)
         sym = np.minimum(d, d_sym) * scale
     errors = d * scale

@@ -72,6 +72,15 @@ import numpy as np
 from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
+from matching._checks import (
+    check_count,
+    check_evals,
+    check_fmap,
+    check_matrix,
+    check_mesh,
+    check_nonnegative,
+    check_weights,
+)
 from matching.conversions import fmap_to_p2p
 from matching.knn import MatchingError
 from matching.orientation import orientation_operators
@@ -100,53 +109,12 @@ AUTO_ORIENT_RATIO = 0.1
 # ---------------------------------------------------------------------------------------------
 
 
-def _as_2d(name: str, a: np.ndarray, n: int | None = None) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise MatchingError(f"{name} must be a 2-D array, got shape {a.shape}")
-    if n is not None and a.shape[0] != n:
-        raise MatchingError(f"{name} must have {n} rows, got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise MatchingError(f"{name} contains NaN or inf")
-    return a
-
-
-def _check_mass(name: str, mass: np.ndarray, n: int) -> np.ndarray:
-    mass = np.asarray(mass, dtype=np.float64)
-    if mass.shape != (n,):
-        raise MatchingError(f"{name} must have shape ({n},), got {mass.shape}")
-    if not np.isfinite(mass).all() or (mass <= 0).any():
-        raise MatchingError(f"{name} must be finite and positive")
-    return mass
-
-
-def _check_k(name: str, k: int | None, available: int) -> int:
-    if k is None:
-        return available
-    if isinstance(k, bool) or not isinstance(k, int | np.integer):
-        raise MatchingError(f"{name} must be an integer, got {k!r}")
-    if not 1 <= k <= available:
-        raise MatchingError(f"{name} must lie in [1, {available}], got {k}")
-    return int(k)
-
-
-def _check_weight(name: str, w: float) -> float:
-    try:
-        w = float(w)
-    except (TypeError, ValueError):
-        raise MatchingError(f"{name} must be a number, got {w!r}") from None
-    if not np.isfinite(w) or w < 0:
-        raise MatchingError(f"{name} must be finite and non-negative, got {w}")
-    return w
-
-
 def _check_basis(name: str, evecs: np.ndarray, mass: np.ndarray, k: int | None
                  ) -> tuple[np.ndarray, np.ndarray, int]:
-    evecs = _as_2d(name, evecs)
-    mass = _check_mass(f"mass of {name}", mass, evecs.shape[0])
-    k = _check_k(f"k for {name}", k, evecs.shape[1])
+    """(first k columns of the basis, its mass, k); k = None means all columns."""
+    evecs = check_matrix(name, evecs)
+    mass = check_weights(f"mass of {name}", mass, evecs.shape[0])
+    k = evecs.shape[1] if k is None else check_count(f"k for {name}", k, 1, evecs.shape[1])
     return evecs[:, :k], mass, k
 
 
@@ -161,8 +129,8 @@ def normalize_descriptors(descr: np.ndarray, mass: np.ndarray) -> np.ndarray:
     Args:
         descr: (n, d) descriptors, mass: (n,) lumped mass diagonal.
     """
-    descr = _as_2d("descr", descr)
-    return _unit_m_norm(descr, _check_mass("mass", mass, descr.shape[0]))
+    descr = check_matrix("descr", descr)
+    return _unit_m_norm(descr, check_weights("mass", mass, descr.shape[0]))
 
 
 def _unit_m_norm(descr: np.ndarray, mass: np.ndarray) -> np.ndarray:
@@ -181,7 +149,7 @@ def descriptor_coefficients(descr: np.ndarray, evecs: np.ndarray, mass: np.ndarr
         k: basis size (default: all columns).
     """
     basis, mass, _ = _check_basis("evecs", evecs, mass, k)
-    descr = _as_2d("descr", descr, basis.shape[0])
+    descr = check_matrix("descr", descr, basis.shape[0])
     return basis.T @ (mass[:, None] * descr)
 
 
@@ -192,7 +160,7 @@ def multiplicative_operators(descr: np.ndarray, evecs: np.ndarray, mass: np.ndar
     Args as in :func:`descriptor_coefficients`. Cost O(n k² d).
     """
     basis, mass, k = _check_basis("evecs", evecs, mass, k)
-    descr = _as_2d("descr", descr, basis.shape[0])
+    descr = check_matrix("descr", descr, basis.shape[0])
     weighted = mass[:, None] * descr
     ops = np.empty((descr.shape[1], k, k))
     for j in range(descr.shape[1]):
@@ -284,7 +252,7 @@ class FmapEnergy:
                  orient_ops: tuple[np.ndarray, np.ndarray] | None = None,
                  orient_reversing: bool = False, w_descr: float = 1e-1, w_lap: float = 1e-3,
                  w_dcomm: float = 1.0, w_orient: float = 0.0):
-        A, B = _as_2d("A", A), _as_2d("B", B)
+        A, B = check_matrix("A", A), check_matrix("B", B)
         if A.shape[1] != B.shape[1]:
             raise MatchingError(f"A and B must have the same number of descriptors, got "
                                 f"{A.shape} and {B.shape}")
@@ -314,12 +282,12 @@ class FmapEnergy:
             if not (np.isfinite(P).all() and np.isfinite(Q).all()):
                 raise MatchingError(f"{name} operators contain NaN or inf")
             self.terms[name] = _Commutation(P, Q, sign)
-        self.weights = {"descr": _check_weight("w_descr", w_descr),
-                        "lap": _check_weight("w_lap", w_lap),
-                        "dcomm": _check_weight("w_dcomm", w_dcomm) if "dcomm" in self.terms
-                        else 0.0,
-                        "orient": _check_weight("w_orient", w_orient) if "orient" in self.terms
-                        else 0.0}
+        self.weights = {
+            "descr": check_nonnegative("w_descr", w_descr),
+            "lap": check_nonnegative("w_lap", w_lap),
+            "dcomm": check_nonnegative("w_dcomm", w_dcomm) if "dcomm" in self.terms else 0.0,
+            "orient": check_nonnegative("w_orient", w_orient) if "orient" in self.terms else 0.0,
+        }
 
     def _check_C(self, C: np.ndarray) -> np.ndarray:
         C = np.asarray(C, dtype=np.float64)
@@ -417,7 +385,7 @@ def _meshes_given(V1, F1, V2, F2) -> bool:
 def automatic_orient_weight(energy: FmapEnergy, ratio: float = AUTO_ORIENT_RATIO) -> float:
     """The automatic orientation weight ρ Σ w tr H / tr H_orient of the module docstring, from
     the weights of the other terms set in ``energy`` (0 without orientation operators)."""
-    ratio = _check_weight("orient_ratio", ratio)
+    ratio = check_nonnegative("orient_ratio", ratio)
     tr = energy.hessian_traces()
     if tr["orient"] <= 0:
         return 0.0
@@ -460,10 +428,8 @@ def fit_fmap(descr1: np.ndarray, descr2: np.ndarray, evals1: np.ndarray, evecs1:
     Returns:
         :class:`FmapFit`.
     """
-    if threads is not None and (isinstance(threads, bool)
-                                or not isinstance(threads, int | np.integer) or threads < 1):
-        raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
-    limits = nullcontext() if threads is None else threadpool_limits(int(threads), "blas")
+    limits = (nullcontext() if threads is None
+              else threadpool_limits(check_count("threads", threads, 1), "blas"))
     with limits:
         return _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, k1=k1,
                          k2=k2, w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
@@ -479,37 +445,28 @@ def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k
     t0 = time.perf_counter()
     evecs1, mass1, k1 = _check_basis("evecs1", evecs1, mass1, k1)
     evecs2, mass2, k2 = _check_basis("evecs2", evecs2, mass2, k2)
-    ev = []
-    for name, evals, k in (("evals1", evals1, k1), ("evals2", evals2, k2)):
-        evals = np.asarray(evals, dtype=np.float64)
-        if evals.ndim != 1 or evals.size < k:
-            raise MatchingError(f"{name} must be a 1-D array with at least {k} values, got "
-                                f"shape {evals.shape}")
-        ev.append(evals[:k])
-    descr1 = _as_2d("descr1", descr1, evecs1.shape[0])
-    descr2 = _as_2d("descr2", descr2, evecs2.shape[0])
+    ev = [check_evals("evals1", evals1, k1), check_evals("evals2", evals2, k2)]
+    descr1 = check_matrix("descr1", descr1, evecs1.shape[0])
+    descr2 = check_matrix("descr2", descr2, evecs2.shape[0])
     if descr1.shape[1] != descr2.shape[1]:
         raise MatchingError(f"descr1 and descr2 must have the same number of columns, got "
                             f"{descr1.shape[1]} and {descr2.shape[1]}")
-    if isinstance(maxiter, bool) or not isinstance(maxiter, int | np.integer) or maxiter < 1:
-        raise MatchingError(f"maxiter must be a positive integer, got {maxiter!r}")
-    gtol = _check_weight("gtol", gtol)
-    w_descr = _check_weight("w_descr", w_descr)
-    w_lap = _check_weight("w_lap", w_lap)
-    w_dcomm = _check_weight("w_dcomm", w_dcomm)
-    orient_ratio = _check_weight("orient_ratio", orient_ratio)
+    maxiter = check_count("maxiter", maxiter, 1)
+    gtol = check_nonnegative("gtol", gtol)
+    w_descr = check_nonnegative("w_descr", w_descr)
+    w_lap = check_nonnegative("w_lap", w_lap)
+    w_dcomm = check_nonnegative("w_dcomm", w_dcomm)
+    orient_ratio = check_nonnegative("orient_ratio", orient_ratio)
     has_meshes = _meshes_given(V1, F1, V2, F2)
     if w_orient is not None:
-        w_orient = _check_weight("w_orient", w_orient)
+        w_orient = check_nonnegative("w_orient", w_orient)
         if w_orient > 0 and not has_meshes:
             raise MatchingError("w_orient > 0 needs the meshes V1, F1, V2, F2")
     use_orient = has_meshes and (w_orient is None or w_orient > 0)
     if x0 is None:
         x0 = initial_fmap(evecs1, mass1, evecs2, mass2, k1=k1, k2=k2)
     else:
-        x0 = np.asarray(x0, dtype=np.float64)
-        if x0.shape != (k2, k1) or not np.isfinite(x0).all():
-            raise MatchingError(f"x0 must be a finite ({k2}, {k1}) array, got shape {x0.shape}")
+        x0 = check_fmap(x0, name="x0", shape=(k2, k1))
 
     if normalize_descriptors:
         descr1 = _unit_m_norm(descr1, mass1)
@@ -571,22 +528,15 @@ def fmap_from_descriptors(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np
     Returns:
         (fit, p2p_21) with p2p_21 (n2,) indices into shape 1.
     """
-    from simplify.eigen import laplacian_eigenpairs
-    from simplify.operators import cotangent_stiffness, normalize_area, vertex_masses
+    # matching.api imports this module, hence the import here; mesh_spectrum is the package's
+    # one "unit area, then K eigenpairs" routine.
+    from matching.api import mesh_spectrum
 
-    spectra = []
-    for V, F, k in ((V1, F1, k1), (V2, F2, k2)):
-        V = np.asarray(V, dtype=np.float64)
-        F = np.asarray(F)
-        if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
-            raise MatchingError(f"meshes must be (n, 3) and (f, 3) arrays, got {V.shape} and "
-                                f"{F.shape}")
-        Vu, _ = normalize_area(V, F)
-        mass = vertex_masses(Vu, F)
-        evals, evecs = laplacian_eigenpairs(cotangent_stiffness(Vu, F), mass, k)
-        spectra.append((Vu, F, evals, evecs, mass))
-    (Vu1, F1, ev1, ph1, m1), (Vu2, F2, ev2, ph2, m2) = spectra
+    V1, F1 = check_mesh(V1, F1, "mesh 1")
+    V2, F2 = check_mesh(V2, F2, "mesh 2")
+    Vu1, s1 = mesh_spectrum(V1, F1, k1)
+    Vu2, s2 = mesh_spectrum(V2, F2, k2)
     meshes = dict(V1=Vu1, F1=F1, V2=Vu2, F2=F2) if orientation else {}
-    fit = fit_fmap(descr1, descr2, ev1, ph1, m1, ev2, ph2, m2, k1=k1, k2=k2, **meshes,
-                   **fit_options)
-    return fit, fmap_to_p2p(fit.fmap_12, ph1, ph2)
+    fit = fit_fmap(descr1, descr2, s1.evals, s1.evecs, s1.mass, s2.evals, s2.evecs, s2.mass,
+                   k1=k1, k2=k2, **meshes, **fit_options)
+    return fit, fmap_to_p2p(fit.fmap_12, s1.evecs, s2.evecs)

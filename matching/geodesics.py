@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from matching._checks import check_indices
 from matching.knn import MatchingError
 
 METHODS = ("heat", "exact")
@@ -33,14 +34,10 @@ def geodesic_distances(V: np.ndarray, F: np.ndarray, sources: np.ndarray, *,
     """
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
-    sources = np.atleast_1d(np.asarray(sources))
     n = V.shape[0]
     if method not in METHODS:
         raise MatchingError(f"unknown geodesic method {method!r}; choose one of {METHODS}")
-    if sources.ndim != 1 or not np.issubdtype(sources.dtype, np.integer):
-        raise MatchingError("sources must be a 1-D array of vertex indices")
-    if sources.size and (sources.min() < 0 or sources.max() >= n):
-        raise MatchingError(f"source indices must lie in [0, {n})")
+    sources = check_indices("sources", np.atleast_1d(sources), n, allow_empty=True)
     out = np.empty((sources.size, n))
     if method == "heat":
         import potpourri3d as pp3d

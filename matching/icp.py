@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from matching._checks import check_basis, check_count, check_fmap, check_nonnegative, check_weights
 from matching.conversions import fmap_to_p2p
-from matching.knn import MatchingError
 
 
 @dataclass(frozen=True)
@@ -45,48 +45,6 @@ class RefineResult:
     p2p_21: np.ndarray
     energies: np.ndarray
     n_iterations: int
-
-
-def check_fmap(fmap_12: np.ndarray, *, square: bool = False) -> np.ndarray:
-    """A finite 2-D (k2, k1) float64 functional map (and square if asked), else MatchingError."""
-    fmap_12 = np.asarray(fmap_12, dtype=np.float64)
-    if fmap_12.ndim != 2 or min(fmap_12.shape) < 1:
-        raise MatchingError(f"fmap_12 must be a non-empty (k2, k1) array, got {fmap_12.shape}")
-    if square and fmap_12.shape[0] != fmap_12.shape[1]:
-        raise MatchingError(f"fmap_12 must be square (k × k), got {fmap_12.shape}")
-    if not np.isfinite(fmap_12).all():
-        raise MatchingError("fmap_12 contains NaN or inf")
-    return fmap_12
-
-
-def check_basis(name: str, basis: np.ndarray, k: int) -> np.ndarray:
-    """The first ``k`` columns of an (n, ≥k) finite eigenbasis, else MatchingError."""
-    basis = np.asarray(basis, dtype=np.float64)
-    if basis.ndim != 2 or basis.shape[0] < 1:
-        raise MatchingError(f"{name} must be an (n, k) array, got shape {basis.shape}")
-    if basis.shape[1] < k:
-        raise MatchingError(f"{name} has {basis.shape[1]} eigenvectors, {k} are needed")
-    basis = np.ascontiguousarray(basis[:, :k])
-    if not np.isfinite(basis).all():
-        raise MatchingError(f"{name} contains NaN or inf")
-    return basis
-
-
-def check_weights(name: str, w: np.ndarray, n: int) -> np.ndarray:
-    """Finite positive (n,) per-vertex weights (e.g. lumped masses), else MatchingError."""
-    w = np.asarray(w, dtype=np.float64)
-    if w.shape != (n,):
-        raise MatchingError(f"{name} must have shape ({n},), got {w.shape}")
-    if not (np.isfinite(w).all() and (w > 0).all()):
-        raise MatchingError(f"{name} must be finite and positive")
-    return w
-
-
-def check_count(name: str, value: int, minimum: int) -> int:
-    """An integer ≥ ``minimum`` (bools refused), else MatchingError."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise MatchingError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def procrustes_fmap(p2p_21: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray,
@@ -146,9 +104,7 @@ def icp_refine(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, *,
     evecs2 = check_basis("evecs2", evecs2, k)
     weights = None if mass2 is None else check_weights("mass2", mass2, evecs2.shape[0])
     n_iter = check_count("n_iter", n_iter, 1)
-    tol = float(tol)
-    if not (np.isfinite(tol) and tol >= 0):
-        raise MatchingError(f"tol must be a finite number >= 0, got {tol}")
+    tol = check_nonnegative("tol", tol)
 
     p2p = fmap_to_p2p(fmap_12, evecs1, evecs2, adjoint=adjoint)
     energies: list[float] = []

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from matching._checks import check_count, check_matrix, check_mesh, check_weights
 from matching.knn import MatchingError
 
 __all__ = [
@@ -41,40 +42,12 @@ __all__ = [
 ]
 
 
-def _check_mesh(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise MatchingError(f"V must be an (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
-        raise MatchingError(f"F must be a non-empty (f, 3) array, got shape {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise MatchingError(f"F must hold integers, got dtype {F.dtype}")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise MatchingError(f"F indices must lie in [0, {V.shape[0]}), found "
-                            f"[{F.min()}, {F.max()}]")
-    if not np.isfinite(V).all():
-        raise MatchingError("V contains NaN or inf")
-    return V, F.astype(np.int64, copy=False)
-
-
-def _check_vertex_array(name: str, a: np.ndarray, n: int) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2 or a.shape[0] != n:
-        raise MatchingError(f"{name} must have {n} rows (one per vertex), got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise MatchingError(f"{name} contains NaN or inf")
-    return a
-
-
 def face_normals_and_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals (f, 3) (right-hand rule on F's vertex order) and face areas (f,).
 
     Degenerate (zero-area) faces get a zero normal.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     norm = np.linalg.norm(cross, axis=1)
     normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
@@ -87,7 +60,7 @@ def hat_gradients(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     ``H[t, c]`` = ∇φ_{F[t, c]} on face t = n_t × (x_{c+2} − x_{c+1}) / (2 a_t) (corners mod 3);
     zero on degenerate faces.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     normals, areas = face_normals_and_areas(V, F)
     P = V[F]  # (f, 3, 3)
     opposite = np.roll(P, -2, axis=1) - np.roll(P, -1, axis=1)  # x_{c+2} − x_{c+1}
@@ -100,7 +73,7 @@ def gradient_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
 
     ``(G @ f).reshape(3, f).T`` is the (f, 3) array of face gradients of the vertex function f.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     H = hat_gradients(V, F)
     nf = F.shape[0]
     rows = (np.arange(3)[:, None, None] * nf + np.arange(nf)[None, :, None])  # (3, f, 1)
@@ -112,16 +85,16 @@ def gradient_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
 
 def face_gradients(V: np.ndarray, F: np.ndarray, values: np.ndarray) -> np.ndarray:
     """Face gradients of vertex functions: (f, 3) for values (n,), (f, 3, p) for values (n, p)."""
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     squeeze = np.ndim(values) == 1
-    values = _check_vertex_array("values", values, V.shape[0])
+    values = check_matrix("values", values, V.shape[0])
     grads = np.einsum("tcx,tcp->txp", hat_gradients(V, F), values[F])
     return grads[:, :, 0] if squeeze else grads
 
 
 def rotated_gradients(V: np.ndarray, F: np.ndarray, values: np.ndarray) -> np.ndarray:
     """J∇f = n × ∇f per face: (f, 3) for values (n,), (f, 3, p) for values (n, p)."""
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     normals, _ = face_normals_and_areas(V, F)
     grads = face_gradients(V, F, values)
     if grads.ndim == 2:
@@ -144,7 +117,7 @@ def orientation_operator(V: np.ndarray, F: np.ndarray, field: np.ndarray) -> sp.
     module docstring (full resolution; :func:`orientation_operators` gives its projection
     without forming it).
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     field = np.asarray(field, dtype=np.float64)
     if field.shape != F.shape:
         raise MatchingError(f"field must have shape {F.shape} (one 3-vector per face), got "
@@ -177,17 +150,13 @@ def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs
     Cost: O(f k² p) dense arithmetic (one (k × f)(f × k) product per descriptor) and O(f k)
     memory; the (n, n) operators are never formed.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F)
     n = V.shape[0]
-    descr = _check_vertex_array("descr", descr, n)
-    evecs = _check_vertex_array("evecs", evecs, n)
-    k = evecs.shape[1] if k is None else int(k)
-    if not 1 <= k <= evecs.shape[1]:
-        raise MatchingError(f"k must lie in [1, {evecs.shape[1]}], got {k}")
+    descr = check_matrix("descr", descr, n)
+    evecs = check_matrix("evecs", evecs, n)
+    k = evecs.shape[1] if k is None else check_count("k", k, 1, evecs.shape[1])
     basis = evecs[:, :k]
-    mass = np.asarray(mass, dtype=np.float64)
-    if mass.shape != (n,) or not np.isfinite(mass).all() or (mass < 0).any():
-        raise MatchingError(f"mass must be a finite non-negative ({n},) array")
+    mass = check_weights("mass", mass, n, allow_zero=True)
 
     normals, areas = face_normals_and_areas(V, F)
     H = hat_gradients(V, F)

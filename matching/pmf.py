@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from matching.conversions import check_point_map, p2p_to_fmap
-from matching.icp import check_basis, check_count, check_weights
+from matching._checks import check_basis, check_count, check_evals, check_point_map, check_weights
+from matching.conversions import p2p_to_fmap
+from matching.descriptors import hks
 from matching.knn import MatchingError
 
 MAX_PMF_VERTICES = 3000
@@ -74,10 +75,15 @@ def default_time_schedule(evals1: np.ndarray, evals2: np.ndarray, n_iter: int) -
     return np.geomspace(3.0 / lam, 0.3 / lam, n_iter)
 
 
-def heat_kernel_signature(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Scaled HKS (n, len(times)): Σ_j e^{−tλ_j} φ_j(x)² / Σ_j e^{−tλ_j} per time t."""
-    w = np.exp(-np.outer(evals, times))  # (k, T)
-    return (evecs * evecs) @ w / w.sum(axis=0)
+def scaled_hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Scaled HKS (n, len(times)): Σ_j e^{−tλ_j} φ_j(x)² / Σ_j e^{−tλ_j} per time t.
+
+    :func:`matching.descriptors.hks` divided by the heat trace Σ_j e^{−tλ_j}, so that every
+    time has the same scale (Sun et al. 2009). ``evals`` (k,) >= 0, ``evecs`` (n, k)
+    M-orthonormal, ``times`` (T,) > 0.
+    """
+    heat_trace = np.exp(-np.outer(evals, times)).sum(axis=0)  # (T,)
+    return hks(evals, evecs, times=times) / heat_trace
 
 
 def hks_assignment(evals1: np.ndarray, evecs1: np.ndarray, evals2: np.ndarray,
@@ -91,8 +97,8 @@ def hks_assignment(evals1: np.ndarray, evecs1: np.ndarray, evals2: np.ndarray,
     lam0 = float(min(evals1[evals1 > 1e-12 * lam].min(), evals2[evals2 > 1e-12 * lam].min()))
     times = np.geomspace(4.0 / lam0, 1.0 / lam, n_times)
     # Log scale so every time counts comparably (HKS values span orders of magnitude).
-    h1 = np.log(heat_kernel_signature(evals1, evecs1, times))
-    h2 = np.log(heat_kernel_signature(evals2, evecs2, times))
+    h1 = np.log(scaled_hks(evals1, evecs1, times))
+    h2 = np.log(scaled_hks(evals2, evecs2, times))
     cost = (np.einsum("ij,ij->i", h2, h2)[:, None] - 2.0 * h2 @ h1.T
             + np.einsum("ij,ij->i", h1, h1)[None, :])
     _, cols = linear_sum_assignment(cost)
@@ -101,13 +107,9 @@ def hks_assignment(evals1: np.ndarray, evecs1: np.ndarray, evals2: np.ndarray,
 
 def _check_spectrum(name: str, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray,
                     k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    evals = np.asarray(evals, dtype=np.float64)
-    if evals.ndim != 1 or evals.size < k:
-        raise MatchingError(f"evals{name} must be 1-D with at least {k} values, got "
-                            f"shape {evals.shape}")
-    evals = evals[:k]
-    if not np.isfinite(evals).all() or (evals < -1e-8 * max(1.0, abs(evals).max())).any():
-        raise MatchingError(f"evals{name} must be finite and non-negative")
+    evals = check_evals(f"evals{name}", evals, k)
+    if (evals < -1e-8 * max(1.0, abs(evals).max())).any():
+        raise MatchingError(f"evals{name} must be non-negative")
     evecs = check_basis(f"evecs{name}", evecs, k)
     mass = check_weights(f"mass{name}", mass, evecs.shape[0])
     return np.maximum(evals, 0.0), evecs, mass

@@ -33,14 +33,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from matching._checks import check_basis, check_count, check_fmap, check_indices, check_weights
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
-from matching.icp import (
-    RefineResult,
-    check_basis,
-    check_count,
-    check_fmap,
-    check_weights,
-)
+from matching.icp import RefineResult
 from matching.knn import MatchingError, nearest_neighbors
 
 
@@ -59,11 +54,7 @@ def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarr
     Returns:
         (n,) int64 distinct row indices, in selection order.
     """
-    X = np.asarray(X, dtype=np.float64)
-    if X.ndim != 2 or X.shape[0] < 1:
-        raise MatchingError(f"farthest_point_sampling needs an (m, d) array, got {X.shape}")
-    if not np.isfinite(X).all():
-        raise MatchingError("farthest_point_sampling: X contains NaN or inf")
+    X = check_basis("X", X)
     n = check_count("n", n, 1)
     if n > X.shape[0]:
         raise MatchingError(f"cannot sample {n} of {X.shape[0]} points")
@@ -82,17 +73,6 @@ def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarr
         np.minimum(dist, np.maximum(sq - 2.0 * (X @ X[s]) + sq[s], 0.0), out=dist)
         dist[s] = -1.0  # stays −1: the update only takes minima with values >= 0
     return samples
-
-
-def _check_samples(name: str, sub: np.ndarray, n: int) -> np.ndarray:
-    sub = np.asarray(sub)
-    if sub.ndim != 1 or sub.size < 1 or not np.issubdtype(sub.dtype, np.integer):
-        raise MatchingError(f"{name} must be a non-empty 1-D integer index array")
-    if sub.min() < 0 or sub.max() >= n:
-        raise MatchingError(f"{name} values must lie in [0, {n})")
-    if np.unique(sub).size != sub.size:
-        raise MatchingError(f"{name} has repeated indices")
-    return sub.astype(np.int64, copy=False)
 
 
 def _voronoi_masses(embedding: np.ndarray, samples: np.ndarray, mass: np.ndarray) -> np.ndarray:
@@ -153,8 +133,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         if not isinstance(subsample, (int, np.integer)):
             if len(subsample) != 2:
                 raise MatchingError("subsample must be an int or a pair (s1, s2) of index arrays")
-            sub1 = _check_samples("subsample[0]", subsample[0], evecs1.shape[0])
-            sub2 = _check_samples("subsample[1]", subsample[1], evecs2.shape[0])
+            sub1 = check_indices("subsample[0]", subsample[0], evecs1.shape[0], unique=True)
+            sub2 = check_indices("subsample[1]", subsample[1], evecs2.shape[0], unique=True)
         else:
             s = check_count("subsample", subsample, 1)
             if s > min(evecs1.shape[0], evecs2.shape[0]):

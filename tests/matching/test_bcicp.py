@@ -10,11 +10,10 @@ from matching.bcicp import (
     bcicp_refine,
     consistent_fmaps,
     joint_nearest_neighbors,
-    point_map_coverage,
     repair_point_maps,
-    roundtrip_fraction,
 )
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
 from matching.knn import MatchingError
 from simplify.eigen import laplacian_eigenpairs
@@ -85,8 +84,8 @@ def test_refinement_repairs_noisy_map(pair):
     init, last = res.history[0], res.history[-1]
     assert len(res.history) == 4
     # history[0] describes the initial maps.
-    assert init.coverage_21 == pytest.approx(point_map_coverage(p21, n1))
-    assert init.coverage_12 == pytest.approx(point_map_coverage(p12, n2))
+    assert init.coverage_21 == pytest.approx(coverage(p21, n1))
+    assert init.coverage_12 == pytest.approx(coverage(p12, n2))
     assert last.coverage_12 > init.coverage_12 + 0.1
     assert last.coverage_21 > init.coverage_21 + 0.1
     assert last.bijectivity > init.bijectivity + 0.2
@@ -129,8 +128,8 @@ def test_spatial_repair_alone_improves_noisy_map(pair):
                             pair["s2"][2], p2p_21=p21, p2p_12=p12, n_rounds=2,
                             geodesics1=pair["D1"], geodesics2=pair["D2"])
     assert _mean_error(rep.p2p_21, pair) < 0.3 * _mean_error(p21, pair)
-    assert point_map_coverage(rep.p2p_21, n1) > point_map_coverage(p21, n1)
-    assert point_map_coverage(rep.p2p_12, n2) > point_map_coverage(p12, n2)
+    assert coverage(rep.p2p_21, n1) > coverage(p21, n1)
+    assert coverage(rep.p2p_12, n2) > coverage(p12, n2)
     assert rep.n_continuity_repaired > 0.1 * (n1 + n2)
     # The true map needs no repair and comes back (almost) untouched.
     ok = repair_point_maps(pair["V1"], pair["F1"], pair["s1"][2], pair["V2"], pair["F2"],
@@ -183,7 +182,7 @@ def test_joint_nearest_neighbors_identity(pair):
     p21, p12 = joint_nearest_neighbors(np.eye(K), np.eye(K), evecs, evecs)
     n = len(evecs)
     assert np.mean(p21 == np.arange(n)) > 0.99
-    assert roundtrip_fraction(p12, p21) > 0.99
+    assert bijectivity(p12, p21) > 0.99
 
 
 def test_size_guard_raises_before_any_work(monkeypatch):
