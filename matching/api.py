@@ -98,7 +98,7 @@ def match_meshes(
     n_descr: int = 100,
     subsample: int = 5,
     orientation: bool = True,
-    zoomout_samples: int | None = 1000,
+    zoomout_samples: int | None = 2000,
     progress: bool = False,
 ) -> MatchResult:
     """Match shape 1 to shape 2 with functional maps.
@@ -121,8 +121,9 @@ def match_meshes(
         zoomout_samples: ZoomOut's accelerated variant (Melzi et al. 2019): the iterations run on
             this many farthest-point samples of each shape's spectral embedding, the final point
             map at full resolution. ``None`` (or meshes not larger than this) runs every step
-            at full resolution. On TOSCA-5K cats 1,000 samples gave the same error as full
-            resolution in a fifth of the time (README).
+            at full resolution. On TOSCA-5K cats 2,000 samples gave the same error as full
+            resolution at a fraction of the time (README; 1,000 samples lost accuracy on some
+            pairs).
         progress: progress bars where the refinement supports them.
 
     Returns:
