@@ -26,17 +26,24 @@ shape 1 (its own geodesics and area). Several fine truth rows can land on one pr
 even a perfect proxy map has a small non-zero error floor; the BCICP row is not directly
 comparable to the 5K rows. Its time includes the dense proxy geodesics BCICP computes itself.
 
+ZoomOut runs twice: ``zoomout`` is ``match_meshes``'s default (the accelerated variant on
+``zoomout_samples`` farthest-point samples, ``--zoomout-samples`` to override) and
+``zoomout-full`` every step at full resolution (``zoomout_samples=None``), the algorithm pyFM's
+``zoomout_refine`` implements.
+
 pyFM reference (``--pyfm``, on by default): pyFM's ``zoomout_refine`` runs on OUR eigenvectors
 and OUR initial map (``MatchResult.fmap_init`` of the zoomout run) from k_init to k in steps of
-1, exactly the schedule of our ZoomOut, on the same pairs in the same process; its row adds our
-descriptor+init time to its refinement time, and the ratio column is our ZoomOut refinement time
-/ pyFM's. pyFM (distribution ``pyfmaps``) is a benchmark-only dependency, never a runtime one.
+1, with A2 = our lumped mass, on the same pairs in the same process; its row adds our
+descriptor+init time to its refinement time, and the ratio column is each ZoomOut row's
+refinement time / pyFM's on the same pairs. pyFM (distribution ``pyfmaps``) is a
+benchmark-only dependency, never a runtime one.
 
 Examples::
 
     python scripts/bench_matching.py --pairs 10
     python scripts/bench_matching.py --markdown | tee /tmp/bench_matching_full.txt
     python scripts/bench_matching.py --methods zoomout --no-pyfm --k 50 --k-init 20
+    python scripts/bench_matching.py --methods zoomout,zoomout-full --zoomout-samples 1000
 """
 
 # pyFM reference version measured with: pyfmaps==1.3.1 (pip install pyfmaps==1.3.1).
@@ -45,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import inspect
 import math
 import signal
 import sys
@@ -65,7 +73,10 @@ from simplify.operators import surface_area
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
-DEFAULT_METHODS = "none,icp,zoomout,bcicp"
+DEFAULT_METHODS = "none,icp,zoomout,zoomout-full,bcicp"
+#: ZoomOut variants: the default (possibly sample-accelerated) one and full resolution.
+ZOOMOUT_METHODS = ("zoomout", "zoomout-full")
+METHODS = REFINEMENTS + ("zoomout-full",)
 PYFM_PIN = "pyfmaps==1.3.1"
 #: A pair is "flipped" when its mean direct error exceeds this times its mean error against the
 #: symmetric (left/right-swapped) truth of shape 1.
@@ -293,7 +304,8 @@ HEADERS = ["method", "pairs", "err ×1e3", "sym err ×1e3", "flipped %", "s/pair
            "zoomout/pyFM time"]
 
 
-def summary_rows(stats: dict[str, MethodStats], ratio: float | None) -> list[list[str]]:
+def summary_rows(stats: dict[str, MethodStats],
+                 ratios: dict[str, float]) -> list[list[str]]:
     """One row per method: means over its pairs (errors ×1e3, flipped in %, seconds)."""
     rows = []
     for method, st in stats.items():
@@ -303,7 +315,7 @@ def summary_rows(stats: dict[str, MethodStats], ratio: float | None) -> list[lis
             rows.append([method, count, "-", "-", "-", "-", "-", ""])
             continue
         flipped = 100.0 * sum(r.errors.flipped for r in st.runs) / n
-        ratio_cell = f"{ratio:.2f}" if method == "zoomout" and ratio is not None else ""
+        ratio_cell = f"{ratios[method]:.2f}" if method in ratios else ""
         rows.append([method, count,
                      f"{1e3 * mean([r.errors.direct for r in st.runs]):.1f}",
                      f"{1e3 * mean([r.errors.sym for r in st.runs]):.1f}",
@@ -330,7 +342,9 @@ class Bench:
         self.proxy_tables: dict[str, DistanceTable] = {}
         names = list(args.methods) + ([self.pyfm_label] if zoomout_refine else [])
         self.stats = {m: MethodStats() for m in names}
-        self.pyfm_agreement: list[float] = []
+        # Per pair with a pyFM run: refinement seconds of pyFM and of each ZoomOut variant.
+        self.pyfm_pairs: list[dict[str, float]] = []
+        self.pyfm_agreement: dict[str, list[float]] = {m: [] for m in ZOOMOUT_METHODS}
         self.proxy_floors: list[float] = []
 
     def shape(self, name: str) -> Shape:
@@ -364,8 +378,14 @@ class Bench:
         """(errors, MatchResult, proxy error floor or None) of one method on one pair."""
         args = self.args
         if method != "bcicp":
-            res = match_meshes(s1.V, s1.F, s2.V, s2.F, refine=method, k=args.k,
-                               k_init=args.k_init, spectrum1=s1.spectrum, spectrum2=s2.spectrum)
+            kw = {}
+            if method == "zoomout-full":
+                kw["zoomout_samples"] = None
+            elif method == "zoomout" and args.zoomout_samples is not None:
+                kw["zoomout_samples"] = args.zoomout_samples
+            res = match_meshes(s1.V, s1.F, s2.V, s2.F, refine=method.removesuffix("-full"),
+                               k=args.k, k_init=args.k_init, spectrum1=s1.spectrum,
+                               spectrum2=s2.spectrum, **kw)
             return pair_errors(self.table(s1), res.p2p_21, s1.gt, s1.gt_sym, s2.gt), res, None
         p1, p2 = s1.proxy, s2.proxy
         kp = min(args.k, p1.spectrum.evecs.shape[1], p2.spectrum.evecs.shape[1])
@@ -388,7 +408,7 @@ class Bench:
         failed: list[str] = []
         cells: list[str] = []
         floor = None
-        zoomout_res = None
+        zoomout_res = {}
         for method in self.args.methods:
             try:
                 err, res, f = self.run_method(method, s1, s2)
@@ -400,18 +420,24 @@ class Bench:
             floor = f if f is not None else floor
             runs[method] = Run(err, res.timings["total"] - res.timings["eigensolve"],
                                res.timings["refine"])
-            if method == "zoomout":
-                zoomout_res = res
-        agreement = None
-        if self.zoomout_refine is not None and zoomout_res is not None:
-            p2p, seconds = pyfm_zoomout(self.zoomout_refine, zoomout_res.fmap_init, s1.spectrum,
+            if method in ZOOMOUT_METHODS:
+                zoomout_res[method] = res
+        pyfm_pair = None
+        if self.zoomout_refine is not None and zoomout_res:
+            # The initial map does not depend on the refinement: any ZoomOut run's will do.
+            ref = next(iter(zoomout_res.values()))
+            p2p, seconds = pyfm_zoomout(self.zoomout_refine, ref.fmap_init, s1.spectrum,
                                         s2.spectrum, self.args.k, self.args.threads)
             err = pair_errors(self.table(s1), p2p, s1.gt, s1.gt_sym, s2.gt)
             # Same descriptors and initial map as our zoomout run, pyFM's refinement.
-            t = zoomout_res.timings
+            t = ref.timings
             runs[self.pyfm_label] = Run(err, t["total"] - t["eigensolve"] - t["refine"] + seconds,
                                         seconds)
-            agreement = float(np.mean(p2p == zoomout_res.p2p_21))
+            pyfm_pair = {self.pyfm_label: seconds}
+            agreement = {}
+            for m, res in zoomout_res.items():
+                pyfm_pair[m] = res.timings["refine"]
+                agreement[m] = float(np.mean(p2p == res.p2p_21))
         # Commit (an interrupt before this line leaves the statistics as they were).
         for method, r in runs.items():
             self.stats[method].runs.append(r)
@@ -420,30 +446,32 @@ class Bench:
                          + ("F" if r.errors.flipped else ""))
         for method in failed:
             self.stats[method].failures += 1
-        if agreement is not None:
-            self.pyfm_agreement.append(agreement)
+        if pyfm_pair is not None:
+            self.pyfm_pairs.append(pyfm_pair)
+            for m, value in agreement.items():
+                self.pyfm_agreement[m].append(value)
         if floor is not None:
             self.proxy_floors.append(floor)
         return "  ".join(cells)
 
     def report(self, markdown: bool, seconds: float) -> None:
         args = self.args
-        ratio = None
-        if self.zoomout_refine is not None and "zoomout" in self.stats:
-            # Both lists hold the same pairs: a pyFM run is committed with its zoomout run.
-            ours = sum(r.refine for r in self.stats["zoomout"].runs
-                       [:len(self.stats[self.pyfm_label].runs)])
-            theirs = sum(r.refine for r in self.stats[self.pyfm_label].runs)
-            ratio = ours / theirs if theirs > 0 else None
+        ratios = {}
+        for m in ZOOMOUT_METHODS:
+            both = [p for p in self.pyfm_pairs if m in p]
+            theirs = sum(p[self.pyfm_label] for p in both)
+            if both and theirs > 0:
+                ratios[m] = sum(p[m] for p in both) / theirs
         print()
-        print(format_table(HEADERS, summary_rows(self.stats, ratio), markdown))
+        print(format_table(HEADERS, summary_rows(self.stats, ratios), markdown))
         print()
         print("s/pair = descriptors + initial map + refinement (eigensolve excluded); refine s = "
               "refinement alone; zoomout/pyFM time = Σ our ZoomOut refinement time / Σ pyFM's "
               "(same pairs, same init).")
-        if self.pyfm_agreement:
-            print(f"pyFM vs our ZoomOut: identical point-map entries "
-                  f"{100 * mean(self.pyfm_agreement):.2f}% (mean over pairs)")
+        for m, values in self.pyfm_agreement.items():
+            if values:
+                print(f"pyFM vs our {m}: identical point-map entries {100 * mean(values):.2f}% "
+                      f"(mean over pairs)")
         if self.proxy_floors:
             print(f"bcicp proxy error floor (best possible proxy map under the moved truth): "
                   f"mean err ×1e3 = {1e3 * mean(self.proxy_floors):.1f}")
@@ -477,10 +505,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--pairs", type=int, default=None,
                     help="run only the first N available pairs of test_pairs.txt")
     ap.add_argument("--methods", default=DEFAULT_METHODS,
-                    help=f"comma-separated refinements among {','.join(REFINEMENTS)} "
+                    help=f"comma-separated methods among {','.join(METHODS)} "
                          f"(default: %(default)s)")
     ap.add_argument("--k", type=int, default=100, help="eigenpairs / ZoomOut final size")
     ap.add_argument("--k-init", type=int, default=30, help="size of the initial map")
+    ap.add_argument("--zoomout-samples", type=int, default=None,
+                    help="samples of the 'zoomout' row (default: match_meshes's default)")
     ap.add_argument("--bcicp-vertices", type=int, default=600,
                     help="vertex count of the proxies BCICP runs on (default: %(default)s)")
     ap.add_argument("--pyfm", action=argparse.BooleanOptionalAction, default=True,
@@ -489,9 +519,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--threads", type=int, default=1, help="BLAS threads (default: 1)")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in REFINEMENTS]
+    unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
-        ap.error(f"unknown method(s) {unknown}; choose among {REFINEMENTS}")
+        ap.error(f"unknown method(s) {unknown}; choose among {METHODS}")
     args.methods = list(dict.fromkeys(methods))
     if args.pairs is not None and args.pairs < 1:
         ap.error("--pairs must be ≥ 1")
@@ -524,13 +554,20 @@ def run(args: argparse.Namespace) -> int:
         if zoomout_refine is None:
             print(f"pyFM not available (benchmark-only: pip install {PYFM_PIN}); skipping the "
                   f"pyFM reference")
-        elif "zoomout" not in args.methods:
-            print("pyFM reference skipped: it is compared with 'zoomout', not in --methods")
+        elif not set(ZOOMOUT_METHODS) & set(args.methods):
+            print("pyFM reference skipped: it is compared with ZoomOut, not in --methods")
             zoomout_refine = None
 
     print(f"data: {data}  ({len(pairs)} of {n_listed} listed pairs)")
     print(f"methods: {', '.join(args.methods)}   k = {args.k}, k_init = {args.k_init}, "
           f"BLAS threads = {args.threads}")
+    if "zoomout" in args.methods:
+        samples = args.zoomout_samples
+        if samples is None:
+            samples = inspect.signature(match_meshes).parameters["zoomout_samples"].default
+        print(f"zoomout: zoomout_samples = {samples} (match_meshes's accelerated variant; "
+              f"full resolution on meshes not larger than that); zoomout-full: every step at "
+              f"full resolution")
     if zoomout_refine is not None:
         print(f"pyFM reference: pyfmaps {pyfm_version} (pinned {PYFM_PIN}), zoomout_refine on "
               f"our eigenvectors and our initial map, k {args.k_init} → {args.k}, step 1")
@@ -553,12 +590,16 @@ def run(args: argparse.Namespace) -> int:
             print(f"[{ip}/{len(pairs)}] {a}→{b}: {line}", flush=True)
     except KeyboardInterrupt:
         # Ctrl-C / SIGTERM: summarise the pairs finished so far instead of losing them.
-        print("interrupted: the summary covers the pairs completed so far")
+        print(f"interrupted ({_SIGNAL[0]}): the summary covers the pairs completed so far")
     bench.report(args.markdown, time.perf_counter() - t_run)
     return 0
 
 
+_SIGNAL = ["SIGINT"]
+
+
 def _raise_interrupt(signum, frame):
+    _SIGNAL[0] = signal.Signals(signum).name
     raise KeyboardInterrupt
 
 
