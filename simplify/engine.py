@@ -73,7 +73,9 @@ class CollapseEngine:
         V: (n, 3) float64 positions (unit area for the spectral cost).
         F: (f, 3) int64 triangles.
         cost: "spectral", "qem" or "edge_length".
-        placement: "optimal" (parabola on the segment / quadric minimiser) or "midpoint".
+        placement: "optimal" (spectral: parabola on the segment; qem: quadric minimiser),
+            "midpoint", or "quadric" (spectral only: the parabola's samples plus the quadric
+            minimiser as an off-segment candidate).
         basis: (n, K) M-orthonormal eigenvectors F (required for the spectral cost).
         eager_radius: after a collapse, re-evaluate at once the edges at the merged vertex (1),
             every edge with an endpoint in its closed 1-ring (2, default), or in its 2-ring (3:
