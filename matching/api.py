@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from numbers import Integral
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
@@ -99,6 +100,7 @@ def match_meshes(
     subsample: int = 5,
     orientation: bool = True,
     zoomout_samples: int | None = 2000,
+    threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
     """Match shape 1 to shape 2 with functional maps.
@@ -124,11 +126,31 @@ def match_meshes(
             at full resolution. On TOSCA-5K cats 2,000 samples gave the same error as full
             resolution at a fraction of the time (README; 1,000 samples lost accuracy on some
             pairs).
+        threads: BLAS threads for the whole call (threadpoolctl; ``None`` leaves the current
+            setting). One thread by default: the refinements are chains of mid-sized GEMMs,
+            and on a shared 2-core machine two OpenBLAS threads made a sampled ZoomOut 8×
+            slower (12.0 s against 1.5 s on a TOSCA-5K pair).
         progress: progress bars where the refinement supports them.
 
     Returns:
         :class:`MatchResult`.
     """
+    if threads is None:
+        return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
+                      spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
+                      subsample=subsample, orientation=orientation,
+                      zoomout_samples=zoomout_samples, progress=progress)
+    if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
+        raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
+    with threadpool_limits(limits=int(threads), user_api="blas"):
+        return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
+                      spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
+                      subsample=subsample, orientation=orientation,
+                      zoomout_samples=zoomout_samples, progress=progress)
+
+
+def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
+           subsample, orientation, zoomout_samples, progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
