@@ -192,11 +192,11 @@ def _sift_down(heap, hpos, key, size, i):
 
 @njit(cache=True)
 def heap_build(heap, hpos, key, size):
+    """Heap of the edges 0..size-1 keyed by ``key``."""
     for i in range(size):
         heap[i] = i
         hpos[i] = i
-    for i in range(size // 2 - 1, -1, -1):
-        _sift_down(heap, hpos, key, size, i)
+    heap_build_from(heap, hpos, key, size)
 
 
 @njit(cache=True)
@@ -1084,6 +1084,7 @@ def run(S, W, target, max_steps):
 
 @njit(cache=True)
 def heap_build_from(heap, hpos, key, size):
+    """Restore the heap property of heap[:size] after keys changed in place."""
     for i in range(size // 2 - 1, -1, -1):
         _sift_down(heap, hpos, key, size, i)
 

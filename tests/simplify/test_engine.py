@@ -25,6 +25,17 @@ def _global_energy(engine):
     return spectral_energy(V, F, S.PF[alive], S.PZ[alive])[0]
 
 
+def _random_candidate(engine, rng):
+    """A random live edge (a, b), a placement α and its local ΔE (inf if invalid or dead)."""
+    S = engine.state
+    e = int(rng.integers(S.e_uv.shape[0]))
+    alpha = float(rng.choice([0.0, 0.5, 1.0, rng.uniform()]))
+    if not S.e_alive[e]:
+        return -1, -1, alpha, np.inf
+    a, b = (int(v) for v in S.e_uv[e])
+    return a, b, alpha, engine.delta_energy(a, b, alpha)
+
+
 def test_energy_is_zero_before_any_collapse():
     engine, _ = _spectral_engine(*icosphere(2))
     assert engine.energy == 0.0
@@ -36,13 +47,7 @@ def test_local_delta_equals_global_energy_difference():
     rng = np.random.default_rng(1)
     checked = 0
     for _ in range(200):
-        S = engine.state
-        e = int(rng.integers(S.e_uv.shape[0]))
-        if not S.e_alive[e]:
-            continue
-        a, b = (int(v) for v in S.e_uv[e])
-        alpha = float(rng.choice([0.0, 0.5, 1.0, rng.uniform()]))
-        delta = engine.delta_energy(a, b, alpha)
+        a, b, alpha, delta = _random_candidate(engine, rng)
         if not np.isfinite(delta):
             continue
         before = _global_energy(engine)
@@ -127,13 +132,7 @@ def test_mass_term_local_delta_equals_global_difference():
     rng = np.random.default_rng(3)
     checked = 0
     while checked < 15:
-        S = engine.state
-        e = int(rng.integers(S.e_uv.shape[0]))
-        if not S.e_alive[e]:
-            continue
-        a, b = (int(v) for v in S.e_uv[e])
-        alpha = float(rng.choice([0.0, 0.5, 1.0, rng.uniform()]))
-        delta = engine.delta_energy(a, b, alpha)
+        a, b, alpha, delta = _random_candidate(engine, rng)
         if not np.isfinite(delta):
             continue
         before = objective()
