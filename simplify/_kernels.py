@@ -998,8 +998,11 @@ def collapse(S, W, e, alpha, x):
             v = _other(e_uv, g, a)
             for j in range(vec[v]):
                 g2 = ve[v, j]
+                # Radius 4: only the link edges (both ends stamped just now).
+                if radius == 4 and S.rev[_other(e_uv, g2, v)] != t:
+                    continue
                 _refresh(S, W, g2, t)
-                if radius >= 3:
+                if radius == 3:
                     w = _other(e_uv, g2, v)
                     for l in range(vec[w]):
                         _refresh(S, W, ve[w, l], t)

@@ -83,6 +83,9 @@ class CollapseEngine:
             when popped (revision stamps). On TOSCA cat0 (27,894 → 600, K = 100) radius 2 gave
             ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 / 2.78 in 33 s, radius 1
             1026 / 3.19 in 7 s: exact greedy order is not better, the 1-ring is what matters.
+            Radius 4 re-evaluates only the link edges (both ends in the merged vertex's closed
+            1-ring): 1.4–2.2× faster than radius 2; with the default mass term, ‖C‖_L +3 % and
+            ‖C‖_D −1 % on six TOSCA-5K shapes, but ‖C‖_D 2.65 vs 2.45 on full cat0.
         mass_weight: μ ≥ 0 of the optional mass-preservation term μ Σ_v (M̃_v − ρ_v)² ‖PF_v‖⁴
             added to the spectral cost (ours; 0 is the paper's cost). ρ_v is the fine mass merged
             into v; the term is a local surrogate of ‖C‖_D² (see ``_kernels._mass_term``).
