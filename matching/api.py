@@ -92,7 +92,7 @@ def match_meshes(
     *,
     refine: str = "zoomout",
     k: int = 100,
-    k_init: int = 30,
+    k_init: int = 20,
     spectrum1: Spectrum | None = None,
     spectrum2: Spectrum | None = None,
     descriptor: str = "wks",
@@ -116,7 +116,9 @@ def match_meshes(
         V1, F1: shape 1, (n1, 3) and (f1, 3). V2, F2: shape 2.
         refine: one of REFINEMENTS.
         k: eigenpairs used (ZoomOut's final size; BCICP/PMF's basis size).
-        k_init: size of the descriptor-based initial map.
+        k_init: size of the descriptor-based initial map. 20 by default: on 13 TOSCA-5K pairs
+            ZoomOut from a 20 × 20 init averaged 37.6 ×10⁻³ against 55.6 ×10⁻³ from 30 × 30
+            (larger inits fit descriptors worse and flip more often on the cat1 pairs).
         spectrum1, spectrum2: precomputed unit-area :class:`Spectrum` of each shape (≥ k pairs).
         descriptor: "wks" or "hks". n_descr, subsample: descriptor count and column stride.
         orientation: use the orientation-preserving term (prevents left/right flips).

@@ -508,7 +508,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help=f"comma-separated methods among {','.join(METHODS)} "
                          f"(default: %(default)s)")
     ap.add_argument("--k", type=int, default=100, help="eigenpairs / ZoomOut final size")
-    ap.add_argument("--k-init", type=int, default=30, help="size of the initial map")
+    ap.add_argument("--k-init", type=int, default=20, help="size of the initial map")
     ap.add_argument("--zoomout-samples", type=int, default=None,
                     help="samples of the 'zoomout' row (default: match_meshes's default)")
     ap.add_argument("--bcicp-vertices", type=int, default=600,
