@@ -53,6 +53,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import inspect
+import json
 import math
 import signal
 import sys
@@ -74,6 +75,8 @@ from simplify.operators import surface_area
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
 DEFAULT_METHODS = "none,icp,zoomout,zoomout-full,bcicp"
+#: Key of the pyFM reference in the per-pair records.
+PYFM = "pyFM"
 #: ZoomOut variants: the default (possibly sample-accelerated) one and full resolution.
 ZOOMOUT_METHODS = ("zoomout", "zoomout-full")
 METHODS = REFINEMENTS + ("zoomout-full",)
@@ -274,6 +277,11 @@ class Run:
     refine: float   # refinement alone
 
 
+def _run_record(err: PairErrors, seconds: float, refine: float) -> dict:
+    return {"direct": err.direct, "sym": err.sym, "vs_sym": err.vs_sym, "seconds": seconds,
+            "refine": refine}
+
+
 @dataclass
 class MethodStats:
     runs: list[Run] = field(default_factory=list)
@@ -397,32 +405,29 @@ class Bench:
         err = pair_errors(table, res.p2p_21, q1, p1.assignment[s1.gt_sym], q2)
         return err, res, proxy_error_floor(table, q1, q2, p2.V.shape[0])
 
-    def run_pair(self, a: str, b: str) -> str:
-        """Run every method on (a, b); statistics are committed only once the pair is done."""
+    def run_pair(self, a: str, b: str) -> dict:
+        """Run every method on (a, b) and return the pair's record (JSON-serialisable)."""
         s1, s2 = self.shape(a), self.shape(b)
         if not s1.gt.size == s1.gt_sym.size == s2.gt.size:
             # Row j of A.vts matches row j of B.vts: unequal lengths mean broken ground truth.
-            return (f"skipped, ground-truth lengths differ ({s1.gt.size}, {s1.gt_sym.size} sym, "
-                    f"{s2.gt.size})")
-        runs: dict[str, Run] = {}
-        failed: list[str] = []
-        cells: list[str] = []
-        floor = None
+            return {"pair": [a, b], "skipped": f"ground-truth lengths differ ({s1.gt.size}, "
+                                               f"{s1.gt_sym.size} sym, {s2.gt.size})"}
+        rec: dict = {"pair": [a, b], "runs": {}, "failed": [], "floor": None, "pyfm": None,
+                     "agreement": {}}
         zoomout_res = {}
         for method in self.args.methods:
             try:
-                err, res, f = self.run_method(method, s1, s2)
+                err, res, floor = self.run_method(method, s1, s2)
             except MatchingError as exc:
-                failed.append(method)
-                cells.append(f"{method} failed")
+                rec["failed"].append(method)
                 print(f"  {a}→{b} {method}: {exc}", file=sys.stderr)
                 continue
-            floor = f if f is not None else floor
-            runs[method] = Run(err, res.timings["total"] - res.timings["eigensolve"],
-                               res.timings["refine"])
+            if floor is not None:
+                rec["floor"] = floor
+            rec["runs"][method] = _run_record(err, res.timings["total"]
+                                              - res.timings["eigensolve"], res.timings["refine"])
             if method in ZOOMOUT_METHODS:
                 zoomout_res[method] = res
-        pyfm_pair = None
         if self.zoomout_refine is not None and zoomout_res:
             # The initial map does not depend on the refinement: any ZoomOut run's will do.
             ref = next(iter(zoomout_res.values()))
@@ -431,27 +436,33 @@ class Bench:
             err = pair_errors(self.table(s1), p2p, s1.gt, s1.gt_sym, s2.gt)
             # Same descriptors and initial map as our zoomout run, pyFM's refinement.
             t = ref.timings
-            runs[self.pyfm_label] = Run(err, t["total"] - t["eigensolve"] - t["refine"] + seconds,
-                                        seconds)
-            pyfm_pair = {self.pyfm_label: seconds}
-            agreement = {}
-            for m, res in zoomout_res.items():
-                pyfm_pair[m] = res.timings["refine"]
-                agreement[m] = float(np.mean(p2p == res.p2p_21))
-        # Commit (an interrupt before this line leaves the statistics as they were).
-        for method, r in runs.items():
+            rec["runs"][PYFM] = _run_record(
+                err, t["total"] - t["eigensolve"] - t["refine"] + seconds, seconds)
+            rec["pyfm"] = {m: res.timings["refine"] for m, res in zoomout_res.items()}
+            rec["pyfm"][PYFM] = seconds
+            rec["agreement"] = {m: float(np.mean(p2p == res.p2p_21))
+                                for m, res in zoomout_res.items()}
+        return rec
+
+    def commit(self, rec: dict) -> str:
+        """Add a pair's record to the statistics; the pair's one-line summary."""
+        if "skipped" in rec:
+            return f"skipped, {rec['skipped']}"
+        cells = [f"{m} failed" for m in rec["failed"]]
+        for m in rec["failed"]:
+            self.stats[m].failures += 1
+        for key, d in rec["runs"].items():
+            method = self.pyfm_label if key == PYFM else key
+            r = Run(PairErrors(d["direct"], d["sym"], d["vs_sym"]), d["seconds"], d["refine"])
             self.stats[method].runs.append(r)
-            label = "pyFM" if method == self.pyfm_label else method
-            cells.append(f"{label} {1e3 * r.errors.direct:.1f}/{1e3 * r.errors.sym:.1f}"
+            cells.append(f"{key} {1e3 * r.errors.direct:.1f}/{1e3 * r.errors.sym:.1f}"
                          + ("F" if r.errors.flipped else ""))
-        for method in failed:
-            self.stats[method].failures += 1
-        if pyfm_pair is not None:
-            self.pyfm_pairs.append(pyfm_pair)
-            for m, value in agreement.items():
+        if rec["pyfm"] is not None:
+            self.pyfm_pairs.append(rec["pyfm"])
+            for m, value in rec["agreement"].items():
                 self.pyfm_agreement[m].append(value)
-        if floor is not None:
-            self.proxy_floors.append(floor)
+        if rec["floor"] is not None:
+            self.proxy_floors.append(rec["floor"])
         return "  ".join(cells)
 
     def report(self, markdown: bool, seconds: float) -> None:
@@ -459,7 +470,7 @@ class Bench:
         ratios = {}
         for m in ZOOMOUT_METHODS:
             both = [p for p in self.pyfm_pairs if m in p]
-            theirs = sum(p[self.pyfm_label] for p in both)
+            theirs = sum(p[PYFM] for p in both)
             if both and theirs > 0:
                 ratios[m] = sum(p[m] for p in both) / theirs
         print()
@@ -515,6 +526,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="vertex count of the proxies BCICP runs on (default: %(default)s)")
     ap.add_argument("--pyfm", action=argparse.BooleanOptionalAction, default=True,
                     help="run pyFM's ZoomOut as a reference (default: on)")
+    ap.add_argument("--records", type=Path, default=None,
+                    help="write one JSON line per pair to this file (with --resume: skip the "
+                         "pairs it already holds, from a run with the same settings)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the run recorded in --records")
     ap.add_argument("--markdown", action="store_true", help="print markdown tables")
     ap.add_argument("--threads", type=int, default=1, help="BLAS threads (default: 1)")
     args = ap.parse_args(argv)
@@ -529,6 +545,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         ap.error("need 2 ≤ --k-init ≤ --k")
     if args.threads < 1:
         ap.error("--threads must be ≥ 1")
+    if args.resume and args.records is None:
+        ap.error("--resume needs --records FILE")
     return args
 
 
@@ -561,11 +579,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"data: {data}  ({len(pairs)} of {n_listed} listed pairs)")
     print(f"methods: {', '.join(args.methods)}   k = {args.k}, k_init = {args.k_init}, "
           f"BLAS threads = {args.threads}")
+    zoomout_samples = args.zoomout_samples
+    if zoomout_samples is None:
+        zoomout_samples = inspect.signature(match_meshes).parameters["zoomout_samples"].default
     if "zoomout" in args.methods:
-        samples = args.zoomout_samples
-        if samples is None:
-            samples = inspect.signature(match_meshes).parameters["zoomout_samples"].default
-        print(f"zoomout: zoomout_samples = {samples} (match_meshes's accelerated variant; "
+        print(f"zoomout: zoomout_samples = {zoomout_samples} (match_meshes's accelerated variant; "
               f"full resolution on meshes not larger than that); zoomout-full: every step at "
               f"full resolution")
     if zoomout_refine is not None:
@@ -583,16 +601,50 @@ def run(args: argparse.Namespace) -> int:
     print()
 
     bench = Bench(args, zoomout_refine, pyfm_version)
+    settings = {"data": str(data.resolve()), "methods": args.methods, "k": args.k,
+                "k_init": args.k_init, "bcicp_vertices": args.bcicp_vertices,
+                "zoomout_samples": zoomout_samples, "threads": args.threads,
+                "pyfm": pyfm_version if zoomout_refine is not None else None}
+    done = load_records(args.records, settings) if args.resume else {}
+    if args.resume:
+        print(f"resuming: {len(done)} pair records read from {args.records}")
+    records = None
+    if args.records is not None:
+        records = open(args.records, "a" if args.resume and done else "w")
+        if not (args.resume and done):
+            records.write(json.dumps({"settings": settings}) + "\n")
     t_run = time.perf_counter()
+    status = 0
     try:
         for ip, (a, b) in enumerate(pairs, start=1):
-            line = bench.run_pair(a, b)
+            rec = done.get((a, b))
+            if rec is None:
+                rec = bench.run_pair(a, b)
+                if records is not None:
+                    records.write(json.dumps(rec) + "\n")
+                    records.flush()
+            line = bench.commit(rec)
             print(f"[{ip}/{len(pairs)}] {a}→{b}: {line}", flush=True)
     except KeyboardInterrupt:
         # Ctrl-C / SIGTERM: summarise the pairs finished so far instead of losing them.
         print(f"interrupted ({_SIGNAL[0]}): the summary covers the pairs completed so far")
+        status = 128 + signal.Signals[_SIGNAL[0]].value  # the shell's convention: 130, 143
+    finally:
+        if records is not None:
+            records.close()
     bench.report(args.markdown, time.perf_counter() - t_run)
-    return 0
+    return status
+
+
+def load_records(path: Path | None, settings: dict) -> dict[tuple[str, str], dict]:
+    """Per-pair records of an earlier run with the same settings, keyed by pair."""
+    if path is None or not path.is_file():
+        return {}
+    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if not lines or lines[0].get("settings") != settings:
+        raise SystemExit(f"{path} was written with other settings ({lines[0] if lines else {}}); "
+                         f"not resuming. Now: {settings}")
+    return {tuple(rec["pair"]): rec for rec in lines[1:]}
 
 
 _SIGNAL = ["SIGINT"]
