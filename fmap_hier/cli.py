@@ -1,9 +1,8 @@
 """The ``fmap-hier`` command line (also ``python -m fmap_hier``).
 
-Subcommands:
-
-* ``simplify``: build a spectrum-preserving coarse proxy of a mesh and store it as HDF5 (layout:
-  :mod:`fmap_hier.storage`).
+Each subcommand lives in its own module of :mod:`fmap_hier.commands` with a ``register(sub)``
+function that adds its parser and sets ``func(args, out, err) -> exit code``; the list of
+subcommands is :data:`fmap_hier.commands.COMMANDS`.
 
 Exit codes: 0 on success, 2 on a usage error or on any error raised on purpose by the project
 (:class:`~simplify.errors.FmapHierError`, or an ``OSError`` while reading or writing files); the
@@ -13,65 +12,15 @@ message goes to stderr as ``fmap-hier: error: ...`` with no traceback. 130 when 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-import time
-import warnings
 from collections.abc import Sequence
-from pathlib import Path
-from typing import TextIO
 
-from simplify.errors import (
-    FmapHierError,
-    MeshError,
-    SimplificationError,
-    SimplificationWarning,
-    StorageError,
-)
-from simplify.report import spectral_report
-from simplify.result import Simplification
+from fmap_hier.commands import COMMANDS
+from fmap_hier.commands._common import PROG, HelpFormatter, example_mesh_path
+from simplify.errors import FmapHierError
 
-PROG = "fmap-hier"
-COSTS = ("spectral", "qem", "edge_length")
-PLACEMENTS = ("optimal", "midpoint", "quadric")
-
-
-class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keep the description's line breaks; wrap option help as usual."""
-
-
-def example_mesh_path() -> Path:
-    """Path of the bundled public-domain example mesh (Spot, Keenan Crane; 2,930 vertices)."""
-    return Path(__file__).resolve().parent / "data" / "spot.obj"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value >= 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return value
-
-
-def _open_ratio(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from None
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number strictly between 0 and 1, got {text}")
-    return value
+__all__ = ["PROG", "build_parser", "example_mesh_path", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,184 +30,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Functional maps on spectrum-preserving coarse proxies of triangle meshes.",
-        formatter_class=_HelpFormatter,
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    p = sub.add_parser(
-        "simplify",
-        help="simplify a mesh to a spectrum-preserving coarse proxy and save it as HDF5",
-        description=(
-            "Simplify a triangle mesh by greedy edge collapses to a coarse proxy, compute the\n"
-            "restriction operator P, the coarse spectrum and the reduced functional map\n"
-            "C = Phi~^T M~ P Phi, and save everything to an HDF5 file. Prints a summary with the\n"
-            "sizes, the time of each stage, the spectral quality ||C||_L = ||C L - L~ C||_F and\n"
-            "||C||_D = ||C^T C - I||_F (L, L~: diagonal fine and coarse eigenvalues), the\n"
-            "relative eigenvalue error and the final energy.\n"
-            "Spectra are computed at unit total surface area, whatever the input's units."
-        ),
-        epilog=(
-            "examples:\n"
-            "  fmap-hier simplify bunny.obj --vertices 500 -o bunny_500.h5\n"
-            "  fmap-hier simplify scan.ply --ratio 0.05 --cost qem -o scan.h5 "
-            "--mesh-out scan_coarse.ply"
-        ),
-        formatter_class=_HelpFormatter,
-    )
-    p.add_argument("mesh", metavar="MESH",
-                   help="input triangle mesh file (.obj, .off or .ply), or the word 'example' "
-                        "for the bundled public-domain Spot mesh (Keenan Crane, 2,930 vertices)")
-    target = p.add_mutually_exclusive_group(required=True)
-    target.add_argument("--vertices", "-n", type=_positive_int, metavar="N",
-                        help="target number of coarse vertices (a count, N < number of input "
-                             "vertices); exactly one of --vertices / --ratio is required")
-    target.add_argument("--ratio", "-r", type=_open_ratio, metavar="R",
-                        help="target size as a fraction of the input vertex count, 0 < R < 1: "
-                             "N = round(R * input vertices)")
-    p.add_argument("--cost", choices=COSTS, default="spectral",
-                   help="collapse cost: 'spectral' (spectrum-preserving, Lescoat et al. 2020), "
-                        "'qem' (quadric error metric, Garland & Heckbert 1997) or 'edge_length' "
-                        "(shortest edge first) (default: %(default)s)")
-    p.add_argument("--k", type=_positive_int, default=100, metavar="K",
-                   help="number K of Laplace-Beltrami eigenpairs of the input mesh (lowest "
-                        "frequencies) that the spectral cost preserves and that the functional "
-                        "map C spans; the coarse mesh gets min(K, N) (default: %(default)s)")
-    p.add_argument("--placement", choices=PLACEMENTS, default="optimal",
-                   help="where the vertex that replaces a collapsed edge goes: 'optimal' (the "
-                        "cost's own optimal position: for the spectral cost the best point of a "
-                        "3-point parabola on the edge), 'midpoint' (the edge midpoint), or "
-                        "'quadric' (spectral cost only: also try the QEM minimiser off the edge) "
-                        "(default: %(default)s)")
-    p.add_argument("--mass-weight", type=_non_negative_float, default=None, metavar="W",
-                   help="weight of the mass-preservation term added to the spectral cost "
-                        "(0 = exactly the paper's cost; default 1 for the spectral cost, which "
-                        "measured lower ||C||_L and ||C||_D than the paper's cost, see the "
-                        "README; not used by the other costs)")
-    p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
-                   help="HDF5 result file to write (required); replaced atomically if it exists")
-    p.add_argument("--mesh-out", metavar="COARSE_MESH",
-                   help="also write the coarse mesh to this file, in the input's units (format "
-                        "chosen from the extension by simplify.mesh_io.write_mesh)")
-    p.add_argument("--drop-unreferenced", action="store_true",
-                   help="drop input vertices that no triangle uses instead of rejecting the mesh")
-    p.add_argument("--quiet", "-q", action="store_true",
-                   help="no progress bars and no summary (errors and a warning when the target "
-                        "size is not reached still go to stderr)")
-    p.set_defaults(func=_cmd_simplify)
+    for name in COMMANDS:
+        importlib.import_module(f"fmap_hier.commands.{name}").register(sub)
     return parser
-
-
-def _fmt_seconds(seconds: float) -> str:
-    return f"{seconds:9.3f}" if seconds < 1e5 else f"{seconds:9.3g}"
-
-
-def _cmd_simplify(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.storage import save_simplification, sha256_file
-
-    t_start = time.perf_counter()
-    mesh_path = example_mesh_path() if args.mesh == "example" else Path(args.mesh)
-    out_path = Path(args.output)
-    if not mesh_path.exists():
-        raise MeshError(f"input mesh not found: {str(mesh_path)!r}")
-    if not mesh_path.is_file():
-        raise MeshError(f"input mesh is not a file: {str(mesh_path)!r}")
-    for label, dest in (("output", out_path),
-                        ("--mesh-out", Path(args.mesh_out) if args.mesh_out else None)):
-        if dest is None:
-            continue
-        if not dest.parent.is_dir():
-            raise StorageError(f"{label} directory does not exist: {str(dest.parent)!r}")
-        if dest.is_dir():
-            raise StorageError(f"{label} is a directory: {str(dest)!r}")
-        if dest.exists() and dest.resolve() == mesh_path.resolve():
-            raise StorageError(f"{label} would overwrite the input mesh {str(mesh_path)!r}")
-    if args.mesh_out and Path(args.mesh_out).resolve() == out_path.resolve():
-        raise StorageError("--mesh-out and --output name the same file")
-
-    # Lazy, and after the cheap checks: the CLI must import (and report usage errors) even where
-    # the engine cannot be imported.
-    from simplify import mesh_io, simplify_mesh
-
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    digest = sha256_file(mesh_path)
-    V, F = mesh_io.read_mesh(mesh_path, drop_unreferenced=args.drop_unreferenced)
-    timings["read"] = time.perf_counter() - t0
-    n_fine = int(V.shape[0])
-
-    if args.ratio is not None:
-        n_target = int(round(args.ratio * n_fine))
-        if n_target < 1:
-            raise SimplificationError(
-                f"--ratio {args.ratio} of {n_fine} vertices gives {n_target} vertices; "
-                "use a larger ratio"
-            )
-    else:
-        n_target = int(args.vertices)
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", SimplificationWarning)
-        result = simplify_mesh(V, F, n_target, cost=args.cost, k=args.k,
-                               placement=args.placement, mass_weight=args.mass_weight,
-                               progress=not args.quiet)
-    for w in caught:  # the engine's own warnings, as one clean line each
-        if issubclass(w.category, SimplificationWarning):
-            print(f"{PROG}: warning: {w.message}", file=err)
-        else:
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-
-    t0 = time.perf_counter()
-    save_simplification(out_path, result, input_path=mesh_path, input_sha256=digest)
-    if args.mesh_out:
-        mesh_io.write_mesh(args.mesh_out, result.vertices, result.faces)
-    timings["write"] = time.perf_counter() - t0
-    timings["command"] = time.perf_counter() - t_start
-
-    if not args.quiet:
-        _print_summary(out, args, result, n_fine=n_fine, n_fine_faces=int(F.shape[0]),
-                       n_target=n_target, io_timings=timings)
-    if not result.reached_target:
-        print(f"{PROG}: warning: target of {n_target} vertices NOT reached: stopped at "
-              f"{result.n_coarse} vertices (no valid collapse left)", file=err)
-    return 0
-
-
-def _print_summary(out: TextIO, args: argparse.Namespace, result: Simplification, *, n_fine: int,
-                   n_fine_faces: int, n_target: int, io_timings: dict[str, float]) -> None:
-    rep = spectral_report(result.fmap, result.fine_eigenvalues, result.coarse_eigenvalues)
-    lines = [
-        f"input:        {args.mesh}",
-        f"output:       {args.output}" + (f"  (coarse mesh: {args.mesh_out})"
-                                           if args.mesh_out else ""),
-        f"fine mesh:    {n_fine} vertices, {n_fine_faces} faces",
-        f"coarse mesh:  {result.n_coarse} vertices, {int(result.faces.shape[0])} faces "
-        f"(target {n_target})",
-        f"settings:     cost={result.cost}, placement={result.placement}, "
-        f"mass_weight={result.mass_weight:g}, K={rep.k_fine}, coarse K={rep.k_coarse}",
-        f"collapses:    {result.n_collapses} done, {result.n_rejections} rejected, "
-        f"{result.n_reevaluations} re-evaluated",
-        f"energy E:     {result.energy:.6g}",
-        f"||C||_L:      {rep.laplacian_norm:.6g}   (||C Lambda - Lambda~ C||_F)",
-        f"||C||_D:      {rep.orthogonality_norm:.6g}   (||C^T C - I||_F)",
-        f"eigenvalues:  relative error mean {rep.eigenvalue_error_mean:.3g}, "
-        f"max {rep.eigenvalue_error_max:.3g} (over {rep.n_compared} non-constant modes)",
-        "timings (s):",
-    ]
-    stages = {"read": io_timings.get("read", 0.0)}
-    stages.update((k, v) for k, v in result.timings.items() if k != "total")
-    stages["write"] = io_timings.get("write", 0.0)
-    if "total" in result.timings:
-        stages["total (simplify_mesh)"] = result.timings["total"]
-    stages["total (command)"] = io_timings.get("command", 0.0)
-    width = max(len(s) for s in stages)
-    lines += [f"  {stage:<{width}}  {_fmt_seconds(float(sec))}" for stage, sec in stages.items()]
-    if result.reached_target:
-        lines.append("target:       reached")
-    else:
-        lines.append(f"target:       NOT REACHED: {result.n_coarse} vertices instead of "
-                     f"{n_target} (the engine ran out of valid collapses)")
-    print("\n".join(lines), file=out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

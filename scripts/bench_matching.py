@@ -64,7 +64,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from matching import MatchingError, Spectrum, match_meshes, mesh_spectrum, read_vts
 from matching.api import REFINEMENTS
@@ -498,9 +498,11 @@ class Bench:
             print(f"per-shape proxy ({args.bcicp_vertices} V): simplify_mesh mean "
                   f"{mean([p.t_simplify for p in prox]):.2f} s, proxy eigensolve mean "
                   f"{mean([p.t_eigen for p in prox]):.3f} s (not in s/pair)")
-        print(f"evaluation: geodesic table per shape 1 mean "
-              f"{mean(list(self.table_seconds.values())):.1f} s over {len(self.table_seconds)} "
-              f"shapes; whole run {seconds:.0f} s")
+        if self.table_seconds:
+            print(f"evaluation: geodesic table per shape 1 mean "
+                  f"{mean(list(self.table_seconds.values())):.1f} s over "
+                  f"{len(self.table_seconds)} shapes")
+        print(f"whole run {seconds:.0f} s")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -550,9 +552,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-
-
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, pyfm: tuple) -> int:
+    """The benchmark; ``pyfm`` is :func:`import_pyfm`'s result (imported before the thread
+    limits were set, so that they apply to its libraries too)."""
     data: Path = args.data
     if not (data / "test_pairs.txt").is_file():
         print(f"data folder {data} (with test_pairs.txt) not found; nothing to benchmark. "
@@ -566,9 +568,8 @@ def run(args: argparse.Namespace) -> int:
     if args.pairs is not None:
         pairs = pairs[:args.pairs]
 
-    zoomout_refine, pyfm_version = None, None
+    zoomout_refine, pyfm_version = pyfm
     if args.pyfm:
-        zoomout_refine, pyfm_version = import_pyfm()
         if zoomout_refine is None:
             print(f"pyFM not available (benchmark-only: pip install {PYFM_PIN}); skipping the "
                   f"pyFM reference")
@@ -577,8 +578,9 @@ def run(args: argparse.Namespace) -> int:
             zoomout_refine = None
 
     print(f"data: {data}  ({len(pairs)} of {n_listed} listed pairs)")
+    pools = ", ".join(f"{i['internal_api']} {i['num_threads']}" for i in threadpool_info())
     print(f"methods: {', '.join(args.methods)}   k = {args.k}, k_init = {args.k_init}, "
-          f"BLAS threads = {args.threads}")
+          f"BLAS/OpenMP threads = {args.threads} (thread pools: {pools})")
     zoomout_samples = args.zoomout_samples
     if zoomout_samples is None:
         zoomout_samples = inspect.signature(match_meshes).parameters["zoomout_samples"].default
@@ -658,8 +660,11 @@ def _raise_interrupt(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     signal.signal(signal.SIGTERM, _raise_interrupt)
+    # threadpool_limits only reaches the libraries loaded when it is entered: import pyFM (and
+    # with it scikit-learn's OpenMP runtime) first, or its kNN runs on every core.
+    pyfm = import_pyfm() if args.pyfm else (None, None)
     with threadpool_limits(limits=args.threads):
-        return run(args)
+        return run(args, pyfm)
 
 
 if __name__ == "__main__":
