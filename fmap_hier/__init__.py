@@ -13,6 +13,20 @@ try:
 except PackageNotFoundError:  # pragma: no cover - running from a tree that is not installed
     __version__ = "unknown"
 
+from fmap_hier.correspondence import Correspondence, Evaluation  # noqa: E402
+from fmap_hier.pipeline import PairOptions, match, match_shapes  # noqa: E402
+from fmap_hier.shape import PreparedShape, prepare_shape  # noqa: E402
 from fmap_hier.storage import load_simplification, save_simplification  # noqa: E402
 
-__all__ = ["__version__", "load_simplification", "save_simplification"]
+__all__ = [
+    "Correspondence",
+    "Evaluation",
+    "PairOptions",
+    "PreparedShape",
+    "__version__",
+    "load_simplification",
+    "match",
+    "match_shapes",
+    "prepare_shape",
+    "save_simplification",
+]

@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Mapping
+import secrets
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -171,33 +172,8 @@ def _write(fh: h5py.File, result: Simplification, root_attrs: dict[str, Any]) ->
                 from exc
 
 
-def save_simplification(
-    path: str | os.PathLike[str],
-    result: Simplification,
-    *,
-    input_path: str | os.PathLike[str] | None = None,
-    input_sha256: str | None = None,
-    extra_attrs: Mapping[str, Any] | None = None,
-) -> Path:
-    """Write ``result`` to the HDF5 file ``path`` atomically (layout: module docstring).
-
-    Args:
-        path: destination file; its directory must exist. An existing file is replaced only once
-            the new one is completely written.
-        result: the simplification to store.
-        input_path: the input mesh; only its base name is recorded (attribute ``input_file``).
-        input_sha256: hex SHA-256 of the input mesh (see :func:`sha256_file`); not computed here.
-        extra_attrs: additional root attributes (names must not collide with the reserved ones;
-            values must be storable by h5py: numbers, strings, numeric arrays).
-
-    Returns:
-        ``path`` as a :class:`~pathlib.Path`.
-
-    Raises:
-        StorageError: inconsistent ``result``, bad ``extra_attrs``, or the file cannot be written.
-    """
-    path = Path(path)
-    _check_result(result)
+def _simplification_attrs(result: Simplification, *, input_path=None, input_sha256=None,
+                          extra_attrs: Mapping[str, Any] | None = None) -> dict[str, Any]:
     root_attrs: dict[str, Any] = {
         "format": FORMAT,
         "format_version": np.int64(FORMAT_VERSION),
@@ -226,15 +202,78 @@ def save_simplification(
             raise StorageError(f"extra attribute {key!r} collides with a reserved attribute")
         root_attrs[key] = value
 
+    return root_attrs
+
+
+def write_simplification(group: h5py.Group, result: Simplification) -> None:
+    """Write ``result`` into an open HDF5 file or group (the module's layout, relative to it).
+
+    Used to embed a simplification in another file (the shape cache); not atomic by itself.
+    """
+    _check_result(result)
+    _write(group, result, _simplification_attrs(result))
+
+
+def read_simplification(group: h5py.Group) -> Simplification:
+    """Read a simplification written by :func:`write_simplification` (or a whole file's root).
+
+    Raises:
+        StorageError: a required dataset or attribute is missing or malformed.
+    """
+    return _load(group)
+
+
+def save_simplification(
+    path: str | os.PathLike[str],
+    result: Simplification,
+    *,
+    input_path: str | os.PathLike[str] | None = None,
+    input_sha256: str | None = None,
+    extra_attrs: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write ``result`` to the HDF5 file ``path`` atomically (layout: module docstring).
+
+    Args:
+        path: destination file; its directory must exist. An existing file is replaced only once
+            the new one is completely written.
+        result: the simplification to store.
+        input_path: the input mesh; only its base name is recorded (attribute ``input_file``).
+        input_sha256: hex SHA-256 of the input mesh (see :func:`sha256_file`); not computed here.
+        extra_attrs: additional root attributes (names must not collide with the reserved ones;
+            values must be storable by h5py: numbers, strings, numeric arrays).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        StorageError: inconsistent ``result``, bad ``extra_attrs``, or the file cannot be written.
+    """
+    path = Path(path)
+    _check_result(result)
+    root_attrs = _simplification_attrs(result, input_path=input_path, input_sha256=input_sha256,
+                                       extra_attrs=extra_attrs)
+    return write_hdf5_atomic(path, lambda fh: _write(fh, result, root_attrs))
+
+
+def write_hdf5_atomic(path: str | os.PathLike[str], fill: Callable[[h5py.File], None]) -> Path:
+    """Create the HDF5 file ``path`` atomically: ``fill(fh)`` writes into a temporary file
+    ``.<name>.tmp-<pid>-<random>`` in the same directory, which is closed, flushed to disk and
+    renamed over ``path`` (:func:`os.replace`). On any error, or an interrupt, the temporary
+    file is deleted: ``path`` is either the complete new file or untouched.
+
+    Raises:
+        StorageError: the directory is missing, ``path`` is a directory, or writing fails.
+    """
+    path = Path(path)
     if not path.parent.is_dir():
         raise StorageError(f"cannot write {str(path)!r}: directory {str(path.parent)!r} "
                            "does not exist")
     if path.is_dir():
         raise StorageError(f"cannot write {str(path)!r}: it is a directory")
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     try:
         with h5py.File(tmp, "w") as fh:
-            _write(fh, result, root_attrs)
+            fill(fh)
         with open(tmp, "rb+") as raw:
             os.fsync(raw.fileno())
         os.replace(tmp, path)
@@ -249,7 +288,6 @@ def save_simplification(
             raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
         raise
     return path
-
 
 def _decode(value: Any) -> Any:
     if isinstance(value, bytes):

@@ -14,6 +14,25 @@ shape 2 in the M-orthonormal Laplacian eigenbases Φ1 (n1 × k1, Φ1ᵀ M1 Φ1 =
 ``p2p_21`` has length n2 and sends vertex i of shape 2 to vertex ``p2p_21[i]`` of shape 1, so
 that ``C_12 = Φ2ᵀ M2 Φ1[p2p_21]``; ``p2p_12`` (n1,) is the other direction.
 
+Step 0: bidirectional spectral upsampling
+-----------------------------------------
+The initial maps come from a small (k × k, typically 20 × 20) descriptor map. Before the
+iterations, both maps are upsampled k → ``k_final`` (default: all the eigenvectors given) in
+steps of ``upsample_step``, ZoomOut-style (Melzi et al. 2019) but in both directions at once: at
+each size k', ``C_12 = Φ2ᵀ M2 Φ1[p2p_21]`` and ``C_21 = Φ1ᵀ M1 Φ2[p2p_12]`` (k' × k') are fitted
+to the current maps and both maps are read off the joint nearest neighbours of step 2 below. The
+functional maps are *not* orthogonalised during the upsampling (projecting the intermediate
+maps onto orthogonal matrices made the result worse), and no spatial repair runs (the repairs
+need a map that is already roughly right). The BCICP iterations then run at ``k_final``.
+Rationale (``scripts/bench_bcicp.py --k 80``, 20 TOSCA-5K pairs, 600-vertex spectral proxies,
+one 20 × 20 init per pair): the iterations at k = 20 alone stay near ICP accuracy (mean
+geodesic error 80.1 ×10⁻³, ICP 86.4), below ZoomOut 20 → 80 (63.7), because a 20-dimensional
+embedding cannot place a vertex more precisely than the 20 lowest frequencies allow; after the
+upsampling to 80 the same iterations reach 48.9 (symmetry-aware 34.2 against ZoomOut's 43.7),
+in ~1 s per pair. The repairing iterations matter: at k_final = 50 the upsampling followed by
+one non-repairing iteration gave 61.8, with the five default iterations 53.8. Orthogonalising
+during the upsampling gave 65.1 instead of 53.8.
+
 One iteration
 -------------
 1. **Consistent functional maps.** ``C_12 = Φ2ᵀ M2 Φ1[p2p_21]`` and ``C_21 = Φ1ᵀ M1 Φ2[p2p_12]``
@@ -70,8 +89,8 @@ One iteration
      only ever raises the coverage.
 
 The returned ``fmap_12`` / ``fmap_21`` are those of the final point maps (``Φ2ᵀ M2 Φ1[p2p_21]``
-and ``Φ1ᵀ M1 Φ2[p2p_12]``, without the Procrustes projection). :func:`repair_point_maps` runs
-step 3 alone.
+and ``Φ1ᵀ M1 Φ2[p2p_12]``, of size ``k_final``, without the Procrustes projection).
+:func:`repair_point_maps` runs step 3 alone.
 
 Everything is vectorised: the stress cost of r vertices against all n_target candidates is a
 sparse (r × n_target) @ dense (n_target × n_target) product, the orientation test two (· × 3) @
@@ -83,7 +102,9 @@ Size and cost: the geodesic matrices and their squares take 4 · 8 n² bytes (ab
 2,000 vertices); BCICP is meant for proxies of a few hundred to ~2,000 vertices
 (:data:`matching.geodesics.MAX_DENSE_VERTICES` is the hard limit, checked before any work).
 Measured on 600-vertex TOSCA cat proxies: ~0.2 s per iteration plus ~0.3 s of heat-method
-geodesics for both meshes; ~1 s per iteration and ~5 s of geodesics at 2,000 vertices.
+geodesics for both meshes; ~1 s per iteration and ~5 s of geodesics at 2,000 vertices. The
+upsampling 20 → 80 adds ~0.3 s at 600 vertices (60 steps, each two fits and two joint
+nearest-neighbour searches).
 """
 
 from __future__ import annotations
@@ -167,7 +188,9 @@ class BCICPResult:
         p2p_21: (n2,) final map shape 2 → shape 1.
         p2p_12: (n1,) final map shape 1 → shape 2.
         history: one :class:`BCICPIteration` per iteration, ``history[0]`` being the initial maps.
-        timings: seconds per stage: "geodesics", "setup", "iterations", "total".
+        timings: seconds per stage: "geodesics", "setup", "upsampling", "iterations", "total".
+        upsampled: statistics of the maps after the spectral upsampling (iteration 0, its
+            seconds the upsampling time), None when no upsampling ran (k_final = k).
     """
 
     fmap_12: np.ndarray
@@ -176,6 +199,7 @@ class BCICPResult:
     p2p_12: np.ndarray
     history: list[BCICPIteration] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    upsampled: BCICPIteration | None = None
 
     @property
     def coverage(self) -> np.ndarray:
@@ -677,7 +701,8 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
                  evecs2: np.ndarray, mass2: np.ndarray, *,
                  fmap_12: np.ndarray | None = None, fmap_21: np.ndarray | None = None,
                  p2p_21: np.ndarray | None = None, p2p_12: np.ndarray | None = None,
-                 n_iter: int = 5, k: int | None = None,
+                 n_iter: int = 5, k: int | None = None, k_final: int | None = None,
+                 upsample_step: int = 1,
                  geodesics1: np.ndarray | None = None, geodesics2: np.ndarray | None = None,
                  geodesic_method: str = "heat", orientation: bool = True,
                  continuity_threshold: float = 3.0, max_component_fraction: float = 0.2,
@@ -701,9 +726,15 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
             neighbours of Φ2 among the rows of Φ1 C_12ᵀ). When given, ``fmap_12`` is optional.
         p2p_12: (n1,) initial map 1 → 2; default ``fmap_to_p2p(C_21)``, with C_21 as above or,
             without fmaps, C_12ᵀ of the fmap of ``p2p_21``.
-        n_iter: number of BCICP iterations (0 returns the initial maps with their statistics).
-        k: basis size used in the refinement (k1 = k2 = k); default the shape of ``fmap_12``,
-            or min(K1, K2) without it. Larger initial fmaps are truncated.
+        n_iter: number of BCICP iterations at size ``k_final`` after the upsampling (0 returns
+            the upsampled maps, or the initial maps without upsampling).
+        k: basis size of the initial maps (k1 = k2 = k); default the shape of ``fmap_12``, or
+            min(K1, K2) without it. Larger initial fmaps are truncated.
+        k_final: basis size of the BCICP iterations; default min(K1, K2), all the eigenvectors
+            given. When larger than ``k``, the maps are first upsampled k → k_final by
+            bidirectional spectral upsampling (module docstring, step 0); ``k_final = k``
+            refines at the initial size only (the original scheme).
+        upsample_step: size increase per upsampling step.
         geodesics1, geodesics2: optional precomputed dense (n, n) geodesic matrices, in the units
             of V; computed with :func:`matching.geodesics.geodesic_matrix` otherwise.
         geodesic_method: "heat" (default) or "exact", when the geodesics are computed here.
@@ -758,6 +789,17 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
     if k1 > evecs1.shape[1] or k2 > evecs2.shape[1]:
         raise MatchingError(f"the refinement needs {k1} eigenvectors on shape 1 and {k2} on "
                             f"shape 2, got {evecs1.shape[1]} and {evecs2.shape[1]}")
+    upsample_step = check_count("upsample_step", upsample_step, 1)
+    if k1 != k2:
+        # A rectangular initial map is refined at its own size (no upsampling).
+        if k_final is not None:
+            raise MatchingError(f"upsampling to k_final = {k_final} needs a square initial "
+                                f"map, got ({k2}, {k1}); pass k to truncate it")
+        k_final = k1
+    elif k_final is None:
+        k_final = min(evecs1.shape[1], evecs2.shape[1])
+    else:
+        k_final = check_count("k_final", k_final, k1, min(evecs1.shape[1], evecs2.shape[1]))
     Phi1 = np.ascontiguousarray(evecs1[:, :k1])
     Phi2 = np.ascontiguousarray(evecs2[:, :k2])
     if p2p_21 is not None:
@@ -782,6 +824,20 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
     t_setup = time.perf_counter() - t_start - t_geo
 
     history = [_iteration_stats(0, p2p_21, p2p_12, S1, S2, 0.0, (0, 0, 0))]
+    # 0: bidirectional spectral upsampling k → k_final (no-op when k_final == k).
+    t_up = time.perf_counter()
+    if k_final > k1:
+        p2p_21, p2p_12 = _upsample(p2p_21, p2p_12, evecs1, evecs2, mass1, mass2, k1, k_final,
+                                   upsample_step)
+        k1 = k2 = k_final
+        Phi1 = np.ascontiguousarray(evecs1[:, :k1])
+        Phi2 = np.ascontiguousarray(evecs2[:, :k2])
+        upsampled = _iteration_stats(0, p2p_21, p2p_12, S1, S2, time.perf_counter() - t_up,
+                                     (0, 0, 0))
+    else:
+        upsampled = None
+    t_up = time.perf_counter() - t_up
+
     iterator = range(1, n_iter + 1)
     if progress:
         from tqdm import tqdm
@@ -801,11 +857,25 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
                                         time.perf_counter() - t0, counts))
     t_iter = time.perf_counter() - t_iter
 
-    timings = {"geodesics": t_geo, "setup": t_setup, "iterations": t_iter,
-               "total": time.perf_counter() - t_start}
+    timings = {"geodesics": t_geo, "setup": t_setup, "upsampling": t_up,
+               "iterations": t_iter, "total": time.perf_counter() - t_start}
     return BCICPResult(fmap_12=p2p_to_fmap(p2p_21, Phi1, Phi2, mass2),
                        fmap_21=p2p_to_fmap(p2p_12, Phi2, Phi1, mass1),
-                       p2p_21=p2p_21, p2p_12=p2p_12, history=history, timings=timings)
+                       p2p_21=p2p_21, p2p_12=p2p_12, history=history, timings=timings,
+                       upsampled=upsampled)
+
+
+def _upsample(p2p_21: np.ndarray, p2p_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray,
+              mass1: np.ndarray, mass2: np.ndarray, k: int, k_final: int, step: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Bidirectional spectral upsampling k → k_final (module docstring, step 0)."""
+    while k < k_final:
+        k = min(k + step, k_final)
+        Phi1, Phi2 = evecs1[:, :k], evecs2[:, :k]
+        C12 = p2p_to_fmap(p2p_21, Phi1, Phi2, mass2)
+        C21 = p2p_to_fmap(p2p_12, Phi2, Phi1, mass1)
+        p2p_21, p2p_12 = joint_nearest_neighbors(C12, C21, Phi1, Phi2)
+    return p2p_21, p2p_12
 
 
 def _iteration_stats(it: int, p2p_21: np.ndarray, p2p_12: np.ndarray, S1: _Side, S2: _Side,

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from fmap_hier.demo import example_mesh_path
+
+__all__ = ["PROG", "HelpFormatter", "example_mesh_path", "fmt_seconds", "non_negative_float",
+           "non_negative_int", "open_ratio", "positive_int"]
 
 PROG = "fmap-hier"
 
@@ -12,9 +16,14 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keep the description's line breaks; wrap option help as usual."""
 
 
-def example_mesh_path() -> Path:
-    """Path of the bundled public-domain example mesh (Spot, Keenan Crane; 2,930 vertices)."""
-    return Path(__file__).resolve().parent / "data" / "spot.obj"
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
 
 
 def positive_int(text: str) -> int:

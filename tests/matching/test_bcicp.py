@@ -119,6 +119,47 @@ def test_refinement_from_fmap_only(pair):
     assert _mean_error(res.p2p_21, pair) < 0.5 * _mean_error(init.p2p_21, pair)
 
 
+def test_upsampling_recovers_the_map_from_a_small_noisy_fmap(pair):
+    """From a small noisy map, the bidirectional spectral upsampling (k -> k_final) alone, with
+    no BCICP iteration, recovers most of the true map, far more than the BCICP iterations at
+    the initial size; the iterations then run at k_final."""
+    k0 = 6
+    C = p2p_to_fmap(pair["true_21"], pair["s1"][1][:, :k0], pair["s2"][1][:, :k0],
+                    pair["s2"][2])
+    C = C + 0.15 * np.random.default_rng(7).normal(size=C.shape)   # ~11 % exact at k0
+    small = _run(pair, fmap_12=C, n_iter=2, k_final=k0)
+    up = _run(pair, fmap_12=C, n_iter=2)                      # default k_final = all K
+    only = _run(pair, fmap_12=C, n_iter=0)                    # upsampling, no iteration
+    assert small.fmap_12.shape == (k0, k0) and small.upsampled is None
+    assert up.fmap_12.shape == (K, K) and up.fmap_21.shape == (K, K)
+    exact_up = np.mean(up.p2p_21 == pair["true_21"])
+    assert exact_up > 0.9
+    # BCICP at the initial size: the 6-dimensional embedding is too coarse to recover as much.
+    assert exact_up > np.mean(small.p2p_21 == pair["true_21"]) + 0.2
+    np.testing.assert_allclose(up.fmap_12, p2p_to_fmap(up.p2p_21, pair["s1"][1],
+                                                       pair["s2"][1], pair["s2"][2]))
+    assert np.mean(only.p2p_21 == pair["true_21"]) > 0.9
+    # history[0] describes the initial maps, `upsampled` the maps after the upsampling.
+    assert only.history[0].bijectivity == pytest.approx(small.history[0].bijectivity)
+    assert only.upsampled.bijectivity > only.history[0].bijectivity + 0.2
+    p_init = fmap_to_p2p(C, pair["s1"][1][:, :k0], pair["s2"][1][:, :k0])
+    assert _mean_error(only.p2p_21, pair) < 0.5 * _mean_error(p_init, pair)
+    assert "upsampling" in up.timings
+
+
+def test_upsampling_options_are_checked(pair, monkeypatch):
+    import matching.bcicp as bcicp
+
+    monkeypatch.setattr(bcicp, "geodesic_matrix", None)      # must fail before geodesics
+    for kw in (dict(fmap_12=np.eye(10), k_final=8),           # below the initial size
+               dict(fmap_12=np.eye(10), k_final=K + 1),       # above the eigenvectors
+               dict(fmap_12=np.eye(10), upsample_step=0),
+               dict(fmap_12=np.eye(10)[:8], k_final=K)):      # rectangular initial map
+        with pytest.raises(MatchingError):
+            bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
+                         *pair["s2"], **kw)
+
+
 def test_spatial_repair_alone_improves_noisy_map(pair):
     """The repairs without any spectral step: continuity/outliers re-mapped, coverage filled."""
     n1, n2 = len(pair["V1"]), len(pair["V2"])

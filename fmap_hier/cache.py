@@ -1,0 +1,213 @@
+"""The on-disk shape cache: one HDF5 file per prepared shape, ``<cache_dir>/<key>.h5``.
+
+The key (:func:`fmap_hier.shape.shape_key`) hashes the mesh content, every option that changes
+the result and :data:`fmap_hier.shape.PIPELINE_VERSION`. Layout (format
+``"fmap-hier/shape"``, version 1; n fine vertices, m proxy vertices, K / K̃ eigenpairs, d
+descriptors)::
+
+    /mesh/vertices          (n, 3)  float64  input units
+    /mesh/faces             (f, 3)  int64
+    /fine/eigenvalues       (K,)    float64  unit area
+    /fine/eigenvectors      (n, K)  float64  M-orthonormal
+    /fine/mass              (n,)    float64  lumped mass at unit area
+    /simplification/...     the layout of :mod:`fmap_hier.storage` (only with a proxy)
+    /coarse/mass            (m,)    float64  proxy lumped mass (only with a proxy)
+    /descriptors            (m or n, d) float64
+
+Root attributes: ``format``, ``format_version``, ``key``, ``mesh_hash``, ``options`` (JSON),
+``pipeline_version``, ``package_version``, ``name``, ``scale``, ``timing_<stage>`` and
+``checksum``: the SHA-256 of the other root attributes and of every dataset's name, shape,
+dtype and bytes, in sorted order.
+
+A file is trusted only if it opens as HDF5, has this format and version, its key and pipeline
+version are the expected ones and its checksum matches its data; otherwise it is a miss (the
+shape is recomputed and the file replaced), never an error and never silently used. Files are
+written atomically; a per-key lock file (``<key>.lock``, ``fcntl.flock``) makes concurrent
+processes that need the same shape compute it once: the others wait and then read it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from fmap_hier.storage import (
+    _package_version,
+    read_simplification,
+    write_hdf5_atomic,
+    write_simplification,
+)
+from matching.api import Spectrum
+from simplify.errors import StorageError
+
+FORMAT = "fmap-hier/shape"
+FORMAT_VERSION = 1
+TIMING_PREFIX = "timing_"
+ENV_CACHE_DIR = "FMAP_HIER_CACHE_DIR"
+
+__all__ = ["CacheWarning", "default_cache_dir", "entry_lock", "load_shape", "resolve_cache_dir",
+           "save_shape", "shape_path"]
+
+
+class CacheWarning(UserWarning):
+    """A cache file was found but not trusted (stale, corrupt, or of another version)."""
+
+
+def default_cache_dir() -> Path:
+    """``$FMAP_HIER_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/fmap-hier``, else
+    ``~/.cache/fmap-hier``."""
+    env = os.environ.get(ENV_CACHE_DIR)
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return base / "fmap-hier"
+
+
+def resolve_cache_dir(cache_dir: str | os.PathLike[str] | None) -> Path:
+    """The cache folder to use, created if missing.
+
+    Raises:
+        StorageError: it cannot be created or is not a folder.
+    """
+    folder = default_cache_dir() if cache_dir is None else Path(cache_dir)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"cannot create the cache folder {str(folder)!r}: {exc}; pass "
+                           "another --cache-dir or --no-cache") from exc
+    if not folder.is_dir():
+        raise StorageError(f"cache folder {str(folder)!r} is not a folder")
+    return folder
+
+
+def shape_path(folder: Path, key: str) -> Path:
+    return Path(folder) / f"{key}.h5"
+
+
+@contextlib.contextmanager
+def entry_lock(folder: Path, key: str) -> Iterator[None]:
+    """Hold an exclusive lock on the cache entry ``key`` (blocks while another process has it)."""
+    lock = Path(folder) / f"{key}.lock"
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise StorageError(f"cannot create the cache lock {str(lock)!r}: {exc}") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _datasets(fh: h5py.File) -> list[tuple[str, h5py.Dataset]]:
+    out: list[tuple[str, h5py.Dataset]] = []
+    fh.visititems(lambda name, obj: out.append((name, obj))
+                  if isinstance(obj, h5py.Dataset) else None)
+    return sorted(out, key=lambda item: item[0])
+
+
+def checksum(fh: h5py.File) -> str:
+    """SHA-256 over an open file's root attributes (but ``checksum``) and every dataset (path,
+    shape, dtype, bytes), in sorted order."""
+    h = hashlib.sha256()
+    for key in sorted(k for k in fh.attrs if k != "checksum"):
+        h.update(f"@{key}={_text(fh.attrs[key])}|".encode())
+    for name, dset in _datasets(fh):
+        data = np.ascontiguousarray(dset[()])
+        h.update(f"{name}|{data.shape}|{data.dtype.str}|".encode())
+        h.update(data.tobytes())
+    return h.hexdigest()
+
+
+def save_shape(folder: Path, shape) -> Path:
+    """Write a :class:`~fmap_hier.shape.PreparedShape` to its cache file, atomically."""
+    from fmap_hier.shape import PIPELINE_VERSION
+
+    def fill(fh: h5py.File) -> None:
+        fh.create_dataset("mesh/vertices", data=np.asarray(shape.vertices, dtype=np.float64))
+        fh.create_dataset("mesh/faces", data=np.asarray(shape.faces, dtype=np.int64))
+        fh.create_dataset("fine/eigenvalues", data=shape.fine.evals)
+        fh.create_dataset("fine/eigenvectors", data=shape.fine.evecs)
+        fh.create_dataset("fine/mass", data=shape.fine.mass)
+        if shape.simplification is not None:
+            write_simplification(fh.create_group("simplification"), shape.simplification)
+            fh.create_dataset("coarse/mass", data=shape.coarse.mass)
+        fh.create_dataset("descriptors", data=shape.descriptors)
+        attrs = {"format": FORMAT, "format_version": np.int64(FORMAT_VERSION),
+                 "key": shape.key, "mesh_hash": shape.mesh_hash,
+                 "options": json.dumps(shape.options.as_dict(), sort_keys=True),
+                 "pipeline_version": np.int64(PIPELINE_VERSION),
+                 "package_version": _package_version(), "name": shape.name,
+                 "scale": np.float64(shape.scale)}
+        for stage, seconds in shape.timings.items():
+            attrs[TIMING_PREFIX + stage] = np.float64(seconds)
+        fh.attrs.update(attrs)
+        fh.flush()
+        fh.attrs["checksum"] = checksum(fh)
+
+    return write_hdf5_atomic(shape_path(folder, shape.key), fill)
+
+
+def _text(value) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def load_shape(folder: Path, key: str, *, name: str | None = None):
+    """The cached :class:`~fmap_hier.shape.PreparedShape` for ``key``, or None on a miss.
+
+    A file that is unreadable, of another format or version, of another key, or whose checksum
+    does not match is a miss (with a :class:`CacheWarning` saying why), so it gets rebuilt.
+    """
+    from fmap_hier.shape import PIPELINE_VERSION, PreparedShape, ShapeOptions
+
+    path = shape_path(folder, key)
+    if not path.exists():
+        return None
+    try:
+        with h5py.File(path, "r") as fh:
+            attrs = fh.attrs
+            problem = None
+            if _text(attrs.get("format", "")) != FORMAT:
+                problem = "not a shape cache file"
+            elif int(attrs.get("format_version", -1)) != FORMAT_VERSION:
+                problem = f"format version {attrs.get('format_version')}"
+            elif int(attrs.get("pipeline_version", -1)) != PIPELINE_VERSION:
+                problem = f"pipeline version {attrs.get('pipeline_version')} (stale)"
+            elif _text(attrs.get("key", "")) != key:
+                problem = "its key does not match its name"
+            elif _text(attrs.get("checksum", "")) != checksum(fh):
+                problem = "checksum mismatch (corrupt)"
+            if problem is not None:
+                warnings.warn(f"ignoring cache file {str(path)!r}: {problem}; recomputing",
+                              CacheWarning, stacklevel=2)
+                return None
+            options = ShapeOptions(**json.loads(_text(attrs["options"])))
+            fine = Spectrum(fh["fine/eigenvalues"][()], fh["fine/eigenvectors"][()],
+                            fh["fine/mass"][()])
+            simp, coarse = None, None
+            if "simplification" in fh:
+                simp = read_simplification(fh["simplification"])
+                coarse = Spectrum(simp.coarse_eigenvalues, simp.coarse_eigenvectors,
+                                  fh["coarse/mass"][()])
+            timings = {k[len(TIMING_PREFIX):]: float(v) for k, v in attrs.items()
+                       if k.startswith(TIMING_PREFIX)}
+            return PreparedShape(
+                name=name or _text(attrs["name"]), vertices=fh["mesh/vertices"][()],
+                faces=fh["mesh/faces"][()], mesh_hash=_text(attrs["mesh_hash"]),
+                options=options, key=key, scale=float(attrs["scale"]), fine=fine,
+                simplification=simp, coarse=coarse, descriptors=fh["descriptors"][()],
+                timings=timings, from_cache=True)
+    except (OSError, KeyError, ValueError, TypeError, StorageError) as exc:
+        warnings.warn(f"ignoring unreadable cache file {str(path)!r}: {exc}; recomputing",
+                      CacheWarning, stacklevel=2)
+        return None

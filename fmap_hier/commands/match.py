@@ -1,0 +1,199 @@
+"""``fmap-hier match``: match two meshes hierarchically and store the correspondence as HDF5."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+from typing import Any, TextIO
+
+from fmap_hier.commands._common import (
+    PROG,
+    HelpFormatter,
+    fmt_seconds,
+    non_negative_float,
+    non_negative_int,
+    positive_int,
+)
+from simplify.errors import MeshError, StorageError
+
+COSTS = ("spectral", "qem", "edge_length")
+
+
+def gt_spec(text: str) -> Any:
+    """``identity`` or ``SOURCE.vts,TARGET.vts[,SOURCE.sym.vts]``."""
+    if text == "identity":
+        return "identity"
+    parts = [p for p in text.split(",") if p]
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(
+            "expected 'identity' or SOURCE.vts,TARGET.vts[,SOURCE.sym.vts], got " + repr(text))
+    return tuple(parts)
+
+
+def add_pair_arguments(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``match`` and ``demo``: shape stage, pair stage, cache."""
+    p.add_argument("--coarse", type=non_negative_int, default=600, metavar="N",
+                   help="proxy size in vertices; 0 matches the fine meshes directly (the "
+                        "baseline) (default: %(default)s)")
+    p.add_argument("--k", type=positive_int, default=100, metavar="K",
+                   help="Laplace-Beltrami eigenpairs per shape (default: %(default)s)")
+    p.add_argument("--cost", choices=COSTS, default="spectral",
+                   help="the simplifier's collapse cost (default: %(default)s)")
+    p.add_argument("--refine", choices=("bcicp", "icp", "zoomout", "pmf", "none"),
+                   default=None,
+                   help="refinement of the proxy map (default: bcicp with proxies, zoomout "
+                        "with --coarse 0)")
+    p.add_argument("--fine-refine", choices=("zoomout", "icp", "none"), default="zoomout",
+                   help="polish of the lifted map on the fine meshes (default: %(default)s; "
+                        "see the README for the measured trade-off)")
+    p.add_argument("--lift", choices=("fmap", "p2p"), default="fmap",
+                   help="lift the proxy map as a functional map by least squares ('fmap') or "
+                        "as a point map through the assignments ('p2p') (default: %(default)s)")
+    p.add_argument("--k-lift", type=positive_int, default=20, metavar="K",
+                   help="size of the proxy map that is lifted (default: %(default)s)")
+    p.add_argument("--regularization", type=non_negative_float, default=0.0, metavar="A",
+                   help="weight of the lift's Laplacian-commutativity regulariser "
+                        "(default: %(default)s)")
+    cache = p.add_mutually_exclusive_group()
+    cache.add_argument("--cache-dir", metavar="DIR",
+                       help="shape cache folder (default: $FMAP_HIER_CACHE_DIR, else "
+                            "$XDG_CACHE_HOME/fmap-hier, else ~/.cache/fmap-hier)")
+    cache.add_argument("--no-cache", action="store_true",
+                       help="neither read nor write the shape cache")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object instead of the text summary")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress bars and no summary")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``match`` subcommand."""
+    p = sub.add_parser(
+        "match",
+        help="match two meshes through spectral proxies and save the correspondence as HDF5",
+        description=(
+            "Match SOURCE to TARGET: both meshes are prepared once (unit area, K eigenpairs,\n"
+            "spectral proxy of --coarse vertices; cached), the proxies are matched with\n"
+            "functional maps (descriptor init with the orientation term, then --refine), the\n"
+            "result is lifted to the fine meshes and polished (--fine-refine). Writes the\n"
+            "functional map C (k_target x k_source, pyFM convention) and the point map p2p\n"
+            "(for each target vertex a source vertex) with the proxy results to OUT.h5."
+        ),
+        epilog=(
+            "examples:\n"
+            "  fmap-hier match cat0.off cat3.off -o cat0_cat3.h5 --gt identity\n"
+            "  fmap-hier match a.obj b.obj -o ab.h5 --gt a.vts,b.vts --json\n"
+            "  fmap-hier match a.obj b.obj -o direct.h5 --coarse 0   # the baseline"
+        ),
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("source", metavar="SOURCE", help="source mesh file (.obj, .off, .ply)")
+    p.add_argument("target", metavar="TARGET", help="target mesh file")
+    p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
+                   help="result file (replaced atomically)")
+    p.add_argument("--gt", type=gt_spec, default=None, metavar="SPEC",
+                   help="evaluate against ground truth: 'identity' (same vertex order) or "
+                        "SOURCE.vts,TARGET.vts[,SOURCE.sym.vts] (1-based rows, row j <-> row j)")
+    add_pair_arguments(p)
+    p.set_defaults(func=run)
+
+
+def check_output(path: Path, *inputs: Path) -> None:
+    if not path.parent.is_dir():
+        raise StorageError(f"output directory does not exist: {str(path.parent)!r}")
+    if path.is_dir():
+        raise StorageError(f"output is a directory: {str(path)!r}")
+    for src in inputs:
+        if path.exists() and src.exists() and path.resolve() == src.resolve():
+            raise StorageError(f"output would overwrite the input {str(src)!r}")
+
+
+def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    from fmap_hier.pipeline import match
+
+    out_path = Path(args.output)
+    src, tgt = Path(args.source), Path(args.target)
+    for path in (src, tgt):
+        if not path.is_file():
+            raise MeshError(f"input mesh not found (or not a file): {str(path)!r}")
+    check_output(out_path, src, tgt)
+    t0 = time.perf_counter()
+    corr = run_match(match, src, tgt, args, err)
+    corr.save(out_path)
+    seconds = time.perf_counter() - t0
+    report(corr, args, out, seconds=seconds, output=out_path)
+    return 0
+
+
+def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, **extra):
+    """Call :func:`fmap_hier.pipeline.match` with the command-line options; the cache's
+    warnings (a stale or corrupt file being rebuilt) go to ``err`` as one line each."""
+    from fmap_hier.cache import CacheWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CacheWarning)
+        corr = match_fn(source, target, coarse=args.coarse, k=args.k, cost=args.cost,
+                        refine=args.refine, fine_refine=args.fine_refine, lift=args.lift,
+                        k_lift=args.k_lift, regularization=args.regularization,
+                        gt=getattr(args, "gt", None), cache=not args.no_cache,
+                        cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
+                        **extra)
+    for w in caught:
+        if issubclass(w.category, CacheWarning):
+            print(f"{PROG}: warning: {w.message}", file=err)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return corr
+
+
+def summary_dict(corr, *, seconds: float, output: Path) -> dict[str, Any]:
+    d: dict[str, Any] = {
+        "seconds": seconds, "output": str(output), "source": corr.source_name,
+        "target": corr.target_name, "n_source": corr.n_source, "n_target": corr.n_target,
+        "n_coarse_target": None if corr.coarse_p2p is None else int(corr.coarse_p2p.shape[0]),
+        "fmap_shape": list(corr.fmap.shape), "timings": corr.timings,
+        "parameters": corr.parameters,
+    }
+    if corr.evaluation is not None:
+        d["mean_geodesic_error"] = corr.evaluation.mean_geodesic_error
+        d["mean_symmetric_geodesic_error"] = corr.evaluation.mean_symmetric_geodesic_error
+        d["n_evaluated"] = int(corr.evaluation.errors.size)
+    return d
+
+
+def report(corr, args: argparse.Namespace, out: TextIO, *, seconds: float,
+           output: Path) -> None:
+    if args.json:
+        print(json.dumps(summary_dict(corr, seconds=seconds, output=output)), file=out)
+        return
+    if args.quiet:
+        return
+    refine = corr.parameters.get("refine_used")
+    lines = [
+        f"source:       {corr.source_name}  ({corr.n_source} vertices)",
+        f"target:       {corr.target_name}  ({corr.n_target} vertices)",
+        f"output:       {output}",
+    ]
+    if corr.coarse_p2p is None:
+        lines.append(f"method:       direct matching on the fine meshes, refine={refine}")
+    else:
+        lines.append(f"method:       proxies of {args.coarse} vertices ({args.cost}), "
+                     f"refine={refine}, lift={args.lift} (k={args.k_lift}), "
+                     f"fine-refine={args.fine_refine}")
+    lines.append(f"fmap:         {corr.fmap.shape[0]} x {corr.fmap.shape[1]}")
+    if corr.evaluation is not None:
+        ev = corr.evaluation
+        text = f"error:        mean geodesic {ev.mean_geodesic_error:.4f}"
+        if ev.mean_symmetric_geodesic_error is not None:
+            text += f", symmetric {ev.mean_symmetric_geodesic_error:.4f}"
+        lines.append(text + f" (x sqrt(area); {ev.errors.size} ground-truth pairs, "
+                            f"{ev.method} geodesics)")
+    lines.append("timings (s):")
+    stages = dict(corr.timings)
+    stages["command"] = seconds
+    width = max(len(s) for s in stages)
+    lines += [f"  {s:<{width}}  {fmt_seconds(v)}" for s, v in stages.items()]
+    print("\n".join(lines), file=out)

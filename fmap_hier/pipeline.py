@@ -1,0 +1,313 @@
+r"""The hierarchical matching pipeline: match the proxies, lift the result, polish it.
+
+Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
+
+1. **Proxy matching** — :func:`matching.match_meshes` on the two proxies (descriptor init with
+   the orientation term, then ``refine``: BCICP-style, ICP or ZoomOut), giving the proxy point
+   map p2p_{ỸX̃} and from it C_{X̃,Ỹ} = Φ̃_Yᵀ M̃_Y Φ̃_X[p2p] of size ``k_lift``.
+2. **Lift** — ``lift="fmap"``: C_{X,Y} = argmin ‖C_{Y,Ỹ} C − C_{X̃,Ỹ} C_{X,X̃}‖²
+   (:func:`fmap_hier.lift.lift_fmap`, optional Laplacian-commutativity regulariser);
+   ``lift="p2p"``: the proxy point map carried through the assignments
+   (:func:`fmap_hier.lift.lift_point_map`), C_{X,Y} = Φ_Yᵀ M_Y Φ_X[p2p].
+3. **Fine polish** — ``fine_refine="zoomout"``: ZoomOut on the fine shapes from k_lift to K;
+   ``"icp"``: spectral ICP at k_lift; ``"none"``: the fine point map is the nearest neighbour
+   of the lifted map.
+
+Without proxies (``coarse=0`` when preparing) the pair is matched directly on the fine meshes
+(the baseline): ``match_meshes`` with ``refine`` (default ZoomOut).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from numbers import Integral
+from typing import Any
+
+import numpy as np
+
+from fmap_hier.correspondence import Correspondence, Evaluation
+from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices
+from fmap_hier.shape import PreparedShape, prepare_shape
+from matching.api import match_meshes
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.evaluation import evaluate_map, read_vts
+from matching.icp import icp_refine
+from matching.knn import MatchingError
+from matching.zoomout import zoomout
+
+__all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes"]
+
+REFINES = ("bcicp", "icp", "zoomout", "pmf", "none")
+FINE_REFINES = ("zoomout", "icp", "none")
+LIFTS = ("fmap", "p2p")
+
+
+@dataclass(frozen=True)
+class PairOptions:
+    """Options of the pair stage (module docstring).
+
+    Attributes:
+        refine: proxy refinement ("bcicp", "icp", "zoomout", "pmf", "none"); None = "bcicp"
+            with proxies, "zoomout" for direct matching.
+        k_init: size of the descriptor-based initial map.
+        k_proxy: eigenpairs used by the proxy matching (None: all the proxies have, ≤ K).
+        k_lift: size of the proxy map that is lifted (≤ the proxies' eigenpairs).
+        lift: "fmap" or "p2p".
+        regularization: α of the lift's Laplacian-commutativity term.
+        fine_refine: "zoomout", "icp" or "none".
+        zoomout_samples: farthest-point samples of the fine ZoomOut iterations (None: all).
+        orientation: orientation-preserving term in the initial map.
+        threads: BLAS threads (threadpoolctl) for the pair stage.
+    """
+
+    refine: str | None = None
+    k_init: int = 20
+    k_proxy: int | None = None
+    k_lift: int = 20
+    lift: str = "fmap"
+    regularization: float = 0.0
+    fine_refine: str = "zoomout"
+    zoomout_samples: int | None = 2000
+    orientation: bool = True
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.refine is not None and self.refine not in REFINES:
+            raise MatchingError(f"unknown refine {self.refine!r}; choose one of {REFINES}")
+        if self.fine_refine not in FINE_REFINES:
+            raise MatchingError(f"unknown fine_refine {self.fine_refine!r}; choose one of "
+                                f"{FINE_REFINES}")
+        if self.lift not in LIFTS:
+            raise MatchingError(f"unknown lift {self.lift!r}; choose one of {LIFTS}")
+        if self.k_proxy is not None and (isinstance(self.k_proxy, bool) or not isinstance(
+                self.k_proxy, Integral) or self.k_proxy < 2):
+            raise MatchingError(f"k_proxy must be an integer ≥ 2 or None, got {self.k_proxy!r}")
+        for name in ("k_init", "k_lift", "threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+                raise MatchingError(f"{name} must be a positive integer, got {value!r}")
+        if not (np.isfinite(self.regularization) and self.regularization >= 0):
+            raise MatchingError(f"regularization must be ≥ 0, got {self.regularization!r}")
+
+    def resolved_refine(self, direct: bool) -> str:
+        if self.refine is not None:
+            return self.refine
+        return "zoomout" if direct else "bcicp"
+
+
+def _check_pair(x: PreparedShape, y: PreparedShape) -> None:
+    if (x.options.k, x.options.coarse) != (y.options.k, y.options.coarse):
+        raise MatchingError("source and target were prepared with different k or coarse "
+                            f"sizes ({x.options.k}/{x.options.coarse} and "
+                            f"{y.options.k}/{y.options.coarse})")
+
+
+def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None = None, *,
+                 gt: Any = None, progress: bool = False) -> Correspondence:
+    """Match prepared shapes X (source) → Y (target); see the module docstring.
+
+    Args:
+        x, y: prepared source and target (same ``k`` and ``coarse``).
+        options: :class:`PairOptions` (default options when None).
+        gt: ground truth for the evaluation (see :func:`ground_truth`), or None.
+        progress: progress bars where the refinements have them.
+
+    Returns:
+        :class:`~fmap_hier.correspondence.Correspondence`; ``timings`` has one entry per stage.
+    """
+    options = options or PairOptions()
+    _check_pair(x, y)
+    direct = x.simplification is None
+    refine = options.resolved_refine(direct)
+    K = x.options.k
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+
+    Vx, Fx = x.matched_mesh
+    Vy, Fy = y.matched_mesh
+    t0 = time.perf_counter()
+    k_match = K if direct else min(K, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1],
+                                   options.k_proxy or K)
+    res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
+                       k_init=options.k_init, spectrum1=x.matched_spectrum,
+                       spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
+                       n_descr=x.options.n_descr, subsample=x.options.descr_subsample,
+                       orientation=options.orientation, zoomout_samples=options.zoomout_samples,
+                       threads=options.threads, progress=progress)
+    timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
+    for stage in ("init", "refine"):
+        timings[f"{'' if direct else 'coarse_'}{stage}"] = res.timings.get(stage, 0.0)
+
+    coarse_fmap = coarse_p2p = None
+    if direct:
+        fmap, p2p = res.fmap_12, res.p2p_21
+    else:
+        fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, options, timings)
+    timings["total"] = time.perf_counter() - t_start
+
+    params = {"shape": x.options.as_dict(), "pair": asdict(options), "refine_used": refine}
+    corr = Correspondence(fmap=fmap, p2p=p2p, coarse_fmap=coarse_fmap, coarse_p2p=coarse_p2p,
+                          source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
+                          target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
+                          timings=timings)
+    if gt is not None:
+        t0 = time.perf_counter()
+        corr = evaluate_correspondence(corr, x, y, gt)
+        corr.timings["evaluate"] = time.perf_counter() - t0
+    return corr
+
+
+def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
+                     options: PairOptions, timings: dict[str, float]):
+    from threadpoolctl import threadpool_limits
+
+    K = x.options.k
+    kl = min(options.k_lift, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1], K)
+    phi_x, phi_y, m_y = x.fine.evecs, y.fine.evecs, y.fine.mass
+    with threadpool_limits(limits=options.threads, user_api="blas"):
+        t0 = time.perf_counter()
+        coarse_fmap = p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
+                                  y.coarse.mass)
+        if options.lift == "fmap":
+            C = lift_fmap(coarse_fmap, x.simplification.fmap[:, :kl],
+                          y.simplification.fmap[:, :kl], regularization=options.regularization,
+                          evals_source=x.fine.evals, evals_target=y.fine.evals)
+            p2p = None
+        else:
+            sx = x.simplification
+            reps = representative_vertices(x.unit_vertices, sx.vertices * x.scale,
+                                           sx.assignment)
+            p2p = lift_point_map(p2p_coarse, y.simplification.assignment, reps)
+            C = p2p_to_fmap(p2p, phi_x[:, :kl], phi_y[:, :kl], m_y)
+        timings["lift"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        if options.fine_refine == "zoomout":
+            samples = options.zoomout_samples
+            if samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
+                samples = None
+            r = zoomout(C, phi_x, phi_y, m_y, k_final=K, subsample=samples)
+            C, p2p = r.fmap_12, r.p2p_21
+        elif options.fine_refine == "icp":
+            r = icp_refine(C, phi_x[:, :kl], phi_y[:, :kl])
+            C, p2p = r.fmap_12, r.p2p_21
+        elif p2p is None:
+            p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl])
+        timings["fine_refine"] = time.perf_counter() - t0
+    return C, p2p, coarse_fmap, np.asarray(p2p_coarse, dtype=np.int64)
+
+
+# ---------------------------------------------------------------------------------------------
+# ground truth and evaluation
+# ---------------------------------------------------------------------------------------------
+
+#: Evaluate at most this many ground-truth pairs (a fixed, seeded subset beyond it): one heat
+#: solve per evaluated vertex, so a 28K-vertex identity truth would cost minutes.
+MAX_EVALUATED = 1000
+
+
+def ground_truth(gt: Any, n_source: int, n_target: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Normalise a ground-truth spec to index arrays ``(gt_source, gt_target, gt_source_sym)``.
+
+    ``gt`` is "identity" (vertex i ↔ vertex i; needs equal sizes), a pair of ``.vts`` paths
+    ``(source.vts, target.vts)`` (1-based; row j ↔ row j) optionally with a third path, the
+    source's mirrored truth (``.sym.vts``), or a tuple of 0-based index arrays of that shape.
+    """
+    if isinstance(gt, str) and gt == "identity":
+        if n_source != n_target:
+            raise MatchingError(f"identity ground truth needs shapes of equal size, got "
+                                f"{n_source} and {n_target} vertices")
+        idx = np.arange(n_source, dtype=np.int64)
+        return idx, idx.copy(), None
+    if isinstance(gt, (str, os.PathLike)):
+        raise MatchingError(f"ground truth must be 'identity' or a pair of .vts files, got "
+                            f"{str(gt)!r}")
+    try:
+        parts = list(gt)
+    except TypeError:
+        raise MatchingError(f"unrecognised ground truth {gt!r}") from None
+    if len(parts) not in (2, 3):
+        raise MatchingError(f"ground truth needs 2 or 3 parts (source, target[, source "
+                            f"mirrored]), got {len(parts)}")
+    arrays = [read_vts(p) if isinstance(p, (str, os.PathLike)) else np.asarray(p, dtype=np.int64)
+              for p in parts]
+    if arrays[0].shape != arrays[1].shape or (len(arrays) == 3
+                                              and arrays[2].shape != arrays[0].shape):
+        raise MatchingError(f"ground-truth parts differ in length: "
+                            f"{[a.shape[0] for a in arrays]}")
+    if arrays[0].size and (arrays[0].max() >= n_source or arrays[1].max() >= n_target):
+        raise MatchingError("ground-truth indices exceed the meshes' vertex counts "
+                            f"({n_source} source, {n_target} target)")
+    return arrays[0], arrays[1], arrays[2] if len(arrays) == 3 else None
+
+
+def evaluate_correspondence(corr: Correspondence, x: PreparedShape, y: PreparedShape, gt: Any,
+                            *, method: str = "heat",
+                            max_evaluated: int = MAX_EVALUATED) -> Correspondence:
+    """``corr`` with its :class:`Evaluation` against ``gt`` (see :func:`ground_truth`): mean
+    geodesic error on the source, normalised by sqrt(source area), direct and (with a mirrored
+    truth) symmetric; at most ``max_evaluated`` ground-truth pairs (a seeded random subset)."""
+    from dataclasses import replace
+
+    g_x, g_y, g_sym = ground_truth(gt, x.n_vertices, y.n_vertices)
+    if g_x.size == 0:
+        raise MatchingError("the ground truth is empty")
+    if g_x.size > max_evaluated:
+        keep = np.sort(np.random.default_rng(0).choice(g_x.size, max_evaluated, replace=False))
+        g_x, g_y = g_x[keep], g_y[keep]
+        g_sym = None if g_sym is None else g_sym[keep]
+    ev = evaluate_map(x.vertices, x.faces, corr.p2p, g_x, g_y, gt_1_sym=g_sym, method=method)
+    return replace(corr, evaluation=Evaluation(
+        mean_geodesic_error=ev.mean_error, errors=ev.errors,
+        mean_symmetric_geodesic_error=ev.mean_symmetric_error,
+        symmetric_errors=ev.symmetric_errors, method=method))
+
+
+# ---------------------------------------------------------------------------------------------
+# one call
+# ---------------------------------------------------------------------------------------------
+
+
+def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: str = "spectral",
+          refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
+          k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
+          zoomout_samples: int | None = 2000, gt: Any = None, cache: bool = True,
+          cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
+          target_name: str | None = None, threads: int = 1,
+          progress: bool = False) -> Correspondence:
+    """Match a source shape to a target shape hierarchically (module docstring).
+
+    Args:
+        source, target: mesh file paths or (V, F) pairs of arrays.
+        coarse: proxy size (0: match the fine meshes directly, the baseline). k: eigenpairs.
+        cost: the simplifier's cost ("spectral", or "qem" / "edge_length" for comparison).
+        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples, threads:
+            :class:`PairOptions`.
+        gt: ground truth for an evaluation (:func:`ground_truth`), or None.
+        cache, cache_dir: the shape cache (:mod:`fmap_hier.cache`); on by default.
+        source_name, target_name: labels (default: file stems).
+        progress: progress bars.
+
+    Returns:
+        :class:`~fmap_hier.correspondence.Correspondence`; its ``timings`` include the shape
+        stage ("prepare_source", "prepare_target") and "total".
+    """
+    options = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
+                          regularization=regularization, fine_refine=fine_refine,
+                          zoomout_samples=zoomout_samples, threads=threads)
+    t_start = time.perf_counter()
+    shapes = []
+    prep_times = []
+    for src, name in ((source, source_name), (target, target_name)):
+        t0 = time.perf_counter()
+        shapes.append(prepare_shape(src, name=name, k=k, coarse=coarse, cost=cost, cache=cache,
+                                    cache_dir=cache_dir, progress=progress))
+        prep_times.append(time.perf_counter() - t0)
+    corr = match_shapes(shapes[0], shapes[1], options, gt=gt, progress=progress)
+    corr.timings["prepare_source"] = prep_times[0]
+    corr.timings["prepare_target"] = prep_times[1]
+    corr.timings["total"] = time.perf_counter() - t_start
+    return corr

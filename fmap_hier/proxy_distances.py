@@ -1,0 +1,298 @@
+r"""Spectral distances and signatures computed on a coarse proxy and returned on the fine mesh.
+
+The quantities of :mod:`simplify.spectral_distances` are evaluated with the proxy's own
+eigenpairs (λ̃, Φ̃) (the paper's recipe) and moved between the meshes by one of three (n × m)
+transfers, chosen separately for the query and for the result. A
+:class:`~simplify.result.Simplification` relates the fine mesh (n vertices) to its proxy
+(m vertices) by the binary restriction ``assignment`` (fine vertex → the coarse vertex it was
+merged into) and the restriction P (m × n, rows sum to 1):
+
+* ``"assignment"``: fine vertex y ↔ coarse vertex ``assignment[y]`` (lifted fields are constant
+  on the coarse cells);
+* ``"weights"``: W = diag(Pᵀ1)⁻¹ Pᵀ (rows sum to 1) spreads y over the coarse vertices whose rows
+  of P hold it, with the weights P gave it; a fine vertex in no row of P gets its assignment.
+  With the collapse engine's P every column has at most one entry, at the assigned coarse
+  vertex, so W equals the assignment and gives the same numbers (measured in
+  ``scripts/bench_spectral.py``); it matters for restrictions that share fine vertices;
+* ``"barycentric"``: B[y, ·] = barycentric coordinates of the point of the proxy surface closest
+  to y (3 entries per row; closest points by :func:`igl.point_mesh_squared_distance` at unit
+  area), so lifted fields are piecewise linear on the proxy's triangles. Needs the fine
+  positions once, when the proxy is built.
+
+Query (``source_map``): the distances are measured from the coarse vertex ``assignment[x]``, or
+from the interpolated embedding point Σ_j T[x, j] ψ̃(j) (T = W or B, ψ̃ the proxy's spectral
+embedding). Result (``lift``): fine vertex y gets d̃(assignment[y]) or Σ_j T[y, j] d̃(j).
+
+The query-time work is O(s·m·K̃ + n·s): independent of the fine eigenvectors, which are not
+needed at all. The fine spectrum is only needed to compare (see ``scripts/bench_spectral.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from simplify.eigen import laplacian_eigenpairs
+from simplify.errors import FmapHierError
+from simplify.operators import laplacian_operators
+from simplify.result import Simplification
+from simplify.spectral_distances import (
+    DISTANCE_KINDS,
+    distance_weights,
+    embedded_distances,
+    heat_kernel_signature,
+)
+
+__all__ = [
+    "LIFTS",
+    "ProxySpectrum",
+    "barycentric_transfer",
+    "lift_to_fine",
+    "proxy_distances",
+    "proxy_hks",
+    "proxy_spectrum",
+]
+
+#: Ways to move queries to the proxy and values back to the fine mesh.
+LIFTS: tuple[str, ...] = ("assignment", "weights", "barycentric")
+
+
+@dataclass(frozen=True)
+class ProxySpectrum:
+    """What evaluating spectral quantities on a proxy needs (n fine, m coarse, K̃ eigenpairs).
+
+    Attributes:
+        evals: (K̃,) proxy eigenvalues λ̃ at the fine mesh's unit-area scale.
+        evecs: (m, K̃) proxy eigenvectors Φ̃, M̃-orthonormal.
+        assignment: (n,) int64 coarse vertex of each fine vertex.
+        weights: W, (n, m) CSR, rows sum to 1 (module docstring).
+        barycentric: B, (n, m) CSR, rows sum to 1, or None when the fine positions were not
+            given to :func:`proxy_spectrum`.
+    """
+
+    evals: np.ndarray
+    evecs: np.ndarray
+    assignment: np.ndarray
+    weights: sp.csr_matrix
+    barycentric: sp.csr_matrix | None = None
+
+    def transfer(self, how: str) -> sp.csr_matrix:
+        """The (n, m) transfer matrix of ``how`` = "weights" or "barycentric"."""
+        if how == "weights":
+            return self.weights
+        if self.barycentric is None:
+            raise FmapHierError('the "barycentric" transfer needs the fine vertex positions: '
+                                "build the proxy with proxy_spectrum(..., fine_vertices=V)")
+        return self.barycentric
+
+    @property
+    def n_fine(self) -> int:
+        return int(self.assignment.shape[0])
+
+    @property
+    def n_coarse(self) -> int:
+        return int(self.evecs.shape[0])
+
+
+def _lift_weights(P: sp.spmatrix, assignment: np.ndarray) -> sp.csr_matrix:
+    """W = diag(Pᵀ1)⁻¹ Pᵀ; a fine vertex P does not reach at all gets its assignment."""
+    W = sp.csr_matrix(P.T, dtype=np.float64)
+    W.eliminate_zeros()
+    sums = np.asarray(W.sum(axis=1)).ravel()
+    empty = sums <= 0
+    if empty.any():
+        n, m = W.shape
+        fix = sp.csr_matrix((np.ones(int(empty.sum())), (np.flatnonzero(empty),
+                             assignment[empty])), shape=(n, m))
+        W = (W + fix).tocsr()
+        sums = np.asarray(W.sum(axis=1)).ravel()
+    return sp.csr_matrix(sp.diags(1.0 / sums) @ W)
+
+
+def barycentric_transfer(fine_vertices: np.ndarray, coarse_vertices: np.ndarray,
+                         coarse_faces: np.ndarray) -> sp.csr_matrix:
+    """B (n × m): barycentric coordinates of the closest point of the coarse surface to each
+    fine vertex (3 non-negative entries per row, summing to 1)."""
+    import igl
+
+    X = np.ascontiguousarray(fine_vertices, dtype=np.float64)
+    Vc = np.ascontiguousarray(coarse_vertices, dtype=np.float64)
+    Fc = np.ascontiguousarray(coarse_faces, dtype=np.int64)
+    _, face, closest = igl.point_mesh_squared_distance(X, Vc, Fc)
+    tri = Fc[face]
+    a, b, c = Vc[tri[:, 0]], Vc[tri[:, 1]], Vc[tri[:, 2]]
+    v0, v1, v2 = b - a, c - a, closest - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    den = d00 * d11 - d01 * d01
+    ok = den > 0
+    den = np.where(ok, den, 1.0)
+    wb = np.where(ok, (d11 * d20 - d01 * d21) / den, 0.0)
+    wc = np.where(ok, (d00 * d21 - d01 * d20) / den, 0.0)
+    bary = np.clip(np.column_stack([1.0 - wb - wc, wb, wc]), 0.0, None)
+    bary /= np.maximum(bary.sum(axis=1, keepdims=True), np.finfo(float).tiny)
+    n = X.shape[0]
+    B = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(n), 3), tri.ravel())),
+                      shape=(n, Vc.shape[0]))
+    B.sum_duplicates()
+    return B
+
+
+def proxy_spectrum(simplification: Simplification, *, k: int | None = None,
+                   fine_vertices: np.ndarray | None = None) -> ProxySpectrum:
+    """The proxy's spectrum and the fine ↔ coarse transfer of a simplification.
+
+    Uses the stored coarse eigenpairs (truncated to ``k``) when there are enough of them;
+    otherwise (e.g. a file saved without coarse eigenvectors, or ``k`` larger than stored)
+    solves for them on the coarse mesh at the fine mesh's unit-area scale.
+
+    Args:
+        simplification: result of :func:`simplify.simplify_mesh` or
+            :func:`fmap_hier.storage.load_simplification`.
+        k: number of proxy eigenpairs K̃ (default: all stored, else min(100, m)).
+        fine_vertices: (n, 3) fine positions in the input's units; enables the "barycentric"
+            transfer (one closest-point query per fine vertex, done here once).
+    """
+    s = simplification
+    m = s.n_coarse
+    stored = s.coarse_eigenvectors
+    if k is not None and (int(k) < 2 or int(k) > m):
+        raise FmapHierError(f"k = {k} proxy eigenpairs: need 2 <= k <= {m} (coarse vertices)")
+    if stored is not None and (k is None or int(k) <= stored.shape[1]):
+        kk = stored.shape[1] if k is None else int(k)
+        evals = np.asarray(s.coarse_eigenvalues[:kk], dtype=np.float64)
+        evecs = np.ascontiguousarray(stored[:, :kk], dtype=np.float64)
+    else:
+        kk = min(100, m) if k is None else int(k)
+        L, mass = laplacian_operators(np.asarray(s.vertices) * s.scale, s.faces)
+        evals, evecs = laplacian_eigenpairs(L, mass, kk)
+    assignment = np.asarray(s.assignment, dtype=np.int64)
+    if assignment.min() < 0 or assignment.max() >= m:
+        raise FmapHierError("simplification assignment has coarse indices out of range")
+    bary = None
+    if fine_vertices is not None:
+        X = np.asarray(fine_vertices, dtype=np.float64)
+        if X.shape != (s.n_fine, 3):
+            raise FmapHierError(f"fine_vertices must have shape ({s.n_fine}, 3) to match the "
+                                f"simplification, got {X.shape}")
+        bary = barycentric_transfer(X * s.scale, np.asarray(s.vertices) * s.scale, s.faces)
+    return ProxySpectrum(evals=evals, evecs=evecs, assignment=assignment,
+                         weights=_lift_weights(s.restriction, assignment), barycentric=bary)
+
+
+def _as_proxy(proxy: ProxySpectrum | Simplification) -> ProxySpectrum:
+    return proxy if isinstance(proxy, ProxySpectrum) else proxy_spectrum(proxy)
+
+
+def _check_lift(name: str, value: str) -> None:
+    if value not in LIFTS:
+        raise FmapHierError(f"{name} must be one of {', '.join(LIFTS)}; got {value!r}")
+
+
+def _fine_indices(name: str, idx, n: int) -> tuple[np.ndarray, bool]:
+    scalar = np.ndim(idx) == 0
+    arr = np.atleast_1d(np.asarray(idx))
+    if arr.ndim != 1 or arr.size == 0 or arr.dtype.kind not in "iu":
+        raise FmapHierError(f"{name} must be a fine vertex index or a non-empty 1-D array of "
+                            "them (integers)")
+    arr = arr.astype(np.int64)
+    if arr.min() < 0 or arr.max() >= n:
+        bad = int(arr[(arr < 0) | (arr >= n)][0])
+        raise FmapHierError(f"{name} vertex {bad} is out of range: the fine mesh has {n} "
+                            f"vertices (valid indices 0..{n - 1})")
+    return arr, scalar
+
+
+def lift_to_fine(values: np.ndarray, proxy: ProxySpectrum, *,
+                 lift: str = "assignment") -> np.ndarray:
+    """Move coarse per-vertex values to the fine mesh.
+
+    Args:
+        values: (m,) or (s, m) values on the proxy's vertices (rows = fields).
+        lift: "assignment" (value of the coarse vertex each fine vertex was merged into),
+            "weights" (W @ values, W the row-normalised Pᵀ) or "barycentric" (B @ values).
+
+    Returns:
+        (n,) or (s, n) values on the fine mesh.
+    """
+    _check_lift("lift", lift)
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape[-1] != proxy.n_coarse or values.ndim not in (1, 2):
+        raise FmapHierError(f"values must have shape (m,) or (s, m) with m = {proxy.n_coarse}, "
+                            f"got {values.shape}")
+    if lift == "assignment":
+        return values[..., proxy.assignment]
+    T = proxy.transfer(lift)
+    if values.ndim == 1:
+        return T @ values
+    return np.ascontiguousarray((T @ values.T).T)
+
+
+def proxy_distances(proxy: ProxySpectrum | Simplification, sources, *, kind: str,
+                    t: float | None = None, source_map: str = "assignment",
+                    lift: str = "assignment", squared: bool = False) -> np.ndarray:
+    """Spectral distances from fine source vertices to every fine vertex, computed on the proxy.
+
+    Args:
+        proxy: a :class:`ProxySpectrum` (build it once with :func:`proxy_spectrum` when querying
+            repeatedly) or a :class:`~simplify.result.Simplification`.
+        sources: a fine vertex index or (s,) fine vertex indices.
+        kind: "diffusion", "commute" or "biharmonic".
+        t: diffusion time; default from the proxy's eigenvalues
+            (:func:`simplify.spectral_distances.default_diffusion_time`). Pass the same t as the
+            fine computation when comparing the two.
+        source_map, lift: "assignment", "weights" or "barycentric" (module docstring).
+        squared: return d² instead of d.
+
+    Returns:
+        (n,) for a scalar source, else (s, n) float64.
+    """
+    p = _as_proxy(proxy)
+    _check_lift("source_map", source_map)
+    _check_lift("lift", lift)
+    if kind not in DISTANCE_KINDS:
+        raise FmapHierError(f"unknown distance kind {kind!r}; choose one of "
+                            f"{', '.join(DISTANCE_KINDS)}")
+    src, scalar = _fine_indices("source", sources, p.n_fine)
+    E = p.evecs * np.sqrt(distance_weights(p.evals, kind, t=t))
+    if source_map == "assignment":
+        points = E[p.assignment[src]]
+    else:
+        points = p.transfer(source_map)[src] @ E
+    D = lift_to_fine(embedded_distances(E, points, squared=True), p, lift=lift)
+    # The fine source itself is at distance 0 (its coarse cell need not be, with "weights").
+    D[np.arange(src.size), src] = 0.0
+    if not squared:
+        np.sqrt(D, out=D)
+    return D[0] if scalar else D
+
+
+def proxy_hks(proxy: ProxySpectrum | Simplification, *, times=None, n_times: int = 100,
+              vertices=None, lift: str = "assignment") -> np.ndarray:
+    """Heat kernel signature on the fine mesh, computed on the proxy.
+
+    Args:
+        proxy: as in :func:`proxy_distances`.
+        times: (T,) positive times (default: automatic times of the proxy's eigenvalues,
+            :func:`simplify.spectral_distances.hks_times`); pass the fine times to compare.
+        n_times: number of automatic times.
+        vertices: None (every fine vertex) or (s,) fine vertex indices.
+        lift: "assignment", "weights" or "barycentric".
+
+    Returns:
+        (n, T) or (s, T) float64.
+    """
+    p = _as_proxy(proxy)
+    _check_lift("lift", lift)
+    hks_c = heat_kernel_signature(p.evals, p.evecs, times=times, n_times=n_times)  # (m, T)
+    if vertices is None:
+        return lift_to_fine(hks_c.T, p, lift=lift).T.copy()
+    idx, _ = _fine_indices("vertices", vertices, p.n_fine)
+    if lift == "assignment":
+        return hks_c[p.assignment[idx]]
+    return p.transfer(lift)[idx] @ hks_c

@@ -1,0 +1,301 @@
+"""Per-shape preparation of the hierarchical pipeline, cached on disk.
+
+:func:`prepare_shape` does everything that depends on one shape only: load and validate the
+mesh, scale it to unit area, compute its K fine eigenpairs, simplify it to a spectral proxy of
+``coarse`` vertices (the reduced map C_{X,X̃}, the restriction P and the assignment come with
+it), the proxy's eigenpairs and the descriptors that the proxy matching starts from. With
+``coarse=0`` there is no proxy: the descriptors are the fine mesh's (direct matching, the
+baseline).
+
+The result is cached (:mod:`fmap_hier.cache`) under a key made of a content hash of (V, F) and
+every parameter that changes the result, so a shape is prepared once and reused across pairs
+and runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from numbers import Integral
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from matching.api import Spectrum, mesh_spectrum
+from matching.descriptors import KINDS, descriptors
+from simplify.errors import FmapHierError, MeshError, SimplificationError
+from simplify.mesh_io import read_mesh
+from simplify.operators import normalize_area, vertex_masses
+from simplify.result import Simplification
+from simplify.validation import validate_mesh
+
+__all__ = ["PreparedShape", "ShapeOptions", "mesh_hash", "prepare_shape"]
+
+#: Bumped whenever a change of the code changes what a cached shape holds or means: old cache
+#: files are then recomputed, never trusted.
+PIPELINE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ShapeOptions:
+    """Parameters of the per-shape stage (everything that changes a :class:`PreparedShape`).
+
+    Attributes:
+        k: fine eigenpairs K (and the proxy's, min(K, coarse)).
+        coarse: proxy size in vertices; 0 = no proxy (direct matching on the fine mesh).
+        cost: the simplifier's collapse cost ("spectral", "qem", "edge_length").
+        mass_weight: the spectral cost's mass-preservation weight (None: its default).
+        descriptor: "wks" or "hks"; n_descr and descr_subsample as in
+            :func:`matching.descriptors.descriptors`.
+    """
+
+    k: int = 100
+    coarse: int = 600
+    cost: str = "spectral"
+    mass_weight: float | None = None
+    descriptor: str = "wks"
+    n_descr: int = 100
+    descr_subsample: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("k", "n_descr", "descr_subsample"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
+                raise SimplificationError(f"{name} must be a positive integer, got {value!r}")
+        if (isinstance(self.coarse, bool) or not isinstance(self.coarse, Integral)
+                or self.coarse < 0):
+            raise SimplificationError(f"coarse must be an integer ≥ 0 (0: no proxy), got "
+                                      f"{self.coarse!r}")
+        if self.coarse and self.coarse < self.k + 1:
+            raise SimplificationError(
+                f"a proxy of {self.coarse} vertices cannot hold k = {self.k} eigenvectors; "
+                f"use --coarse ≥ {3 * self.k} (or 0 for direct matching)")
+        if self.descriptor not in KINDS:
+            raise SimplificationError(f"unknown descriptor {self.descriptor!r}; choose one of "
+                                      f"{KINDS}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"k": int(self.k), "coarse": int(self.coarse), "cost": self.cost,
+                "mass_weight": None if self.mass_weight is None else float(self.mass_weight),
+                "descriptor": self.descriptor, "n_descr": int(self.n_descr),
+                "descr_subsample": int(self.descr_subsample)}
+
+
+@dataclass(frozen=True)
+class PreparedShape:
+    """One shape, ready to be matched.
+
+    Shapes: n fine vertices, m proxy vertices, K fine eigenpairs, K̃ = min(K, m) coarse ones,
+    d descriptors.
+
+    Attributes:
+        name: a label (file stem, or given).
+        vertices: (n, 3) fine positions in the input's units. faces: (f, 3) int64.
+        mesh_hash: hex SHA-256 of the validated (V, F) arrays (:func:`mesh_hash`).
+        options: the :class:`ShapeOptions` it was prepared with.
+        key: cache key (hash of ``mesh_hash``, ``options`` and :data:`PIPELINE_VERSION`).
+        scale: factor 1/sqrt(area) to unit area.
+        fine: :class:`matching.Spectrum` of the fine mesh at unit area (K pairs).
+        simplification: the proxy (None when ``options.coarse == 0``); its
+            ``fine_eigenvectors`` is None (they are ``fine.evecs``).
+        coarse: :class:`matching.Spectrum` of the proxy (None without a proxy).
+        descriptors: (m, d) descriptors of the proxy, or (n, d) of the fine mesh without one.
+        timings: seconds of each stage when it was computed ("read", "eigensolve",
+            "simplify", "coarse_eigensolve", "descriptors", "total").
+        from_cache: whether this object was read from the cache.
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    mesh_hash: str
+    options: ShapeOptions
+    key: str
+    scale: float
+    fine: Spectrum
+    simplification: Simplification | None
+    coarse: Spectrum | None
+    descriptors: np.ndarray
+    timings: dict[str, float] = field(default_factory=dict)
+    from_cache: bool = False
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def unit_vertices(self) -> np.ndarray:
+        """(n, 3) fine positions at unit area."""
+        return self.vertices * self.scale
+
+    @property
+    def matched_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """(V, F) of the mesh the pair stage matches: the proxy (input units), else the fine."""
+        if self.simplification is None:
+            return self.vertices, self.faces
+        return self.simplification.vertices, self.simplification.faces
+
+    @property
+    def matched_spectrum(self) -> Spectrum:
+        return self.fine if self.coarse is None else self.coarse
+
+
+def mesh_hash(V: np.ndarray, F: np.ndarray) -> str:
+    """Hex SHA-256 of a mesh's content: shapes, float64 positions and int64 faces
+    (little-endian, C order), so equal arrays hash equally whatever their dtype was."""
+    V = np.ascontiguousarray(V, dtype="<f8")
+    F = np.ascontiguousarray(F, dtype="<i8")
+    h = hashlib.sha256()
+    h.update(f"V{V.shape}F{F.shape}".encode())
+    h.update(V.tobytes())
+    h.update(F.tobytes())
+    return h.hexdigest()
+
+
+def shape_key(digest: str, options: ShapeOptions) -> str:
+    """Cache key of a mesh hash and options (hex SHA-256, first 40 digits)."""
+    payload = json.dumps({"mesh": digest, "options": options.as_dict(),
+                          "pipeline_version": PIPELINE_VERSION}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:40]
+
+
+def _load_input(source: Any, name: str | None, drop_unreferenced: bool
+                ) -> tuple[np.ndarray, np.ndarray, str, float]:
+    t0 = time.perf_counter()
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        if not path.is_file():
+            raise MeshError(f"input mesh not found (or not a file): {str(path)!r}")
+        V, F = read_mesh(path, drop_unreferenced=drop_unreferenced)
+        label = name or path.stem
+    else:
+        try:
+            V, F = source
+        except (TypeError, ValueError):
+            raise MeshError("a shape must be a mesh file path or a (V, F) pair of arrays, got "
+                            f"{type(source).__name__}") from None
+        V, F = validate_mesh(V, F)
+        label = name or "mesh"
+    return V, F, label, time.perf_counter() - t0
+
+
+def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: str,
+                  digest: str | None = None, progress: bool = False) -> PreparedShape:
+    """Run the per-shape stage on a validated mesh (no cache)."""
+    from simplify.api import simplify_mesh
+
+    digest = digest or mesh_hash(V, F)
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    n = V.shape[0]
+    if options.k >= n:
+        raise SimplificationError(f"{name}: k = {options.k} eigenpairs needs more than "
+                                  f"{options.k} vertices (the mesh has {n})")
+    if options.coarse == 0:
+        t0 = time.perf_counter()
+        _, fine = mesh_spectrum(V, F, options.k)
+        scale = float(normalize_area(V, F)[1])
+        timings["eigensolve"] = time.perf_counter() - t0
+        simp, coarse = None, None
+        matched = fine
+    else:
+        if options.coarse >= n:
+            raise SimplificationError(
+                f"{name}: the proxy size {options.coarse} is not below the mesh's {n} "
+                "vertices; use a smaller --coarse (or 0 for direct matching)")
+        full = simplify_mesh(V, F, options.coarse, cost=options.cost, k=options.k,
+                             mass_weight=options.mass_weight, progress=progress)
+        scale = float(full.scale)
+        fine = Spectrum(full.fine_eigenvalues, full.fine_eigenvectors,
+                        vertex_masses(V * scale, F))
+        cmass = vertex_masses(full.vertices * scale, full.faces)
+        coarse = Spectrum(full.coarse_eigenvalues, full.coarse_eigenvectors, cmass)
+        simp = _without_fine_basis(full)
+        timings["eigensolve"] = full.timings.get("eigensolve", 0.0)
+        timings["simplify"] = full.timings.get("reduction", 0.0)
+        timings["coarse_eigensolve"] = full.timings.get("coarse_eigensolve", 0.0)
+        matched = coarse
+    t0 = time.perf_counter()
+    descr = descriptors(matched.evals, matched.evecs, matched.mass, kind=options.descriptor,
+                        n_descr=options.n_descr, subsample=options.descr_subsample)
+    timings["descriptors"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,
+                         key=shape_key(digest, options), scale=scale, fine=fine,
+                         simplification=simp, coarse=coarse, descriptors=descr,
+                         timings=timings, from_cache=False)
+
+
+def _without_fine_basis(s: Simplification) -> Simplification:
+    from dataclasses import replace
+
+    return replace(s, fine_eigenvectors=None)
+
+
+def prepare_shape(
+    source: Any,
+    *,
+    name: str | None = None,
+    k: int = 100,
+    coarse: int = 600,
+    cost: str = "spectral",
+    mass_weight: float | None = None,
+    descriptor: str = "wks",
+    cache: bool = True,
+    cache_dir: str | os.PathLike[str] | None = None,
+    drop_unreferenced: bool = False,
+    progress: bool = False,
+) -> PreparedShape:
+    """Prepare one shape for matching (module docstring), reading or filling the cache.
+
+    Args:
+        source: a mesh file path (.obj, .off, .ply) or a (V, F) pair of arrays.
+        name: label stored with results (default: the file stem, or "mesh").
+        k: fine eigenpairs K. coarse: proxy vertices (0: no proxy). cost, mass_weight: the
+            simplifier's (``simplify.simplify_mesh``). descriptor: "wks" or "hks".
+        cache: read and write the shape cache. cache_dir: its folder (default
+            :func:`fmap_hier.cache.default_cache_dir`).
+        drop_unreferenced: drop vertices no face uses instead of rejecting the file.
+        progress: progress bar for the simplification.
+
+    Returns:
+        :class:`PreparedShape` (``from_cache`` tells whether it was read from the cache).
+
+    Raises:
+        MeshError: unreadable or invalid mesh. SimplificationError: bad options.
+        StorageError: the cache folder cannot be written.
+    """
+    from fmap_hier import cache as shape_cache
+
+    options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
+                           descriptor=descriptor)
+    V, F, label, t_read = _load_input(source, name, drop_unreferenced)
+    digest = mesh_hash(V, F)
+    if not cache:
+        shape = compute_shape(V, F, options, name=label, digest=digest, progress=progress)
+        shape.timings["read"] = t_read
+        return shape
+    folder = shape_cache.resolve_cache_dir(cache_dir)
+    key = shape_key(digest, options)
+    found = shape_cache.load_shape(folder, key, name=label)
+    if found is not None:
+        found.timings["read"] = t_read
+        return found
+    with shape_cache.entry_lock(folder, key):
+        found = shape_cache.load_shape(folder, key, name=label)  # another process made it
+        if found is not None:
+            found.timings["read"] = t_read
+            return found
+        shape = compute_shape(V, F, options, name=label, digest=digest, progress=progress)
+        shape.timings["read"] = t_read
+        shape_cache.save_shape(folder, shape)
+    return shape
+
+
+def is_project_error(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised on purpose by the project (or is an I/O error)."""
+    return isinstance(exc, (FmapHierError, OSError))

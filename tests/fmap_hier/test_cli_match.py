@@ -1,0 +1,87 @@
+"""``fmap-hier match`` and ``fmap-hier demo``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fmap_hier.cli import main
+from fmap_hier.correspondence import Correspondence
+from simplify.mesh_io import write_mesh
+
+
+@pytest.fixture(scope="module")
+def pair_files(tmp_path_factory):
+    from fmap_hier.demo import demo_pair
+
+    folder = tmp_path_factory.mktemp("pair")
+    d = demo_pair()
+    write_mesh(folder / "a.obj", d.V1, d.F1)
+    write_mesh(folder / "b.ply", d.V2, d.F2)
+    np.savetxt(folder / "a.vts", d.gt_source + 1, fmt="%d")
+    np.savetxt(folder / "b.vts", d.gt_target + 1, fmt="%d")
+    return folder
+
+
+def _run(argv, capsys):
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_match_json_with_vts_ground_truth(pair_files, tmp_path, capsys):
+    out = tmp_path / "ab.h5"
+    code, stdout, _ = _run(["match", pair_files / "a.obj", pair_files / "b.ply", "-o", out,
+                            "--coarse", "300", "--k", "60", "--json", "--cache-dir",
+                            tmp_path / "cache",
+                            "--gt", f"{pair_files / 'a.vts'},{pair_files / 'b.vts'}"], capsys)
+    assert code == 0
+    summary = json.loads(stdout)
+    assert summary["n_source"] == 2930 and summary["n_target"] == 2500
+    assert 0 < summary["mean_geodesic_error"] < 0.05
+    assert summary["seconds"] > 0
+    corr = Correspondence.load(out)
+    assert corr.p2p.shape == (2500,) and corr.fmap.shape == (60, 60)
+    assert corr.source_name == "a" and corr.target_name == "b"
+    assert corr.parameters["shape"]["coarse"] == 300
+
+
+def test_match_text_summary_and_baseline(pair_files, tmp_path, capsys):
+    out = tmp_path / "direct.h5"
+    code, stdout, _ = _run(["match", pair_files / "a.obj", pair_files / "b.ply", "-o", out,
+                            "--coarse", "0", "--k", "30", "--no-cache"], capsys)
+    assert code == 0
+    assert "direct matching" in stdout and "timings" in stdout
+    assert Correspondence.load(out).coarse_p2p is None
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["match", "missing.obj", "b.ply", "-o", "x.h5"], "not found"),
+    (["match", "a.obj", "b.ply", "-o", "nodir/x.h5"], "does not exist"),
+    (["match", "a.obj", "b.ply", "-o", "x.h5", "--coarse", "50"], "cannot hold"),
+    (["match", "a.obj", "b.ply", "-o", "a.obj"], "overwrite"),
+])
+def test_match_errors_are_one_line(pair_files, argv, message, capsys, monkeypatch):
+    monkeypatch.chdir(pair_files)
+    code, _, err = _run(argv + ["--no-cache"], capsys)
+    assert code == 2
+    assert message in err and "Traceback" not in err
+
+
+def test_match_usage_errors(capsys):
+    assert _run(["match", "a", "b", "-o", "x.h5", "--gt", "only_one.vts"], capsys)[0] == 2
+    assert _run(["match", "a", "b", "-o", "x.h5", "--coarse", "-1"], capsys)[0] == 2
+
+
+def test_demo_writes_its_files_and_reports_the_error(tmp_path, capsys):
+    folder = tmp_path / "demo"
+    code, stdout, _ = _run(["demo", "-o", folder, "--cache-dir", tmp_path / "cache"], capsys)
+    assert code == 0
+    assert "error:" in stdout and str(folder) in stdout
+    for name in ("source.obj", "target.obj", "source.vts", "target.vts", "result.h5",
+                 "correspondence.png", "spot_source.ply", "spot_target.ply"):
+        assert (folder / name).stat().st_size > 0, name
+    corr = Correspondence.load(folder / "result.h5")
+    assert corr.mean_geodesic_error < 0.03

@@ -1,0 +1,111 @@
+"""Lifting proxy maps to the fine meshes (fmap_hier.lift)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices
+from fmap_hier.shape import prepare_shape
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.knn import MatchingError
+from simplify.mesh_io import read_mesh
+
+
+@pytest.fixture(scope="module")
+def permuted_pair(tmp_path_factory):
+    """Spot (X) and a vertex-permuted copy (Y), both prepared with 300-vertex proxies; the
+    true fine map is p2p_YX = perm (target vertex j is source vertex perm[j])."""
+    from fmap_hier.demo import example_mesh_path
+
+    V, F = read_mesh(example_mesh_path())
+    perm = np.random.default_rng(3).permutation(V.shape[0])
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(perm.size)
+    cache = tmp_path_factory.mktemp("cache")
+    x = prepare_shape((V, F), k=40, coarse=300, cache_dir=cache)
+    y = prepare_shape((V[perm], inverse[F]), k=40, coarse=300, cache_dir=cache)
+    return x, y, perm
+
+
+def _exact_coarse_map(x, y, true_p2p):
+    """The proxy map induced by the true fine map: proxy vertex ỹ → its representative fine
+    vertex y → true source vertex → its proxy vertex."""
+    sy = y.simplification
+    reps_y = representative_vertices(y.unit_vertices, sy.vertices * y.scale, sy.assignment)
+    return x.simplification.assignment[true_p2p[reps_y]]
+
+
+def test_lift_recovers_the_fine_map_from_an_exact_coarse_map(permuted_pair):
+    x, y, perm = permuted_pair
+    kl = 20
+    p2p_c = _exact_coarse_map(x, y, perm)
+    C_c = p2p_to_fmap(p2p_c, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl], y.coarse.mass)
+    C = lift_fmap(C_c, x.simplification.fmap[:, :kl], y.simplification.fmap[:, :kl])
+    C_true = p2p_to_fmap(perm, x.fine.evecs[:, :kl], y.fine.evecs[:, :kl], y.fine.mass)
+    assert C.shape == (kl, kl)
+    rel = np.linalg.norm(C - C_true) / np.linalg.norm(C_true)
+    assert rel < 0.15, rel
+    # The point map it induces agrees with the truth's own (the best a k-dimensional map
+    # can do) on most vertices, and is far better than chance.
+    p2p = fmap_to_p2p(C, x.fine.evecs[:, :kl], y.fine.evecs[:, :kl])
+    p2p_best = fmap_to_p2p(C_true, x.fine.evecs[:, :kl], y.fine.evecs[:, :kl])
+    dist = np.linalg.norm(x.unit_vertices[p2p] - x.unit_vertices[perm], axis=1)
+    dist_best = np.linalg.norm(x.unit_vertices[p2p_best] - x.unit_vertices[perm], axis=1)
+    assert dist.mean() < 1.5 * dist_best.mean() + 0.02
+    assert dist.mean() < 0.1  # unit-area shape: chance is ~0.5
+
+
+def test_lift_of_the_identity_chain_is_exact():
+    # If C_{Y,Ỹ} is invertible and the coarse map is C_{Y,Ỹ} C_true C_{X,X̃}⁻¹, the lift
+    # returns C_true exactly (least squares with a square invertible system).
+    rng = np.random.default_rng(0)
+    k = 12
+    red_x = rng.normal(size=(k, k)) + 3 * np.eye(k)
+    red_y = rng.normal(size=(k, k)) + 3 * np.eye(k)
+    C_true = rng.normal(size=(k, k))
+    coarse = red_y @ C_true @ np.linalg.inv(red_x)
+    np.testing.assert_allclose(lift_fmap(coarse, red_x, red_y), C_true, atol=1e-9)
+
+
+def test_regularized_lift_solves_its_normal_equations():
+    rng = np.random.default_rng(1)
+    k = 8
+    red_x, red_y, coarse = (rng.normal(size=(k, k)) for _ in range(3))
+    lam_x, lam_y = np.sort(rng.uniform(0, 50, k)), np.sort(rng.uniform(0, 50, k))
+    alpha = 0.3
+    C = lift_fmap(coarse, red_x, red_y, regularization=alpha, evals_source=lam_x,
+                  evals_target=lam_y)
+    B = coarse @ red_x
+    # gradient of ‖A C − B‖² + α Σ (λY_i − λX_j)² C_ij² vanishes at the solution
+    W = (lam_y[:, None] - lam_x[None, :]) ** 2
+    grad = red_y.T @ (red_y @ C - B) + alpha * W * C
+    assert np.abs(grad).max() < 1e-8
+    # and the regulariser pulls C towards commuting with the Laplacians
+    C0 = lift_fmap(coarse, red_x, red_y)
+    assert np.sum(W * C**2) < np.sum(W * C0**2)
+
+
+def test_point_map_lift_through_assignments():
+    # 6 fine target vertices on 3 proxy vertices; 4 fine source vertices on 2 proxy vertices
+    V_src = np.array([[0.0, 0, 0], [0.1, 0, 0], [1, 0, 0], [1.2, 0, 0]])
+    Vc_src = np.array([[0.09, 0, 0], [1.0, 0, 0]])
+    assign_src = np.array([0, 0, 1, 1])
+    reps = representative_vertices(V_src, Vc_src, assign_src)
+    np.testing.assert_array_equal(reps, [1, 2])
+    p2p_c = np.array([1, 0, 1])  # proxy target vertex → proxy source vertex
+    assign_tgt = np.array([0, 0, 1, 2, 2, 1])
+    np.testing.assert_array_equal(lift_point_map(p2p_c, assign_tgt, reps), [2, 2, 1, 2, 2, 1])
+
+
+def test_lift_rejects_inconsistent_shapes():
+    with pytest.raises(MatchingError, match="coarse rows"):
+        lift_fmap(np.eye(5), np.eye(3), np.eye(5))
+    with pytest.raises(MatchingError, match="NaN"):
+        lift_fmap(np.full((2, 2), np.nan), np.eye(2), np.eye(2))
+    with pytest.raises(MatchingError, match="evals"):
+        lift_fmap(np.eye(2), np.eye(2), np.eye(2), regularization=1.0)
+    with pytest.raises(MatchingError, match="no fine vertex"):
+        representative_vertices(np.zeros((2, 3)), np.zeros((3, 3)), np.array([0, 1]))
+    with pytest.raises(MatchingError):
+        lift_point_map(np.array([0, 5]), np.array([0, 1]), np.array([0, 1]))

@@ -1,0 +1,144 @@
+"""End-to-end hierarchical matching (fmap_hier.pipeline, fmap_hier.match, Correspondence)."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+import fmap_hier
+from fmap_hier.correspondence import Correspondence, read_parameters
+from fmap_hier.demo import bend, demo_pair
+from fmap_hier.pipeline import PairOptions, ground_truth, match_shapes
+from fmap_hier.shape import prepare_shape
+from matching.knn import MatchingError
+from simplify.errors import MeshError, SimplificationError, StorageError
+
+#: Mean geodesic error (× sqrt(area)) the demo pair must stay under. Measured 0.0140 with the
+#: defaults (direct fine ZoomOut: 0.0140); a left/right flip or a broken lift gives > 0.1.
+DEMO_BOUND = 0.03
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return demo_pair()
+
+
+@pytest.fixture(scope="module")
+def demo_result(demo, tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    corr = fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2),
+                           gt=(demo.gt_source, demo.gt_target), cache_dir=cache)
+    return corr, cache
+
+
+def test_demo_pair_is_matched_within_the_bound(demo_result, demo):
+    corr, _ = demo_result
+    assert corr.p2p.shape == (demo.V2.shape[0],)
+    assert corr.fmap.shape == (100, 100)
+    assert corr.coarse_p2p.shape == (600,)
+    assert corr.evaluation is not None
+    assert corr.mean_geodesic_error < DEMO_BOUND
+    for stage in ("prepare_source", "prepare_target", "coarse_match", "lift", "fine_refine",
+                  "total"):
+        assert stage in corr.timings
+
+
+def test_second_match_reads_both_shapes_from_the_cache(demo_result, demo):
+    corr, cache = demo_result
+    x = prepare_shape((demo.V1, demo.F1), cache_dir=cache)
+    y = prepare_shape((demo.V2, demo.F2), cache_dir=cache)
+    assert x.from_cache and y.from_cache
+    again = match_shapes(x, y)
+    np.testing.assert_array_equal(again.p2p, corr.p2p)  # deterministic
+    np.testing.assert_array_equal(again.fmap, corr.fmap)
+
+
+def test_correspondence_round_trip(tmp_path, demo_result):
+    corr, _ = demo_result
+    path = corr.save(tmp_path / "pair.h5")
+    back = Correspondence.load(path)
+    np.testing.assert_array_equal(back.p2p, corr.p2p)
+    np.testing.assert_array_equal(back.fmap, corr.fmap)
+    np.testing.assert_array_equal(back.coarse_p2p, corr.coarse_p2p)
+    np.testing.assert_array_equal(back.coarse_fmap, corr.coarse_fmap)
+    assert back.parameters == corr.parameters
+    assert back.mean_geodesic_error == pytest.approx(corr.mean_geodesic_error)
+    np.testing.assert_array_equal(back.evaluation.errors, corr.evaluation.errors)
+    assert (back.source_hash, back.target_hash) == (corr.source_hash, corr.target_hash)
+    with h5py.File(path) as fh:  # readable with h5py alone, documented names
+        assert fh.attrs["format"] == "fmap-hier/correspondence"
+        assert fh["p2p"].dtype == np.int64 and fh["fmap"].shape == (100, 100)
+        assert "coarse/fmap" in fh and "coarse/p2p" in fh
+        assert fh.attrs["mean_geodesic_error"] > 0
+    assert read_parameters(path)["source_hash"] == corr.source_hash
+    assert read_parameters(tmp_path / "missing.h5") is None
+    assert not [p for p in tmp_path.iterdir() if "tmp" in p.name]
+
+
+def test_load_rejects_other_files(tmp_path):
+    bad = tmp_path / "bad.h5"
+    with h5py.File(bad, "w") as fh:
+        fh.attrs["format"] = "something-else"
+    with pytest.raises(StorageError, match="not a"):
+        Correspondence.load(bad)
+    with pytest.raises(StorageError, match="no such"):
+        Correspondence.load(tmp_path / "nope.h5")
+    (tmp_path / "text.h5").write_text("hello")
+    with pytest.raises(StorageError):
+        Correspondence.load(tmp_path / "text.h5")
+
+
+def test_direct_matching_baseline(demo, tmp_path):
+    corr = fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2), coarse=0, k=40,
+                           gt=(demo.gt_source, demo.gt_target), cache_dir=tmp_path)
+    assert corr.coarse_p2p is None and corr.coarse_fmap is None
+    assert corr.fmap.shape == (40, 40)
+    assert corr.parameters["refine_used"] == "zoomout"
+    assert corr.mean_geodesic_error < DEMO_BOUND
+
+
+def test_paths_and_arrays_give_the_same_shape(tmp_path):
+    from fmap_hier.demo import example_mesh_path
+    from simplify.mesh_io import read_mesh
+
+    a = prepare_shape(example_mesh_path(), k=20, coarse=100, cache=False)
+    b = prepare_shape(read_mesh(example_mesh_path()), k=20, coarse=100, cache=False)
+    assert a.name == "spot" and b.name == "mesh"
+    assert a.mesh_hash == b.mesh_hash and a.key == b.key
+    np.testing.assert_array_equal(a.simplification.assignment, b.simplification.assignment)
+
+
+def test_bad_inputs_are_clear_errors(tmp_path, demo):
+    with pytest.raises(MeshError, match="not found"):
+        prepare_shape(tmp_path / "missing.off")
+    with pytest.raises(MeshError):
+        prepare_shape("not a pair")
+    with pytest.raises(SimplificationError, match="cannot hold"):
+        prepare_shape((demo.V1, demo.F1), k=100, coarse=50, cache=False)
+    with pytest.raises(SimplificationError, match="not below"):
+        prepare_shape((demo.V1, demo.F1), k=10, coarse=5000, cache=False)
+    with pytest.raises(MatchingError, match="refine"):
+        PairOptions(refine="magic")
+    with pytest.raises(MatchingError, match="k_lift"):
+        PairOptions(k_lift=0)
+    with pytest.raises(MatchingError, match="equal size"):
+        ground_truth("identity", 10, 11)
+    with pytest.raises(MatchingError, match="exceed"):
+        ground_truth((np.array([0, 20]), np.array([0, 1])), 10, 10)
+    x = prepare_shape((demo.V1, demo.F1), k=20, coarse=100, cache=False)
+    y = prepare_shape((demo.V2, demo.F2), k=30, coarse=100, cache=False)
+    with pytest.raises(MatchingError, match="different k"):
+        match_shapes(x, y)
+
+
+def test_bend_is_nearly_isometric():
+    from fmap_hier.demo import example_mesh_path
+    from simplify.mesh_io import read_mesh
+    from simplify.operators import face_areas
+
+    V, F = read_mesh(example_mesh_path())
+    B = bend(V, angle=0.9)
+    assert not np.allclose(B, V)
+    ratio = face_areas(B, F).sum() / face_areas(V, F).sum()
+    assert abs(ratio - 1) < 0.05

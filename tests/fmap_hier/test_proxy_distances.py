@@ -1,0 +1,158 @@
+"""Tests of fmap_hier.proxy_distances: spectral quantities on a proxy, lifted to the fine mesh."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from meshes import icosphere
+from scipy.stats import spearmanr
+
+from fmap_hier.proxy_distances import (
+    LIFTS,
+    ProxySpectrum,
+    barycentric_transfer,
+    lift_to_fine,
+    proxy_distances,
+    proxy_hks,
+    proxy_spectrum,
+)
+from simplify import simplify_mesh
+from simplify.errors import FmapHierError, SimplificationWarning
+from simplify.spectral_distances import (
+    default_diffusion_time,
+    heat_kernel_signature,
+    hks_times,
+    spectral_distances,
+)
+
+
+@pytest.fixture(scope="module")
+def bumpy():
+    V, F = icosphere(3)  # 642 vertices
+    V = V * np.array([1.0, 1.4, 0.8]) * (1.0 + 0.05 * np.sin(4 * V[:, :1]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SimplificationWarning)
+        simp = simplify_mesh(V, F, 160, k=30)
+    return V, F, simp
+
+
+@pytest.fixture(scope="module")
+def proxy(bumpy):
+    V, _, simp = bumpy
+    return proxy_spectrum(simp, fine_vertices=V)
+
+
+@pytest.mark.parametrize("kind", ["diffusion", "commute", "biharmonic"])
+@pytest.mark.parametrize("lift", LIFTS)
+def test_lifted_distances_correlate_with_fine(bumpy, proxy, kind, lift):
+    _, _, simp = bumpy
+    ev, Phi = simp.fine_eigenvalues, simp.fine_eigenvectors
+    t = default_diffusion_time(ev) if kind == "diffusion" else None
+    src = np.array([0, 200, 600])
+    fine = spectral_distances(ev, Phi, src, kind=kind, t=t)
+    lifted = proxy_distances(proxy, src, kind=kind, t=t, source_map=lift, lift=lift)
+    assert lifted.shape == fine.shape
+    for a, b in zip(lifted, fine, strict=True):
+        # Measured on this 642 -> 160 proxy: Spearman >= 0.96, relative L2 <= 0.13.
+        assert spearmanr(a, b)[0] > 0.9
+        assert np.linalg.norm(a - b) / np.linalg.norm(b) < 0.25
+    np.testing.assert_array_equal(lifted[np.arange(3), src], 0.0)
+
+
+@pytest.mark.parametrize("lift", LIFTS)
+def test_lifted_hks_correlates_with_fine(bumpy, proxy, lift):
+    _, _, simp = bumpy
+    ev, Phi = simp.fine_eigenvalues, simp.fine_eigenvectors
+    times = hks_times(ev, 5)[1:4]
+    fine = heat_kernel_signature(ev, Phi, times=times)
+    lifted = proxy_hks(proxy, times=times, lift=lift)
+    assert lifted.shape == fine.shape
+    for j in range(times.size):
+        assert spearmanr(lifted[:, j], fine[:, j])[0] > 0.9
+    np.testing.assert_allclose(proxy_hks(proxy, times=times, lift=lift, vertices=[4, 7]),
+                               lifted[[4, 7]])
+
+
+def test_assignment_lift_is_piecewise_constant_and_matches_the_coarse_values(proxy):
+    d = proxy_distances(proxy, [5], kind="biharmonic")[0]
+    cells = proxy.assignment
+    coarse = spectral_distances(proxy.evals, proxy.evecs, cells[5], kind="biharmonic")
+    other = np.arange(proxy.n_fine) != 5
+    np.testing.assert_allclose(d[other], coarse[cells][other], rtol=1e-9, atol=1e-12)
+
+
+def test_engine_restriction_makes_weights_equal_assignment(proxy):
+    # Documented: the collapse engine's P has at most one entry per column, at the assignment.
+    W = proxy.weights
+    np.testing.assert_allclose(np.asarray(W.sum(axis=1)).ravel(), 1.0)
+    dense_argmax = np.asarray(W.argmax(axis=1)).ravel()
+    np.testing.assert_array_equal(dense_argmax, proxy.assignment)
+    np.testing.assert_allclose(W.max(axis=1).toarray().ravel(), 1.0)
+
+
+def test_weights_lift_uses_normalised_transpose_of_p():
+    # Hand-made P: coarse 0 = avg(fine 0, 1), coarse 1 = 0.5 fine 1 + 0.5 fine 2; fine 3 unused.
+    P = sp.csr_matrix(np.array([[0.5, 0.5, 0.0, 0.0], [0.0, 0.5, 0.5, 0.0]]))
+    assignment = np.array([0, 0, 1, 1])
+    from fmap_hier.proxy_distances import _lift_weights
+
+    W = _lift_weights(P, assignment)
+    p = ProxySpectrum(evals=np.zeros(1), evecs=np.ones((2, 1)), assignment=assignment,
+                      weights=W)
+    np.testing.assert_allclose(lift_to_fine(np.array([2.0, 4.0]), p, lift="weights"),
+                               [2.0, 3.0, 4.0, 4.0])
+    np.testing.assert_allclose(lift_to_fine(np.array([2.0, 4.0]), p, lift="assignment"),
+                               [2.0, 2.0, 4.0, 4.0])
+    out = lift_to_fine(np.array([[2.0, 4.0], [1.0, 0.0]]), p, lift="weights")
+    np.testing.assert_allclose(out, [[2.0, 3.0, 4.0, 4.0], [1.0, 0.5, 0.0, 0.0]])
+
+
+def test_barycentric_transfer_interpolates_closest_points():
+    V, F = icosphere(2)
+    rng = np.random.default_rng(1)
+    tri = V[F[:10]]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    X = tri.mean(axis=1) + 0.01 * normal  # just off the triangle centres, along the normals
+    B = barycentric_transfer(X, V, F)
+    assert B.shape == (10, V.shape[0])
+    np.testing.assert_allclose(np.asarray(B.sum(axis=1)).ravel(), 1.0)
+    assert (B.data >= 0).all() and np.diff(B.indptr).max() <= 3
+    np.testing.assert_allclose(B @ V, V[F[:10]].mean(axis=1), atol=1e-12)
+    # Linear functions are reproduced exactly on the coarse triangles.
+    a = rng.normal(size=3)
+    np.testing.assert_allclose(B @ (V @ a), (V[F[:10]].mean(axis=1)) @ a, atol=1e-12)
+
+
+def test_recomputed_proxy_spectrum_gives_the_same_distances(bumpy, proxy):
+    _, _, simp = bumpy
+    bare = replace(simp, coarse_eigenvectors=None)
+    again = proxy_spectrum(bare, k=proxy.evals.size)
+    np.testing.assert_allclose(again.evals, proxy.evals, rtol=1e-6, atol=1e-9)
+    d1 = proxy_distances(proxy, [1, 300], kind="commute")
+    d2 = proxy_distances(again, [1, 300], kind="commute")
+    np.testing.assert_allclose(d2, d1, rtol=1e-5, atol=1e-8)
+    # A Simplification works directly too, and a scalar source gives a 1-D result.
+    assert proxy_distances(simp, 1, kind="commute").shape == (simp.n_fine,)
+    assert proxy_spectrum(simp, k=10).evecs.shape == (simp.n_coarse, 10)
+
+
+def test_errors(bumpy, proxy):
+    _, _, simp = bumpy
+    with pytest.raises(FmapHierError, match="out of range"):
+        proxy_distances(proxy, [simp.n_fine], kind="commute")
+    with pytest.raises(FmapHierError, match="lift must be one of"):
+        proxy_distances(proxy, 0, kind="commute", lift="nearest")
+    with pytest.raises(FmapHierError, match="unknown distance kind"):
+        proxy_distances(proxy, 0, kind="geodesic")
+    no_positions = proxy_spectrum(simp)
+    with pytest.raises(FmapHierError, match="fine vertex positions"):
+        proxy_distances(no_positions, 0, kind="commute", lift="barycentric")
+    with pytest.raises(FmapHierError, match="fine_vertices must have shape"):
+        proxy_spectrum(simp, fine_vertices=np.zeros((3, 3)))
+    with pytest.raises(FmapHierError, match="k = 1"):
+        proxy_spectrum(simp, k=1)
