@@ -29,7 +29,7 @@ import numpy as np
 
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices
-from fmap_hier.shape import PreparedShape, prepare_shape
+from fmap_hier.shape import PreparedShape, prepare_shapes
 from matching.api import match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import evaluate_map, read_vts
@@ -276,7 +276,7 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
           k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
           zoomout_samples: int | None = 2000, gt: Any = None, cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
-          target_name: str | None = None, threads: int = 1,
+          target_name: str | None = None, threads: int = 1, jobs: int = 2,
           progress: bool = False) -> Correspondence:
     """Match a source shape to a target shape hierarchically (module docstring).
 
@@ -289,6 +289,9 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
         gt: ground truth for an evaluation (:func:`ground_truth`), or None.
         cache, cache_dir: the shape cache (:mod:`fmap_hier.cache`); on by default.
         source_name, target_name: labels (default: file stems).
+        jobs: worker processes for the shape stage: when neither shape is cached, both are
+            prepared at once (2 by default: on a 2-core machine this nearly halves a run from
+            scratch, whose time is the two simplifications).
         progress: progress bars.
 
     Returns:
@@ -299,13 +302,9 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
                           regularization=regularization, fine_refine=fine_refine,
                           zoomout_samples=zoomout_samples, threads=threads)
     t_start = time.perf_counter()
-    shapes = []
-    prep_times = []
-    for src, name in ((source, source_name), (target, target_name)):
-        t0 = time.perf_counter()
-        shapes.append(prepare_shape(src, name=name, k=k, coarse=coarse, cost=cost, cache=cache,
-                                    cache_dir=cache_dir, progress=progress))
-        prep_times.append(time.perf_counter() - t0)
+    shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
+                                        jobs=jobs, k=k, coarse=coarse, cost=cost, cache=cache,
+                                        cache_dir=cache_dir, progress=progress)
     corr = match_shapes(shapes[0], shapes[1], options, gt=gt, progress=progress)
     corr.timings["prepare_source"] = prep_times[0]
     corr.timings["prepare_target"] = prep_times[1]

@@ -207,8 +207,11 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
             raise SimplificationError(
                 f"{name}: the proxy size {options.coarse} is not below the mesh's {n} "
                 "vertices; use a smaller --coarse (or 0 for direct matching)")
+        # The lift and the fine point map need the input's own eigenpairs, also for meshes
+        # that the simplifier pre-reduces (``fine_spectrum=True``).
         full = simplify_mesh(V, F, options.coarse, cost=options.cost, k=options.k,
-                             mass_weight=options.mass_weight, progress=progress)
+                             mass_weight=options.mass_weight, progress=progress,
+                             fine_spectrum=True)
         scale = float(full.scale)
         fine = Spectrum(full.fine_eigenvalues, full.fine_eigenvectors,
                         vertex_masses(V * scale, F))
@@ -299,3 +302,72 @@ def prepare_shape(
 def is_project_error(exc: BaseException) -> bool:
     """Whether ``exc`` was raised on purpose by the project (or is an I/O error)."""
     return isinstance(exc, (FmapHierError, OSError))
+
+
+#: Smallest mesh for which :func:`prepare_shapes` uses worker processes: starting one costs
+#: about 3 s (imports), more than a whole 3,000-vertex shape takes (measured on the demo pair:
+#: 5.5 s in one process, 8.1 s with two workers).
+PARALLEL_MIN_VERTICES = 10_000
+
+
+def _prepare_worker(V: np.ndarray, F: np.ndarray, kwargs: dict[str, Any]) -> PreparedShape:
+    return prepare_shape((V, F), **kwargs)
+
+
+def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
+                   jobs: int = 2, **kwargs: Any) -> tuple[list[PreparedShape], list[float]]:
+    """:func:`prepare_shape` for several shapes; the ones missing from the cache are computed
+    in ``jobs`` worker processes at once (each on one BLAS thread) when there are several and
+    they have at least :data:`PARALLEL_MIN_VERTICES` vertices.
+
+    Returns:
+        The shapes, and the wall seconds each took (its own preparation, or its share of the
+        parallel batch).
+    """
+    from fmap_hier import cache as shape_cache
+
+    names = list(names) if names is not None else [None] * len(sources)
+    if isinstance(jobs, bool) or not isinstance(jobs, Integral) or jobs < 1:
+        raise SimplificationError(f"jobs must be a positive integer, got {jobs!r}")
+    progress = kwargs.pop("progress", False)
+    drop = kwargs.get("drop_unreferenced", False)
+    options = ShapeOptions(k=kwargs.get("k", 100), coarse=kwargs.get("coarse", 600),
+                           cost=kwargs.get("cost", "spectral"),
+                           mass_weight=kwargs.get("mass_weight"),
+                           descriptor=kwargs.get("descriptor", "wks"))
+    out: list[PreparedShape | None] = [None] * len(sources)
+    seconds = [0.0] * len(sources)
+    todo = []
+    for i, (src, name) in enumerate(zip(sources, names, strict=True)):
+        t0 = time.perf_counter()
+        V, F, label, _ = _load_input(src, name, drop)
+        if kwargs.get("cache", True):
+            folder = shape_cache.resolve_cache_dir(kwargs.get("cache_dir"))
+            found = shape_cache.load_shape(folder, shape_key(mesh_hash(V, F), options),
+                                           name=label)
+            if found is not None:
+                out[i] = found
+                seconds[i] = time.perf_counter() - t0
+                continue
+        todo.append((i, V, F, label))
+    if len(todo) > 1 and jobs > 1 and min(V.shape[0] for _, V, _, _ in todo) >= \
+            PARALLEL_MIN_VERTICES:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        t0 = time.perf_counter()
+        ctx = multiprocessing.get_context("spawn")  # fork + numba/BLAS threads can deadlock
+        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
+            futures = [(i, pool.submit(_prepare_worker, V, F, {**kwargs, "name": label}))
+                       for i, V, F, label in todo]
+            for i, fut in futures:
+                out[i] = fut.result()
+        share = (time.perf_counter() - t0) / len(todo)
+        for i, *_ in todo:
+            seconds[i] = share
+    else:
+        for i, V, F, label in todo:
+            t0 = time.perf_counter()
+            out[i] = prepare_shape((V, F), name=label, progress=progress, **kwargs)
+            seconds[i] = time.perf_counter() - t0
+    return out, seconds  # type: ignore[return-value]

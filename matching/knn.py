@@ -8,6 +8,7 @@ blocks that keep the (block × n_reference) distance matrix in a few MB.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from simplify.errors import FmapHierError
 
@@ -62,3 +63,88 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
     if return_distances:
         return idx, dist
     return idx
+
+
+@njit(cache=True)
+def _scan_cells(query, reference, ref_sq, cell_start, probes):  # pragma: no cover - compiled
+    q, d = query.shape
+    n_probe = probes.shape[1]
+    out = np.empty(q, dtype=np.int64)
+    for i in range(q):
+        best = np.inf
+        arg = -1
+        for p in range(n_probe):
+            c = probes[i, p]
+            for j in range(cell_start[c], cell_start[c + 1]):
+                dot = 0.0
+                for t in range(d):
+                    dot += query[i, t] * reference[j, t]
+                dist = ref_sq[j] - 2.0 * dot
+                if dist < best or (dist == best and j < arg):
+                    best = dist
+                    arg = j
+        out[i] = arg
+    return out
+
+
+def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cells: np.ndarray,
+                                  *, n_probe: int = 8) -> np.ndarray:
+    """Approximate nearest reference row of every query row, searching a few cells only.
+
+    An inverted-file search: the reference rows are grouped by ``cells`` (e.g. the proxy
+    vertex each fine vertex was merged into: compact patches of the surface, hence compact in a
+    smooth spectral embedding); each query is compared with the centroids of all cells
+    (:func:`nearest_neighbors`' GEMM), and then exactly with the rows of its ``n_probe``
+    nearest cells. Cost O(q·(m + n_probe·r/m)·d) instead of O(q·r·d) for m cells. The result
+    is the exact nearest neighbour whenever it lies in a probed cell; with ``n_probe ≥ m`` it
+    is always exact.
+
+    Args:
+        query: (q, d), reference: (r, d) points.
+        cells: (r,) non-negative cell label of each reference row (labels need not be dense).
+        n_probe: cells searched per query.
+
+    Returns:
+        (q,) int64 indices into ``reference``.
+    """
+    query = np.ascontiguousarray(query, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    cells = np.asarray(cells)
+    if query.ndim != 2 or reference.ndim != 2 or query.shape[1] != reference.shape[1]:
+        raise MatchingError(f"partitioned_nearest_neighbors needs (q, d) and (r, d) arrays, "
+                            f"got {query.shape} and {reference.shape}")
+    if cells.shape != (reference.shape[0],) or not np.issubdtype(cells.dtype, np.integer):
+        raise MatchingError(f"cells must be ({reference.shape[0]},) integer labels, got "
+                            f"{cells.shape} {cells.dtype}")
+    if reference.shape[0] == 0:
+        raise MatchingError("partitioned_nearest_neighbors: the reference set is empty")
+    if cells.min() < 0:
+        raise MatchingError("cells must be non-negative labels")
+    if isinstance(n_probe, bool) or not isinstance(n_probe, (int, np.integer)) or n_probe < 1:
+        raise MatchingError(f"n_probe must be a positive integer, got {n_probe!r}")
+    if not (np.isfinite(query).all() and np.isfinite(reference).all()):
+        raise MatchingError("partitioned_nearest_neighbors: the embeddings contain NaN or inf")
+    labels, dense = np.unique(cells, return_inverse=True)
+    m = labels.size
+    order = np.argsort(dense, kind="stable")
+    sorted_ref = np.ascontiguousarray(reference[order])
+    counts = np.bincount(dense, minlength=m)
+    cell_start = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(counts, out=cell_start[1:])
+    centroids = np.zeros((m, reference.shape[1]))
+    np.add.at(centroids, dense, reference)
+    centroids /= counts[:, None]
+    n_probe = int(min(n_probe, m))
+    probes = np.empty((query.shape[0], n_probe), dtype=np.int64)
+    cen_sq = np.einsum("ij,ij->i", centroids, centroids)
+    block = max(1, min(query.shape[0], _BLOCK_BYTES // (8 * m)))
+    for start in range(0, query.shape[0], block):
+        stop = min(start + block, query.shape[0])
+        dist = cen_sq[None, :] - 2.0 * (query[start:stop] @ centroids.T)
+        if n_probe < m:
+            probes[start:stop] = np.argpartition(dist, n_probe - 1, axis=1)[:, :n_probe]
+        else:
+            probes[start:stop] = np.arange(m)[None, :]
+    ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
+    local = _scan_cells(query, sorted_ref, ref_sq, cell_start, probes)
+    return order[local].astype(np.int64)

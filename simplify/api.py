@@ -21,6 +21,16 @@ from simplify.validation import validate_mesh
 MASS_WEIGHT_SCALE = 1e4
 DEFAULT_MASS_WEIGHT = 1.0
 
+#: ``prereduce="auto"``: meshes with more vertices than this are first reduced with the QEM
+#: cost (no eigenpairs needed) to :data:`AUTO_PREREDUCE_SIZE` vertices (or 2 × the target, if
+#: larger); smaller meshes take the direct path, unchanged. See the README's scale table.
+AUTO_PREREDUCE_THRESHOLD = 200_000
+AUTO_PREREDUCE_SIZE = 50_000
+#: ``fine_spectrum="auto"``: up to this many input vertices the composed functional map is
+#: computed against the input's own eigenpairs; above it against the pre-reduced mesh's (the
+#: fine eigensolve would dominate time and memory, see the README's scale table).
+AUTO_FINE_SPECTRUM_MAX = 500_000
+
 
 def simplify_mesh(
     V: np.ndarray,
@@ -32,6 +42,8 @@ def simplify_mesh(
     placement: str = "optimal",
     mass_weight: float | None = None,
     progress: bool = False,
+    prereduce: int | str | None = "auto",
+    fine_spectrum: bool | str = "auto",
 ) -> Simplification:
     """Simplify a triangle mesh to ``n_vertices`` vertices by greedy edge collapse.
 
@@ -67,6 +79,20 @@ def simplify_mesh(
             of the README's table it lowered both ‖C‖_L and ‖C‖_D against the paper's cost.
             ``0`` is exactly the paper's cost.
         progress: show a tqdm progress bar.
+        prereduce: QEM pre-reduction for big meshes (ours): ``"auto"`` (default) pre-reduces
+            meshes of more than AUTO_PREREDUCE_THRESHOLD = 200,000 vertices to
+            max(AUTO_PREREDUCE_SIZE = 50,000, 2·n_vertices) vertices; an int w pre-reduces to w
+            vertices whenever the input has more than w (n_vertices < w is required);
+            ``None`` never pre-reduces. Smaller meshes take exactly the direct path. With
+            pre-reduction, the spectral collapse runs on the working mesh Y (w vertices,
+            eigenpairs of Y) and the result composes the two stages: P = P_spectral · P_qem
+            (m × n, rows sum to 1), assignment = a_spectral[a_qem].
+        fine_spectrum: with pre-reduction, what the functional map is measured against:
+            ``True``: the input's own K eigenpairs (C = Φ̃ᵀ M̃ P Φ with the composed P; costs a
+            fine eigensolve); ``False``: the working mesh's (C = Φ̃ᵀ M̃ P_spectral Φ_Y, and
+            ``fine_eigenvalues`` / ``fine_eigenvectors`` are then Y's — see
+            ``Simplification.spectrum_of``); ``"auto"``: True up to AUTO_FINE_SPECTRUM_MAX =
+            500,000 input vertices. Ignored without pre-reduction.
 
     Returns:
         A :class:`~simplify.result.Simplification` (coarse mesh in the input's units;
@@ -95,6 +121,14 @@ def simplify_mesh(
         raise SimplificationError(f"k must be a positive integer, got {k!r}")
     if isinstance(n_vertices, bool) or not isinstance(n_vertices, Integral):
         raise SimplificationError(f"n_vertices must be an integer, got {n_vertices!r}")
+    if not (prereduce is None or prereduce == "auto" or (
+            isinstance(prereduce, Integral) and not isinstance(prereduce, bool)
+            and prereduce >= 1)):
+        raise SimplificationError(
+            f"prereduce must be 'auto', None or a positive vertex count, got {prereduce!r}")
+    if not (fine_spectrum == "auto" or isinstance(fine_spectrum, bool)):
+        raise SimplificationError(
+            f"fine_spectrum must be True, False or 'auto', got {fine_spectrum!r}")
     V, F = validate_mesh(V, F)
     n = V.shape[0]
     n_vertices = int(n_vertices)
@@ -115,6 +149,22 @@ def simplify_mesh(
         warnings.warn(
             f"target of {n_vertices} vertices is below 3·k = {3 * k}: the coarse mesh is too "
             f"small to hold {k} eigenvectors well", SimplificationWarning, stacklevel=2)
+
+    working = _working_size(prereduce, n, n_vertices)
+    if working is not None:
+        if working <= n_vertices:
+            raise SimplificationError(
+                f"prereduce={working} must be larger than the target of {n_vertices} vertices")
+        if working <= k:
+            raise SimplificationError(
+                f"prereduce={working} must be larger than k = {k} (the working mesh needs "
+                f"more than {k} vertices for its eigenpairs)")
+        if fine_spectrum == "auto":
+            fine_spectrum = n <= AUTO_FINE_SPECTRUM_MAX
+        return _simplify_prereduced(
+            V, F, n_vertices, working, cost=cost, k=k, placement=placement,
+            mass_weight=float(mass_weight), progress=progress, fine_spectrum=fine_spectrum,
+            t_start=t_start)
 
     Vu, scale = normalize_area(V, F)
     L, mass = laplacian_operators(Vu, F)
@@ -175,3 +225,104 @@ def _count_components(F: np.ndarray, n: int) -> int:
     from simplify.validation import connected_components
 
     return int(np.unique(connected_components(F, n)).size)
+
+
+def _working_size(prereduce, n: int, n_vertices: int) -> int | None:
+    """Vertex count of the QEM-pre-reduced working mesh, or None for the direct path."""
+    if prereduce is None:
+        return None
+    if prereduce == "auto":
+        if n <= AUTO_PREREDUCE_THRESHOLD:
+            return None
+        working = max(AUTO_PREREDUCE_SIZE, 2 * n_vertices)
+        return working if working < n else None
+    return int(prereduce) if int(prereduce) < n else None
+
+
+def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: int,
+                         placement: str, mass_weight: float, progress: bool,
+                         fine_spectrum: bool, t_start: float) -> Simplification:
+    """QEM pre-reduction to ``working`` vertices, then the requested cost on the working mesh.
+
+    Everything is computed in the input's unit-area frame (the working and coarse meshes are
+    not rescaled), so fine, working and coarse spectra are comparable. Memory: the QEM engine
+    is released before the fine eigensolve (when asked for), so the peak is the larger of the
+    engine state on the input (~1 KB per vertex) and the fine eigensolve (factor + Lanczos
+    basis + the (n, K) eigenvectors).
+    """
+    import gc
+
+    timings: dict[str, float] = {}
+    Vu, scale = normalize_area(V, F)
+
+    t0 = time.perf_counter()
+    qem = CollapseEngine(Vu, F, cost="qem", placement="optimal")
+    reached = qem.run(working, progress=progress, desc="pre-reduce (qem)")
+    pre = qem.output(reached)
+    del qem
+    gc.collect()
+    timings["prereduce"] = time.perf_counter() - t0
+    Vw, Fw = pre.vertices, pre.faces
+    nw = Vw.shape[0]
+    if nw <= n_vertices:  # pragma: no cover - the engine stops at exactly `working` > target
+        raise SimplificationError(f"the pre-reduction stopped at {nw} vertices, not above the "
+                                  f"target of {n_vertices}")
+    if not reached:
+        warnings.warn(f"the QEM pre-reduction stopped at {nw} vertices (asked {working})",
+                      SimplificationWarning, stacklevel=3)
+
+    Lw, mass_w = laplacian_operators(Vw, Fw)
+    t0 = time.perf_counter()
+    evals_w, evecs_w = laplacian_eigenpairs(Lw, mass_w, k)
+    timings["working_eigensolve"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    engine = CollapseEngine(Vw, Fw, cost=cost, placement=placement,
+                            basis=evecs_w if cost == "spectral" else None,
+                            mass_weight=MASS_WEIGHT_SCALE * k * mass_weight)
+    reached = engine.run(n_vertices, progress=progress, desc=f"simplify ({cost})")
+    out = engine.output(reached)
+    del engine
+    timings["reduction"] = time.perf_counter() - t0
+    if not reached:
+        warnings.warn(
+            f"no valid collapse remains at {out.vertices.shape[0]} vertices (target "
+            f"{n_vertices}); the result is larger than asked", SimplificationWarning,
+            stacklevel=3)
+
+    t0 = time.perf_counter()
+    Lc, mass_c = laplacian_operators(out.vertices, out.faces)
+    kc = min(k, out.vertices.shape[0])
+    cevals, cevecs = laplacian_eigenpairs(Lc, mass_c, kc)
+    timings["coarse_eigensolve"] = time.perf_counter() - t0
+
+    # Composition: both factors are row-stochastic, so is the product.
+    P = (out.restriction @ pre.restriction).tocsr()
+    P.sort_indices()
+    assignment = out.assignment[pre.assignment]
+    if fine_spectrum:
+        L, mass = laplacian_operators(Vu, F)
+        t0 = time.perf_counter()
+        evals, evecs = laplacian_eigenpairs(L, mass, k)
+        timings["eigensolve"] = time.perf_counter() - t0
+        R = P
+        spectrum_of = "input"
+    else:  # the working mesh stands in for the input (honestly labelled)
+        L, mass, evals, evecs, R = Lw, mass_w, evals_w, evecs_w, out.restriction
+        spectrum_of = "prereduced"
+    PF = R @ evecs
+    fmap = cevecs.T @ (mass_c[:, None] * PF)
+    Z = (L @ evecs) / mass[:, None]
+    energy, _ = spectral_energy(out.vertices, out.faces, PF, R @ Z)
+    timings["total"] = time.perf_counter() - t_start
+    return Simplification(
+        vertices=out.vertices / scale, faces=out.faces, restriction=P, assignment=assignment,
+        fine_eigenvalues=evals, coarse_eigenvalues=cevals, fmap=fmap, energy=energy,
+        cost=cost, placement=placement, mass_weight=mass_weight, k=k,
+        n_collapses=pre.n_collapses + out.n_collapses,
+        n_rejections=pre.n_rejections + out.n_rejections,
+        n_reevaluations=pre.n_reevaluations + out.n_reevaluations,
+        reached_target=reached, timings=timings, fine_eigenvectors=evecs,
+        coarse_eigenvectors=cevecs, scale=scale, prereduced_vertices=nw,
+        spectrum_of=spectrum_of,
+    )

@@ -67,7 +67,7 @@ def _extension(path: str) -> str:
 
 
 def read_mesh(
-    path: str | os.PathLike, *, drop_unreferenced: bool = False
+    path: str | os.PathLike, *, drop_unreferenced: bool = False, validate: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """Read a triangle mesh from an .off, .obj or .ply file and validate it.
 
@@ -77,6 +77,10 @@ def read_mesh(
         File to read; the format is chosen from the (case-insensitive) extension.
     drop_unreferenced : bool
         Remove vertices used by no face (and reindex the faces) instead of raising.
+    validate : bool
+        False: skip :func:`~simplify.validation.validate_mesh` and return the parsed arrays
+        as they are (only shapes and the index range are checked; NaN coordinates, duplicate
+        or degenerate faces, non-manifold parts are left for :func:`simplify.repair.repair_mesh`).
 
     Returns
     -------
@@ -128,6 +132,14 @@ def read_mesh(
         where = f"line {e.line}: " if e.line is not None else ""
         raise MeshError(f"{path}: {where}{e}") from None
 
+    if not validate:
+        V, F = _coerce_arrays(V, F)
+        if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
+            bad = int(((F < 0) | (F >= V.shape[0])).any(axis=1).sum())
+            raise MeshError(f"{path}: {bad} faces have vertex indices outside "
+                            f"[0, {V.shape[0] - 1}]; the file is corrupt")
+        return (np.ascontiguousarray(V, dtype=np.float64),
+                np.ascontiguousarray(F, dtype=np.int64))
     try:
         return validate_mesh(V, F, drop_unreferenced=drop_unreferenced)
     except MeshError as e:
@@ -287,10 +299,14 @@ def _row_starts(counts: np.ndarray) -> np.ndarray:
 def _check_integral(values: np.ndarray, rows: np.ndarray, row_lines: np.ndarray,
                     what: str) -> np.ndarray:
     """int64 copy of float ``values`` (any shape), or raise naming the line of a non-integer."""
-    bad = ~np.isfinite(values) | (values != np.round(values))
+    # Beyond 2**53 a float no longer holds every integer (and beyond 2**63 the int64 cast
+    # wraps around silently): such a value is never a valid count or index.
+    bad = ~np.isfinite(values) | (values != np.round(values)) | (np.abs(values) > 2.0**53)
     if bad.any():
         k = np.unravel_index(int(np.flatnonzero(bad.ravel())[0]), values.shape)
-        raise _ParseError(f"invalid {what} {float(values[k])!r}: expected an integer",
+        raise _ParseError(f"invalid {what} {float(values[k])!r}: expected an integer"
+                          + (" (too large)" if np.isfinite(values[k])
+                             and values[k] == np.round(values[k]) else ""),
                           int(row_lines[rows[k[0]]]))
     return values.astype(np.int64)
 
@@ -402,6 +418,15 @@ def _parse_obj(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         raise _polygon_error(counts, f_line_no)
     idx = idx.reshape(nf, 3)
 
+    # np.fromstring saturates integers outside int64 (even negative ones) to 2**63 - 1 instead
+    # of failing: no real index comes near 2**53, so name the token rather than a wrong value.
+    huge = (np.abs(idx) > 2**53).any(axis=1)
+    if huge.any():
+        k = int(np.flatnonzero(huge)[0])
+        raise _ParseError(
+            f"face vertex index out of range on this line ({lt.text(int(f_lines[k]))!r}): "
+            "indices must be between 1 and the number of vertices", int(f_line_no[k]))
+
     if (idx == 0).any():
         k = int(np.flatnonzero((idx == 0).any(axis=1))[0])
         raise _ParseError("face vertex index 0 is invalid: OBJ indices start at 1",
@@ -483,6 +508,12 @@ def _parse_off(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         raise _ParseError(
             f"file is truncated: the header announces {nv} vertices and {nf} faces "
             f"({nv + nf} lines), but only {len(body)} lines follow", int(content[-1]) + 1)
+    if len(body) > nv + nf:
+        # Too small counts would otherwise silently drop the trailing faces (a wrong mesh).
+        raise _ParseError(
+            f"wrong counts: the header announces {nv} vertices and {nf} faces "
+            f"({nv + nf} lines), but {len(body)} non-empty lines follow; fix the counts line",
+            int(body[nv + nf]) + 1)
 
     # Vertices: first three columns (COFF/NOFF/STOFF add colour, normal, texture columns).
     v_lines = body[:nv]
@@ -646,8 +677,16 @@ def _parse_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
             F = _ply_faces(reader.read(elem, {list_name})[list_name], reader, elem)
         else:
             reader.read(elem, set())
-        if V is not None and (F is not None or face is None):
-            break
+        if endian and V is not None and (F is not None or face is None):
+            break  # binary: trailing bytes (padding, unknown data) are not an error
+    if not endian and reader.pos < len(reader.values):
+        # ascii: values left over mean the header's element counts are too small, which would
+        # otherwise silently drop records (a wrong mesh).
+        k = reader.pos
+        raise _ParseError(
+            f"wrong counts: {len(reader.values) - k} values remain after the last element "
+            f"('{elements[-1].name}', {elements[-1].count} records); fix the 'element' counts "
+            "in the header", int(reader.value_line[k]))
     if F is None:
         F = np.zeros((0, 3), dtype=np.int64)
     return V, F
@@ -688,8 +727,12 @@ class _PlyBinaryReader:
         the same length k, else as a list of 1-D arrays.
         """
         e = self.endian
-        if elem.count == 0:
+        if elem.count == 0 or not elem.props:
             return {p.name: np.zeros((0, 3) if p.count_dtype else 0) for p in elem.props}
+        # Smallest possible record (empty lists): reject an impossible count before allocating.
+        min_size = sum(np.dtype(p.count_dtype or p.dtype).itemsize for p in elem.props)
+        if elem.count * min_size > len(self.data) - self.offset:
+            raise self._truncated(elem, elem.count * min_size)
         lens: list[int] = []
         if any(p.count_dtype for p in elem.props):
             # Fast path: assume every record has the list lengths of the first one; then the
@@ -703,8 +746,12 @@ class _PlyBinaryReader:
                 if pos + cdt.itemsize > len(self.data):
                     raise self._truncated(elem, pos + cdt.itemsize - self.offset)
                 k = int(np.frombuffer(self.data, cdt, 1, pos)[0])
-                lens.append(k)
                 pos += cdt.itemsize + k * np.dtype(p.dtype).itemsize
+                if pos > len(self.data):
+                    # A list longer than the file (garbled count): never build a dtype that
+                    # large (numpy rejects shapes past a C int with a ValueError).
+                    raise self._truncated(elem, pos - self.offset)
+                lens.append(k)
         fields = []
         li = 0
         for i, p in enumerate(elem.props):
@@ -826,9 +873,13 @@ class _PlyAsciiReader:
         record has the same length k, else as a list of 1-D arrays.
         """
         vals, first = self.values, self.pos
-        if elem.count == 0:
+        if elem.count == 0 or not elem.props:
+            # An element without properties has no data whatever its (possibly huge) count.
             self._record_starts[elem.name] = np.zeros(0, dtype=np.int64)
             return {p.name: np.zeros((0, 3) if p.count_dtype else 0) for p in elem.props}
+        # Every record holds at least one value per property: reject an impossible count before
+        # allocating anything of that size.
+        self._need(elem, elem.count * len(elem.props))
         # Layout of the first record: offset of each property and list lengths. When every
         # record has this layout (checked), the element is a (count, rec_len) reshape.
         offsets, lens = [], []

@@ -37,6 +37,14 @@ class Simplification:
         fine_eigenvectors: (n, K) Φ, M-orthonormal at unit area.
         coarse_eigenvectors: (m, K̃) Φ̃, M̃-orthonormal at unit area.
         scale: the factor 1/sqrt(fine area) that took the input to unit area.
+        prereduced_vertices: size w of the QEM-pre-reduced working mesh (0: no
+            pre-reduction; see ``simplify_mesh(prereduce=...)``). With pre-reduction,
+            ``restriction`` and ``assignment`` are the compositions of the two stages and
+            ``n_collapses`` etc. add up both; timings gain "prereduce" and
+            "working_eigensolve".
+        spectrum_of: which mesh ``fine_eigenvalues``, ``fine_eigenvectors`` and ``fmap`` refer
+            to: "input" (always without pre-reduction), or "prereduced" (the working mesh, when
+            the fine eigensolve was skipped: ``fine_spectrum=False``).
     """
 
     vertices: np.ndarray
@@ -59,6 +67,8 @@ class Simplification:
     fine_eigenvectors: np.ndarray | None = None
     coarse_eigenvectors: np.ndarray | None = None
     scale: float = 1.0
+    prereduced_vertices: int = 0
+    spectrum_of: str = "input"
 
     @property
     def n_fine(self) -> int:

@@ -36,6 +36,11 @@ __all__ = [
 #: faces that are zero-area up to float64 rounding (slivers of a well-scaled mesh are ~1e-8+).
 DEGENERATE_AREA_RTOL = 1e-14
 
+#: Accepted range of the bounding-box diagonal of the referenced vertices (in the input's units):
+#: squared lengths and triangle areas must stay far from float64 over- and underflow.
+MIN_EXTENT = 1e-100
+MAX_EXTENT = 1e100
+
 # How many offending indices an error message lists.
 _N_EXAMPLES = 5
 
@@ -188,8 +193,10 @@ def validate_mesh(
         4. negative or out-of-range face indices;
         5. faces repeating a vertex, e.g. ``[4, 4, 7]``;
         6. duplicate faces (same three vertices, in any order or orientation);
-        7. degenerate faces: ``area <= 1e-14 * diag**2`` with ``diag`` the bounding-box
-           diagonal of the referenced vertices (see :data:`DEGENERATE_AREA_RTOL`);
+        7. a bounding-box diagonal ``diag`` of the referenced vertices outside
+           [:data:`MIN_EXTENT`, :data:`MAX_EXTENT`] = [1e-100, 1e100] (float64 areas would
+           over- or underflow); degenerate faces: ``area <= 1e-14 * diag**2`` (see
+           :data:`DEGENERATE_AREA_RTOL`);
         8. unreferenced vertices (unless ``drop_unreferenced``);
         9. non-manifold edges (an edge shared by more than two faces);
         10. non-manifold vertices (the faces around a vertex form several fans, e.g. two
@@ -249,7 +256,16 @@ def validate_mesh(
     used = np.zeros(n, dtype=bool)
     used[F.ravel()] = True
     Vu = V[used]
-    diag = float(np.linalg.norm(Vu.max(axis=0) - Vu.min(axis=0)))
+    with np.errstate(over="ignore"):  # a span near the float64 limit overflows: caught below
+        diag = float(np.linalg.norm(Vu.max(axis=0) - Vu.min(axis=0)))
+    if not (diag == 0.0 or MIN_EXTENT <= diag <= MAX_EXTENT):
+        # Outside this range squared lengths and areas over- or underflow in float64, and every
+        # later stage (areas, cotangent weights, eigenpairs) would silently compute garbage.
+        raise MeshError(
+            f"the mesh's bounding-box diagonal is {diag:g}, outside [{MIN_EXTENT:g}, "
+            f"{MAX_EXTENT:g}]: areas would over- or underflow in float64; rescale the "
+            "coordinates (e.g. V / np.abs(V).max())"
+        )
     areas = face_areas(V, F)
     degenerate = areas <= DEGENERATE_AREA_RTOL * diag * diag
     if degenerate.any():

@@ -43,7 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "examples:\n"
             "  fmap-hier simplify bunny.obj --vertices 500 -o bunny_500.h5\n"
             "  fmap-hier simplify scan.ply --ratio 0.05 --cost qem -o scan.h5 "
-            "--mesh-out scan_coarse.ply"
+            "--mesh-out scan_coarse.ply\n"
+            "  fmap-hier simplify dirty_scan.ply --repair --keep-components largest -n 2000 "
+            "-o scan.h5"
         ),
         formatter_class=HelpFormatter,
     )
@@ -76,6 +78,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(0 = exactly the paper's cost; default 1 for the spectral cost, which "
                         "measured lower ||C||_L and ||C||_D than the paper's cost, see the "
                         "README; not used by the other costs)")
+    p.add_argument("--prereduce", type=_prereduce_arg, default="auto", metavar="W",
+                   help="for big meshes, first reduce with the QEM cost to W vertices, then "
+                        "simplify that working mesh; P and C are composed back to the input. "
+                        "'auto' does it above 200,000 vertices (W = max(50,000, 2 N)); 'none' "
+                        "never (default: %(default)s)")
     p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
                    help="HDF5 result file to write (required); replaced atomically if it exists")
     p.add_argument("--mesh-out", metavar="COARSE_MESH",
@@ -83,10 +90,64 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "chosen from the extension by simplify.mesh_io.write_mesh)")
     p.add_argument("--drop-unreferenced", action="store_true",
                    help="drop input vertices that no triangle uses instead of rejecting the mesh")
+    rep = p.add_argument_group(
+        "repair (opt-in)",
+        "--repair cleans a dirty mesh before simplifying instead of rejecting it: removes NaN/inf "
+        "and unreferenced vertices, merges duplicate vertices, removes collapsed, duplicate and "
+        "zero-area faces, resolves non-manifold edges, orients the faces consistently, splits "
+        "non-manifold vertices and drops small components; the report of what changed is "
+        "printed (simplify.repair.repair_mesh)")
+    rep.add_argument("--repair", action="store_true",
+                     help="repair the input mesh (see above) before simplifying it")
+    rep.add_argument("--nonmanifold-edges", choices=("remove", "cut"), default="remove",
+                     help="with --repair, an edge with 3+ faces: 'remove' keeps the two faces "
+                          "best attached to the surface and deletes the others (dangling flaps); "
+                          "'cut' separates all of them along the edge (default: %(default)s)")
+    rep.add_argument("--min-component-vertices", type=non_negative_int, default=4, metavar="N",
+                     help="with --repair, drop connected pieces with fewer than N vertices "
+                          "(default: %(default)s, the simplifier's minimum)")
+    rep.add_argument("--keep-components", type=_components_arg, default="all", metavar="WHICH",
+                     help="with --repair, 'all', 'largest', or a number K: keep the K pieces "
+                          "with the most vertices (default: %(default)s)")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no progress bars and no summary (errors and a warning when the target "
                         "size is not reached still go to stderr)")
     p.set_defaults(func=run)
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _prereduce_arg(text: str) -> str | int | None:
+    if text == "auto":
+        return text
+    if text == "none":
+        return None
+    try:
+        return positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected 'auto', 'none' or a positive vertex count, got {text!r}") from None
+
+
+def _components_arg(text: str) -> str | int:
+    if text in ("all", "largest"):
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected 'all', 'largest' or a positive integer, got {text!r}")
+    return value
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
@@ -119,8 +180,27 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     digest = sha256_file(mesh_path)
-    V, F = mesh_io.read_mesh(mesh_path, drop_unreferenced=args.drop_unreferenced)
+    repair = getattr(args, "repair", False)
+    if not repair and (args.nonmanifold_edges != "remove" or args.min_component_vertices != 4
+                       or args.keep_components != "all"):
+        raise SimplificationError("--nonmanifold-edges, --min-component-vertices and "
+                                  "--keep-components only apply with --repair")
+    # (Options passed only when used: keeps the call compatible with stand-ins in tests.)
+    V, F = mesh_io.read_mesh(mesh_path, drop_unreferenced=args.drop_unreferenced,
+                             **({"validate": False} if repair else {}))
     timings["read"] = time.perf_counter() - t0
+    if repair:
+        from simplify.repair import repair_mesh
+
+        t0 = time.perf_counter()
+        fixed = repair_mesh(V, F, nonmanifold_edges=args.nonmanifold_edges,
+                            min_component_vertices=args.min_component_vertices,
+                            keep_components=args.keep_components)
+        V, F = fixed.V, fixed.F
+        timings["repair"] = time.perf_counter() - t0
+        if not args.quiet:
+            print("repair:", file=out)
+            print("\n".join("  " + line for line in fixed.report.lines()), file=out)
     n_fine = int(V.shape[0])
 
     if args.ratio is not None:
@@ -137,7 +217,9 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         warnings.simplefilter("always", SimplificationWarning)
         result = simplify_mesh(V, F, n_target, cost=args.cost, k=args.k,
                                placement=args.placement, mass_weight=args.mass_weight,
-                               progress=not args.quiet)
+                               progress=not args.quiet,
+                               **({} if getattr(args, "prereduce", "auto") == "auto"
+                                  else {"prereduce": args.prereduce}))
     for w in caught:  # the engine's own warnings, as one clean line each
         if issubclass(w.category, SimplificationWarning):
             print(f"{PROG}: warning: {w.message}", file=err)
@@ -172,6 +254,10 @@ def _print_summary(out: TextIO, args: argparse.Namespace, result: Simplification
         f"(target {n_target})",
         f"settings:     cost={result.cost}, placement={result.placement}, "
         f"mass_weight={result.mass_weight:g}, K={rep.k_fine}, coarse K={rep.k_coarse}",
+        *([f"pre-reduce:   QEM to {result.prereduced_vertices} vertices first; C against the "
+           + ("input's eigenpairs" if result.spectrum_of == "input"
+              else "pre-reduced mesh's eigenpairs (input too big for its own)")]
+          if getattr(result, "prereduced_vertices", 0) else []),
         f"collapses:    {result.n_collapses} done, {result.n_rejections} rejected, "
         f"{result.n_reevaluations} re-evaluated",
         f"energy E:     {result.energy:.6g}",
@@ -182,6 +268,8 @@ def _print_summary(out: TextIO, args: argparse.Namespace, result: Simplification
         "timings (s):",
     ]
     stages = {"read": io_timings.get("read", 0.0)}
+    if "repair" in io_timings:
+        stages["repair"] = io_timings["repair"]
     stages.update((k, v) for k, v in result.timings.items() if k != "total")
     stages["write"] = io_timings.get("write", 0.0)
     if "total" in result.timings:

@@ -1,0 +1,127 @@
+#!/usr/bin/env python
+"""Benchmark the hierarchical pipeline against direct ZoomOut on the fine meshes.
+
+On one pair with identity ground truth (default: TOSCA full-res cat0 → cat3, 27,894 vertices
+each, ``../shared/data/tosca_fullres``), in one process:
+
+* **direct**: ``fmap_hier.match(coarse=0)`` from scratch, no cache — both fine eigensolves,
+  descriptors, the 20 × 20 init with the orientation term, ZoomOut 20 → K (our sampled
+  variant). This is the baseline; every ratio is against its time, measured in the same run.
+* **hierarchy (scratch)**: ``fmap_hier.match`` with an empty cache — both shapes' eigenpairs
+  and spectral simplification included;
+* **hierarchy (cached)**: the same call again, both shapes read from the cache;
+* the same hierarchy with ``qem`` proxies (the paper's claim: spectral proxies match better),
+  and pair-stage variants on the cached shapes (``--variants``): lift by point map, no fine
+  polish, ICP polish.
+
+Errors: mean geodesic error on the source normalised by sqrt(area), heat-method geodesics, on
+a fixed seeded subset of ``fmap_hier.pipeline.MAX_EVALUATED`` ground-truth vertices (the same
+subset for every method). Evaluation time is not counted. One BLAS thread throughout.
+
+Examples::
+
+    python scripts/bench_hierarchy.py
+    python scripts/bench_hierarchy.py --source cat0 --target cat3 --markdown
+    python scripts/bench_hierarchy.py --data ../shared/data --variants none
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = REPO.parent / "shared" / "data"
+VARIANTS = {
+    "lift=p2p": {"lift": "p2p"},
+    "fine_refine=none": {"fine_refine": "none"},
+    "fine_refine=icp": {"fine_refine": "icp"},
+    "refine=icp": {"refine": "icp"},
+}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                   help="data folder holding tosca_fullres/ (default: %(default)s)")
+    p.add_argument("--source", default="cat0")
+    p.add_argument("--target", default="cat3")
+    p.add_argument("--k", type=int, default=100)
+    p.add_argument("--coarse", type=int, default=600)
+    p.add_argument("--variants", default=",".join(VARIANTS),
+                   help="comma-separated pair-stage variants on cached shapes, or 'none' "
+                        f"(available: {', '.join(VARIANTS)})")
+    p.add_argument("--no-qem", action="store_true", help="skip the QEM-proxy hierarchy")
+    p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    folder = args.data / "tosca_fullres"
+    src, tgt = folder / f"{args.source}.off", folder / f"{args.target}.off"
+    if not (src.is_file() and tgt.is_file()):
+        print(f"{src} / {tgt} not found; nothing to benchmark (pass --data)")
+        return 0
+    import fmap_hier
+    from fmap_hier.pipeline import MAX_EVALUATED
+
+    warnings.simplefilter("ignore")
+    rows: list[tuple[str, float | None, float, str]] = []
+    with threadpool_limits(limits=1), tempfile.TemporaryDirectory() as tmp:
+        # Compile the numba kernels first (engine, knn, BCICP) so no row pays for it.
+        from fmap_hier.demo import demo_pair
+
+        d = demo_pair()
+        fmap_hier.match((d.V1, d.F1), (d.V2, d.F2), k=30, coarse=200, cache=False)
+
+        def run(label: str, **kw) -> fmap_hier.Correspondence:
+            t0 = time.perf_counter()
+            corr = fmap_hier.match(src, tgt, k=args.k, gt="identity", **kw)
+            seconds = time.perf_counter() - t0 - corr.timings.get("evaluate", 0.0)
+            stages = {k: v for k, v in corr.timings.items() if k not in ("total", "evaluate")}
+            top = max(stages, key=stages.get)
+            rows.append((label, corr.mean_geodesic_error, seconds,
+                         f"{top} {stages[top]:.1f} s"))
+            print(f"  {label}: error {corr.mean_geodesic_error * 1e3:.1f}e-3, {seconds:.1f} s; "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()), flush=True)
+            return corr
+
+        print(f"pair {args.source} -> {args.target}, K = {args.k}, proxies {args.coarse} V, "
+              f"{MAX_EVALUATED} evaluated vertices, 1 BLAS thread")
+        run("direct ZoomOut (fine, scratch)", coarse=0, cache=False)
+        cache = Path(tmp) / "cache"
+        run("hierarchy spectral (scratch)", coarse=args.coarse, cache_dir=cache)
+        run("hierarchy spectral (cached)", coarse=args.coarse, cache_dir=cache)
+        if not args.no_qem:
+            run("hierarchy qem (scratch)", coarse=args.coarse, cost="qem", cache_dir=cache)
+            run("hierarchy qem (cached)", coarse=args.coarse, cost="qem", cache_dir=cache)
+        names = [] if args.variants == "none" else [v for v in args.variants.split(",") if v]
+        for name in names:
+            run(f"spectral cached, {name}", coarse=args.coarse, cache_dir=cache,
+                **VARIANTS[name])
+
+    base_err, base_t = rows[0][1], rows[0][2]
+    header = ("method", "error ×1e-3", "error ratio", "seconds", "speed-up", "largest stage")
+    table = [(r[0], f"{r[1] * 1e3:.1f}", f"{r[1] / base_err:.2f}", f"{r[2]:.1f}",
+              f"{base_t / r[2]:.1f}×", r[3]) for r in rows]
+    if args.markdown:
+        print("| " + " | ".join(header) + " |")
+        print("|" + "---|" * len(header))
+        for r in table:
+            print("| " + " | ".join(r) + " |")
+    else:
+        widths = [max(len(h), *(len(r[i]) for r in table)) for i, h in enumerate(header)]
+        print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
+        for r in table:
+            print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
