@@ -14,12 +14,14 @@ except PackageNotFoundError:  # pragma: no cover - running from a tree that is n
     __version__ = "unknown"
 
 from fmap_hier.correspondence import Correspondence, Evaluation  # noqa: E402
+from fmap_hier.dataset import DatasetRun, run_dataset  # noqa: E402
 from fmap_hier.pipeline import PairOptions, match, match_shapes  # noqa: E402
 from fmap_hier.shape import PreparedShape, prepare_shape  # noqa: E402
 from fmap_hier.storage import load_simplification, save_simplification  # noqa: E402
 
 __all__ = [
     "Correspondence",
+    "DatasetRun",
     "Evaluation",
     "PairOptions",
     "PreparedShape",
@@ -28,5 +30,6 @@ __all__ = [
     "match",
     "match_shapes",
     "prepare_shape",
+    "run_dataset",
     "save_simplification",
 ]

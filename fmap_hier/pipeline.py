@@ -29,7 +29,7 @@ import numpy as np
 
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices
-from fmap_hier.shape import PreparedShape, prepare_shapes
+from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
 from matching.api import match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import evaluate_map, read_vts
@@ -37,7 +37,7 @@ from matching.icp import icp_refine
 from matching.knn import MatchingError
 from matching.zoomout import zoomout
 
-__all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes"]
+__all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes", "pair_parameters"]
 
 REFINES = ("bcicp", "icp", "zoomout", "pmf", "none")
 FINE_REFINES = ("zoomout", "icp", "none")
@@ -147,7 +147,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, options, timings)
     timings["total"] = time.perf_counter() - t_start
 
-    params = {"shape": x.options.as_dict(), "pair": asdict(options), "refine_used": refine}
+    params = pair_parameters(x.options, options)
     corr = Correspondence(fmap=fmap, p2p=p2p, coarse_fmap=coarse_fmap, coarse_p2p=coarse_p2p,
                           source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
                           target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
@@ -157,6 +157,17 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         corr = evaluate_correspondence(corr, x, y, gt)
         corr.timings["evaluate"] = time.perf_counter() - t0
     return corr
+
+
+def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
+    """The ``parameters`` a :class:`Correspondence` records for these options, as read back
+    from its file (JSON types): ``{"shape": ..., "pair": ..., "refine_used": ...}``. Dataset
+    runs compare it with a file's to decide whether a pair is already done."""
+    import json
+
+    params = {"shape": shape.as_dict(), "pair": asdict(pair),
+              "refine_used": pair.resolved_refine(shape.coarse == 0)}
+    return json.loads(json.dumps(params, sort_keys=True))
 
 
 def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,

@@ -264,8 +264,10 @@ def save_simplification(
 def write_hdf5_atomic(path: str | os.PathLike[str], fill: Callable[[h5py.File], None]) -> Path:
     """Create the HDF5 file ``path`` atomically: ``fill(fh)`` writes into a temporary file
     ``.<name>.tmp-<pid>-<random>`` in the same directory, which is closed, flushed to disk and
-    renamed over ``path`` (:func:`os.replace`). On any error, or an interrupt, the temporary
-    file is deleted: ``path`` is either the complete new file or untouched.
+    renamed over ``path`` (:func:`os.replace`). On any error or ``KeyboardInterrupt`` the
+    temporary file is deleted; a process killed outright (SIGKILL) can leave it behind, never
+    ``path`` itself: ``path`` is either the complete new file or untouched (dataset runs delete
+    such leftovers of dead processes, :func:`fmap_hier.dataset.remove_stale_temporaries`).
 
     Raises:
         StorageError: the directory is missing, ``path`` is a directory, or writing fails.

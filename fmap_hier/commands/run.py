@@ -1,0 +1,136 @@
+"""``fmap-hier run``: match the pairs of a dataset folder (shapes once, then pairs), resumably."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import TextIO
+
+from fmap_hier.commands._common import HelpFormatter, fmt_seconds, non_negative_int, positive_int
+
+COSTS = ("spectral", "qem", "edge_length")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``run`` subcommand to the subparsers ``sub``."""
+    from fmap_hier.pipeline import FINE_REFINES, LIFTS, REFINES, PairOptions
+    from fmap_hier.shape import ShapeOptions
+
+    shape_defaults, pair_defaults = ShapeOptions(), PairOptions()
+
+    p = sub.add_parser(
+        "run",
+        help="match many pairs of a dataset folder (parallel, resumable, summary table)",
+        description=(
+            "Match the pairs of a folder of meshes (NAME.off|.obj|.ply) in two stages: every\n"
+            "shape a pair needs is prepared once (eigenpairs, spectral proxy, descriptors; kept\n"
+            "in the shape cache), then the pairs are matched. Writes RESULTS_DIR/pairs/\n"
+            "SOURCE__TARGET.h5 (one pair file each), RESULTS_DIR/summary.csv and summary.json.\n"
+            "Resumable: a rerun skips the pairs whose file exists with the same parameters and\n"
+            "meshes, and does the rest. Every file is written atomically; a killed run can be\n"
+            "rerun. A bad mesh fails its own pairs (reason in the summary), not the run.\n"
+            "Exit status: 0 when every pair is ok or skipped, 1 when some pair failed."
+        ),
+        epilog=(
+            "examples:\n"
+            "  fmap-hier run tosca_5k --pairs tosca_5k/test_pairs.txt --gt vts -o results\n"
+            "  fmap-hier run meshes/ --all-pairs -o results --jobs 4 --coarse 400\n"
+            "  fmap-hier run meshes/ --all-pairs -o results --scheduler tcp://10.0.0.1:8786\n"
+            "pairs file: one pair per line, two names (file stems) separated by spaces or a\n"
+            "tab; '#' starts a comment."
+        ),
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("dataset", metavar="DATASET_DIR", help="folder of meshes")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--pairs", metavar="PAIRS.txt", help="pairs file (SOURCE TARGET per line)")
+    which.add_argument("--all-pairs", action="store_true",
+                       help="every unordered pair of the folder's meshes (A, B), A < B by name")
+    p.add_argument("--output", "-o", required=True, metavar="RESULTS_DIR",
+                   help="results folder (created; reused by a rerun)")
+    p.add_argument("--jobs", "-j", type=positive_int, default=2, metavar="N",
+                   help="local worker processes, one BLAS thread each (1: no worker "
+                        "processes) (default: %(default)s)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run the tasks on this Dask distributed scheduler instead (the folders "
+                        "must be visible to the workers at the same paths)")
+    p.add_argument("--gt", choices=("identity", "vts"),
+                   help="evaluate against ground truth: 'identity' (vertex i <-> i) or 'vts' "
+                        "(DATASET_DIR/corres/NAME.vts and, when present, SOURCE.sym.vts for the "
+                        "symmetric error)")
+    p.add_argument("--coarse", type=non_negative_int, default=shape_defaults.coarse, metavar="M",
+                   help="proxy size in vertices; 0 matches the fine meshes directly "
+                        "(default: %(default)s)")
+    p.add_argument("--k", type=positive_int, default=shape_defaults.k, metavar="K",
+                   help="eigenpairs per shape (default: %(default)s)")
+    p.add_argument("--cost", choices=COSTS, default=shape_defaults.cost,
+                   help="simplification cost of the proxies (default: %(default)s)")
+    p.add_argument("--refine", choices=REFINES, default=None,
+                   help="proxy map refinement (default: bcicp with proxies, zoomout without)")
+    p.add_argument("--fine-refine", choices=FINE_REFINES, default=pair_defaults.fine_refine,
+                   help="polish of the lifted map on the fine meshes (default: %(default)s)")
+    p.add_argument("--lift", choices=LIFTS, default=pair_defaults.lift,
+                   help="how the proxy map is lifted (default: %(default)s)")
+    p.add_argument("--k-lift", type=positive_int, default=pair_defaults.k_lift, metavar="K",
+                   help="size of the lifted proxy map (default: %(default)s)")
+    cache = p.add_mutually_exclusive_group()
+    cache.add_argument("--cache-dir", metavar="DIR",
+                       help="shape cache folder (default: RESULTS_DIR/cache, so the results "
+                            "folder is self-contained)")
+    cache.add_argument("--no-cache", action="store_true",
+                       help="keep no shape cache (a temporary one, deleted at the end)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true",
+                   help="print summary.json's content instead of the text summary")
+    p.set_defaults(func=run)
+
+
+def _fmt_error(value: float | None) -> str:
+    return "      -" if value is None else f"{value:7.4f}"
+
+
+def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    from fmap_hier.dataset import run_dataset
+
+    result = run_dataset(
+        args.dataset, args.output, pairs=args.pairs, all_pairs=args.all_pairs, gt=args.gt,
+        jobs=args.jobs, scheduler=args.scheduler, cache=not args.no_cache,
+        cache_dir=args.cache_dir, k=args.k, coarse=args.coarse, cost=args.cost,
+        refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
+        progress=not args.quiet)
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary, indent=2), file=out)
+        return 1 if result.failures else 0
+
+    c = result.counts
+    print(f"pairs        {len(result.pairs)}: {c['ok']} done, {c['skipped-existing']} skipped "
+          f"(existing), {c['failed']} failed", file=out)
+    computed = [s for s in result.shapes if s.status == "computed"]
+    cached = sum(s.status == "cached" for s in result.shapes)
+    print(f"shapes       {len(result.shapes)}: {len(computed)} prepared, {cached} from the "
+          "cache", file=out)
+    if result.mean_geodesic_error is not None:
+        line = f"mean error   {result.mean_geodesic_error:.4f}"
+        if result.mean_symmetric_geodesic_error is not None:
+            line += (f" (symmetric {result.mean_symmetric_geodesic_error:.4f}; "
+                     f"{result.n_flipped} flipped: direct > 2x symmetric)")
+        print(line, file=out)
+    print("time (s)", file=out)
+    st = result.stage_seconds
+    for stage in ("read", "shapes", "pairs"):
+        if stage in st:
+            print(f"  {stage:<22}{fmt_seconds(st[stage])}", file=out)
+    print(f"  {'total':<22}{fmt_seconds(result.seconds)}", file=out)
+    if summary["shape_seconds_mean"] is not None:
+        print(f"  {'per shape (mean)':<22}{fmt_seconds(summary['shape_seconds_mean'])}  "
+              f"({len(computed)} prepared)", file=out)
+    if summary["pair_seconds_mean"] is not None:
+        print(f"  {'per pair (mean)':<22}{fmt_seconds(summary['pair_seconds_mean'])}  "
+              f"({c['ok']} matched)", file=out)
+    for row in result.failures:
+        print(f"failed       {row.source} -> {row.target}: {row.reason}", file=err)
+    print(f"results      {Path(result.results_dir) / 'pairs'}", file=out)
+    print(f"summary      {result.summary_csv}, {result.summary_json.name}", file=out)
+    return 1 if result.failures else 0
