@@ -99,7 +99,8 @@ def match_meshes(
     n_descr: int = 100,
     subsample: int = 5,
     orientation: bool = True,
-    zoomout_samples: int | None = 2000,
+    zoomout_samples: int | None = 2500,
+    zoomout_step: int = 2,
     threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
@@ -125,9 +126,13 @@ def match_meshes(
         zoomout_samples: ZoomOut's accelerated variant (Melzi et al. 2019): the iterations run on
             this many farthest-point samples of each shape's spectral embedding, the final point
             map at full resolution. ``None`` (or meshes not larger than this) runs every step
-            at full resolution. On TOSCA-5K cats 2,000 samples gave the same error as full
-            resolution at a fraction of the time (README; 1,000 samples lost accuracy on some
-            pairs).
+            at full resolution.
+        zoomout_step: ZoomOut's size increase per iteration (k_init → k).
+            The defaults (2,500 samples, step 2) were chosen on TOSCA-5K against pyFM's
+            full-resolution step-1 ZoomOut from the same init: on all 134 test pairs 5.7×
+            faster at +1.0 % mean error (50.3 against 49.8 ×10⁻³; 2,000 samples at step 1 lost
+            2.5–5 % on smaller sets). ``zoomout_samples=None, zoomout_step=1`` reproduces
+            pyFM's algorithm (``matching.zoomout`` module docstring; README, "Matching").
         threads: BLAS threads for the whole call (threadpoolctl; ``None`` leaves the current
             setting). One thread by default: the refinements are chains of mid-sized GEMMs,
             and on a shared 2-core machine two OpenBLAS threads made a sampled ZoomOut 8×
@@ -141,18 +146,20 @@ def match_meshes(
         return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
-                      zoomout_samples=zoomout_samples, progress=progress)
+                      zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
+                      progress=progress)
     if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
         raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
     with threadpool_limits(limits=int(threads), user_api="blas"):
         return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
-                      zoomout_samples=zoomout_samples, progress=progress)
+                      zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
+                      progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
-           subsample, orientation, zoomout_samples, progress) -> MatchResult:
+           subsample, orientation, zoomout_samples, zoomout_step, progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
@@ -207,7 +214,7 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         samples = zoomout_samples
         if samples is not None and min(n1, n2) <= samples:
             samples = None
-        res = zoomout(C0, phi1, phi2, m2, k_final=k, subsample=samples)
+        res = zoomout(C0, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples)
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "bcicp":
         res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=C0,

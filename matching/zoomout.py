@@ -16,9 +16,41 @@ the map is the weighted least-squares fit on the samples,
     C_k' = argmin_C Σ_{j∈s2} a_j ‖Φ2[j, :k'] C − Φ1[p2p[j], :k']‖²,
 
 with a_j the mass of sample j's Voronoi cell (the M2 mass of the vertices nearest to it in the
-spectral embedding Φ2[:, :k0], also for explicit samples), so the sample sum is a quadrature of
-the integral the full fit computes. The samples are farthest-point samples of the spectral
-embeddings Φ[:, :k0] unless given explicitly (e.g. farthest-point samples of the positions).
+spectral embedding Φ2[:, :k0], or in ``positions`` when given; also for explicit samples), so
+the sample sum is a quadrature of the integral the full fit computes. The samples are
+farthest-point samples of the spectral embeddings Φ[:, :k0], or of ``positions`` (pyFM's
+``mesh_zoomout_refine`` samples in 3D), unless given explicitly. They are drawn once and kept
+for every step, as in the paper. ``full_steps`` runs the last steps at full resolution instead
+(a hybrid); the final point map is always computed at full resolution.
+
+The variant ``matching.match_meshes`` uses by default — 2,500 spectral farthest-point samples,
+step 2, every step on the samples, final map at full resolution — was chosen by measurement on
+TOSCA-5K (k 20 → 100 from the same descriptor init; one BLAS thread; README, "Matching" has
+the benchmark against pyFM). Mean direct error ×10⁻³ on the first 14 of 17 pairs spread over all
+classes (every 8th test pair; 17-pair means in brackets), and refinement seconds per pair on the
+loaded 2-core machine (compare within a group of runs only):
+
+    full resolution, step 1 (= pyFM's zoomout_refine)   59.3 (51.2)   19.5 s
+    2,000 samples, step 1 (the previous default)        62.4 (53.8)    3.8 s  same run
+    2,000 samples, step 1, last 1 / 3 steps full        62.2 / 62.1    4.3 / 5.0 s  same run
+    2,000 samples, step 1, other FPS seed               62.0
+    2,000 samples, step 1, adjoint final conversion     62.8
+    2,000 / 3,000 samples in 3D, step 1                 61.5 / 60.1    4.3 / 9.7 s
+    3,000 samples, step 1 / step 2                      63.1 / 58.1    9.7 / 5.8 s
+    2,500 samples, step 2 (default)                     58.8 (50.8)    6.5 s  same run
+    2,500 samples, step 2, last 1 / 2 steps full        58.7 / 58.6 (50.7 / 50.6)   5.8 / 6.4 s
+    2,500 / 3,000 samples in 3D, step 2                 59.4 / 59.5    5.7 / 9.2 s  same run
+
+Sampling perturbs the trajectory of the iterations; a few pairs move by several ×10⁻³ either
+way (another FPS seed moves them as much) and dominate the means. The full-resolution hybrid
+barely helps (−0.1 ×10⁻³ per full step, for one 5K × 5K search each, ~0.2 s here) — the
+trajectory is decided at small k — and more samples at step 1 did not help either. Step 2
+halves the number of nearest-neighbour searches and was not worse than step 1 on these pairs;
+Melzi et al. treat the step as a parameter of the method. On all 134 TOSCA-5K test pairs (two
+runs of 67 with pyFM 1.3.1 in the same process) the default averaged 50.3 ×10⁻³ against pyFM's
+49.8 at 0.175 × its refinement time (5.7× faster): not worse than pyFM beyond the pair-to-pair
+noise (paired bootstrap 95 % interval of the mean difference −2.3 … +3.2 ×10⁻³), but ~0.4 ×10⁻³
+worse on the median pair and better on only a third of the pairs.
 
 ``energies`` (one per step, in step order, of the map C_k' each step fits): the orthogonality
 defect ‖C_kᵀ C_k − I_k‖²_F / k, the per-scale term of the energy Σ_k ‖C_kᵀ C_k − I‖²_F / k to which
@@ -91,6 +123,7 @@ def orthogonality_defect(fmap: np.ndarray) -> float:
 def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray, *,
             k_final: int, step: int = 1,
             subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
+            positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
             adjoint: bool = False, seed: int = 0) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
 
@@ -101,9 +134,15 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         mass2: (n2,) lumped masses of shape 2.
         k_final: size of the returned map.
         step: size increase per step (the last step is clipped to k_final).
-        subsample: None (every vertex), an int s (s farthest-point samples per shape of the
-            spectral embedding Φ[:, :k0], s ≥ k_final), or explicit sample indices
-            ``(s1, s2)``; see the module docstring.
+        subsample: None (every vertex), an int s (s farthest-point samples per shape, s ≥
+            k_final: of ``positions`` when given, else of the spectral embedding Φ[:, :k0]), or
+            explicit sample indices ``(s1, s2)``; see the module docstring.
+        positions: ((n1, 3), (n2, 3)) vertex positions of the two shapes (any per-vertex
+            embedding works). With ``subsample`` they are the space of the farthest-point
+            sampling (int ``subsample``) and of the Voronoi cells that weight the samples of
+            shape 2; without them both use the spectral embedding Φ[:, :k0].
+        full_steps: run the last ``full_steps`` steps at full resolution (every vertex) after
+            the sampled ones (``subsample`` only; 0 = all steps on the samples).
         adjoint: nearest neighbours of rows of Φ2 C among rows of Φ1 (see ``fmap_to_p2p``).
         seed: seed of the farthest-point sampling (int ``subsample`` only).
 
@@ -125,6 +164,17 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     evecs1 = check_basis("evecs1", evecs1, k_final)
     evecs2 = check_basis("evecs2", evecs2, k_final)
     mass2 = check_weights("mass2", mass2, evecs2.shape[0])
+    full_steps = check_count("full_steps", full_steps, 0)
+    cells2 = evecs2[:, :k0]  # the embedding of shape 2's Voronoi cells
+    if positions is not None:
+        if subsample is None or len(positions) != 2:
+            raise MatchingError("positions must be a pair (V1, V2) and needs subsample")
+        pos1 = check_basis("positions[0]", positions[0])
+        pos2 = check_basis("positions[1]", positions[1])
+        if pos1.shape[0] != evecs1.shape[0] or pos2.shape[0] != evecs2.shape[0]:
+            raise MatchingError(f"positions have {pos1.shape[0]} and {pos2.shape[0]} rows, the "
+                                f"bases {evecs1.shape[0]} and {evecs2.shape[0]}")
+        cells2 = pos2
 
     if subsample is None:
         basis1, basis2 = evecs1, evecs2
@@ -139,8 +189,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             s = check_count("subsample", subsample, 1)
             if s > min(evecs1.shape[0], evecs2.shape[0]):
                 raise MatchingError(f"subsample={s} exceeds the vertex count")
-            sub1 = farthest_point_sampling(evecs1[:, :k0], s, seed=seed)
-            sub2 = farthest_point_sampling(evecs2[:, :k0], s, seed=seed)
+            space1 = evecs1[:, :k0] if positions is None else pos1
+            sub1 = farthest_point_sampling(space1, s, seed=seed)
+            sub2 = farthest_point_sampling(cells2, s, seed=seed)
         if sub2.size < k_final:
             raise MatchingError(f"{sub2.size} samples on shape 2 cannot determine a "
                                 f"{k_final} × {k_final} map; use at least k_final samples")
@@ -148,7 +199,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         # √(cell mass) row scaling turns the weighted least squares into a plain one, solved by
         # one QR of the sample basis: the QR of its leading k columns is the leading block of
         # Q and R, so every step's fit is a product and a triangular solve.
-        root_w = np.sqrt(_voronoi_masses(evecs2[:, :k0], sub2, mass2))[:, None]
+        root_w = np.sqrt(_voronoi_masses(cells2, sub2, mass2))[:, None]
         Q, R = np.linalg.qr(root_w * basis2)
         Qw = Q * root_w  # ((√w Φ2s)[:, :k] C = √w Φ1[p2p]) ⟺ R_k C = (Q_k √w)ᵀ Φ1[p2p]
         diag = np.abs(np.diag(R))
@@ -160,12 +211,15 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     C = fmap_12
     k = k0
     energies: list[float] = []
+    # Steps are numbered from the end: k_final − k ≤ full_steps · step ⟺ one of the last
+    # full_steps steps (the last one may be clipped).
     while k < k_final:
         k_next = min(k + step, k_final)
-        p2p = fmap_to_p2p(C, basis1, basis2, adjoint=adjoint)
-        if sub1 is None:
-            C = p2p_to_fmap(p2p, basis1[:, :k_next], basis2[:, :k_next], mass2)
+        if sub1 is None or k_final - k <= full_steps * step:
+            p2p = fmap_to_p2p(C, evecs1[:, :k], evecs2[:, :k], adjoint=adjoint)
+            C = p2p_to_fmap(p2p, evecs1[:, :k_next], evecs2[:, :k_next], mass2)
         else:
+            p2p = fmap_to_p2p(C, basis1[:, :k], basis2[:, :k], adjoint=adjoint)
             rhs = Qw[:, :k_next].T @ basis1[p2p, :k_next]
             C = solve_triangular(R[:k_next, :k_next], rhs, lower=False)
         energies.append(orthogonality_defect(C))

@@ -27,9 +27,11 @@ even a perfect proxy map has a small non-zero error floor; the BCICP row is not 
 comparable to the 5K rows. Its time includes the dense proxy geodesics BCICP computes itself.
 
 ZoomOut runs twice: ``zoomout`` is ``match_meshes``'s default (the accelerated variant on
-``zoomout_samples`` farthest-point samples, ``--zoomout-samples`` to override) and
-``zoomout-full`` every step at full resolution (``zoomout_samples=None``), the algorithm pyFM's
-``zoomout_refine`` implements.
+``zoomout_samples`` farthest-point samples with step ``zoomout_step``; ``--zoomout-samples`` and
+``--zoomout-step`` override them) and ``zoomout-full`` every step at full resolution with step 1
+(``zoomout_samples=None, zoomout_step=1``), the algorithm pyFM's ``zoomout_refine`` implements.
+``--stride S --offset O`` runs every S-th pair from the O-th, a subset spread over all classes
+(``--stride 2`` with offsets 0 and 1 splits the 134 pairs into two runs of 67).
 
 pyFM reference (``--pyfm``, on by default): pyFM's ``zoomout_refine`` runs on OUR eigenvectors
 and OUR initial map (``MatchResult.fmap_init`` of the zoomout run) from k_init to k in steps of
@@ -389,8 +391,12 @@ class Bench:
             kw = {}
             if method == "zoomout-full":
                 kw["zoomout_samples"] = None
-            elif method == "zoomout" and args.zoomout_samples is not None:
-                kw["zoomout_samples"] = args.zoomout_samples
+                kw["zoomout_step"] = 1  # the algorithm pyFM's zoomout_refine implements
+            elif method == "zoomout":
+                if args.zoomout_samples is not None:
+                    kw["zoomout_samples"] = args.zoomout_samples
+                if args.zoomout_step is not None:
+                    kw["zoomout_step"] = args.zoomout_step
             res = match_meshes(s1.V, s1.F, s2.V, s2.F, refine=method.removesuffix("-full"),
                                k=args.k, k_init=args.k_init, spectrum1=s1.spectrum,
                                spectrum2=s2.spectrum, **kw)
@@ -524,6 +530,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--k-init", type=int, default=20, help="size of the initial map")
     ap.add_argument("--zoomout-samples", type=int, default=None,
                     help="samples of the 'zoomout' row (default: match_meshes's default)")
+    ap.add_argument("--zoomout-step", type=int, default=None,
+                    help="step of the 'zoomout' row (default: match_meshes's default)")
+    ap.add_argument("--stride", type=int, default=1,
+                    help="run every STRIDE-th available pair, starting at --offset (applied "
+                         "before --pairs), for a subset spread over all shape classes")
+    ap.add_argument("--offset", type=int, default=0,
+                    help="0-based index of the first available pair --stride takes (default: 0; "
+                         "--stride 2 --offset 1 is the complement of --stride 2)")
     ap.add_argument("--bcicp-vertices", type=int, default=600,
                     help="vertex count of the proxies BCICP runs on (default: %(default)s)")
     ap.add_argument("--pyfm", action=argparse.BooleanOptionalAction, default=True,
@@ -541,6 +555,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if unknown or not methods:
         ap.error(f"unknown method(s) {unknown}; choose among {METHODS}")
     args.methods = list(dict.fromkeys(methods))
+    if args.stride < 1 or args.offset < 0:
+        ap.error("need --stride ≥ 1 and --offset ≥ 0")
+    if args.zoomout_step is not None and args.zoomout_step < 1:
+        ap.error("--zoomout-step must be ≥ 1")
     if args.pairs is not None and args.pairs < 1:
         ap.error("--pairs must be ≥ 1")
     if not 2 <= args.k_init <= args.k:
@@ -565,6 +583,7 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
         print(f"none of the {n_listed} pairs of {data / 'test_pairs.txt'} has its meshes and "
               f"ground truth in {data}; nothing to benchmark.")
         return 0
+    pairs = pairs[args.offset::args.stride]
     if args.pairs is not None:
         pairs = pairs[:args.pairs]
 
@@ -581,13 +600,17 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
     pools = ", ".join(f"{i['internal_api']} {i['num_threads']}" for i in threadpool_info())
     print(f"methods: {', '.join(args.methods)}   k = {args.k}, k_init = {args.k_init}, "
           f"BLAS/OpenMP threads = {args.threads} (thread pools: {pools})")
+    defaults = inspect.signature(match_meshes).parameters
     zoomout_samples = args.zoomout_samples
     if zoomout_samples is None:
-        zoomout_samples = inspect.signature(match_meshes).parameters["zoomout_samples"].default
+        zoomout_samples = defaults["zoomout_samples"].default
+    zoomout_step = args.zoomout_step
+    if zoomout_step is None:
+        zoomout_step = defaults["zoomout_step"].default
     if "zoomout" in args.methods:
-        print(f"zoomout: zoomout_samples = {zoomout_samples} (match_meshes's accelerated variant; "
-              f"full resolution on meshes not larger than that); zoomout-full: every step at "
-              f"full resolution")
+        print(f"zoomout: zoomout_samples = {zoomout_samples}, zoomout_step = {zoomout_step} "
+              f"(match_meshes's accelerated variant; full resolution on meshes not larger than "
+              f"the sample count); zoomout-full: every step at full resolution, step 1")
     if zoomout_refine is not None:
         print(f"pyFM reference: pyfmaps {pyfm_version} (pinned {PYFM_PIN}), zoomout_refine on "
               f"our eigenvectors and our initial map, k {args.k_init} → {args.k}, step 1")
@@ -605,7 +628,8 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
     bench = Bench(args, zoomout_refine, pyfm_version)
     settings = {"data": str(data.resolve()), "methods": args.methods, "k": args.k,
                 "k_init": args.k_init, "bcicp_vertices": args.bcicp_vertices,
-                "zoomout_samples": zoomout_samples, "threads": args.threads,
+                "zoomout_samples": zoomout_samples, "zoomout_step": zoomout_step,
+                "stride": args.stride, "offset": args.offset, "threads": args.threads,
                 "pyfm": pyfm_version if zoomout_refine is not None else None}
     done = load_records(args.records, settings) if args.resume else {}
     if args.resume:

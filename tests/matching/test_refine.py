@@ -58,7 +58,7 @@ def pair():
     e2, P2, m2 = spectrum(V2, F2, K)
     P2 = P2 * rng.choice([-1.0, 1.0], K)  # an equally valid basis; the true map is ±diag
     C_true = P2.T @ (m2[:, None] * P1[perm])
-    return dict(V1=V1, perm=perm, e1=e1, P1=P1, m1=m1, e2=e2, P2=P2, m2=m2, C_true=C_true)
+    return dict(V1=V1, V2=V2, perm=perm, e1=e1, P1=P1, m1=m1, e2=e2, P2=P2, m2=m2, C_true=C_true)
 
 
 def noisy_init(pair, k, noise, seed):
@@ -127,6 +127,44 @@ def test_zoomout_explicit_samples_all_vertices_matches_full(pair):
                   subsample=(np.arange(n), np.arange(n)))
     assert np.allclose(full.fmap_12, sub.fmap_12, atol=1e-8)
     assert np.array_equal(full.p2p_21, sub.p2p_21)
+
+
+def test_zoomout_position_samples_improve_and_match_explicit_samples(pair):
+    # FPS of the vertex positions (pyFM's mesh_zoomout_refine samples in 3D): an int subsample
+    # with positions is exactly the explicit-sample run on those FPS samples, the Voronoi cells
+    # weighting the fit being taken in 3D in both, and it improves the map.
+    V1, V2 = pair["V1"], pair["V2"]
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    before = mean_error(pair, fmap_to_p2p(C0, pair["P1"], pair["P2"]))
+    res = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=20, subsample=300,
+                  positions=(V1, V2), seed=2)
+    explicit = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=20,
+                       subsample=(farthest_point_sampling(V1, 300, seed=2),
+                                  farthest_point_sampling(V2, 300, seed=2)),
+                       positions=(V1, V2))
+    assert np.array_equal(res.fmap_12, explicit.fmap_12)
+    assert mean_error(pair, res.p2p_21) < 0.25 * before
+    # The 3D samples differ from the spectral ones, so the runs must differ somewhere.
+    spectral = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=20, subsample=300, seed=2)
+    assert not np.allclose(spectral.fmap_12, res.fmap_12)
+
+
+def test_zoomout_full_steps_finish_at_full_resolution(pair):
+    # The last full_steps steps run on every vertex: the result equals a sampled run stopped
+    # full_steps · step earlier, continued by a full-resolution run from its map.
+    P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
+    C0 = noisy_init(pair, 4, 0.2, seed=5)
+    hybrid = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, full_steps=3)
+    head = zoomout(C0, P1, P2, m2, k_final=14, step=2, subsample=150)
+    tail = zoomout(head.fmap_12, P1, P2, m2, k_final=20, step=2)
+    assert hybrid.n_iterations == 8 == head.n_iterations + tail.n_iterations
+    assert np.allclose(hybrid.fmap_12, tail.fmap_12, atol=1e-12)
+    assert np.array_equal(hybrid.p2p_21, tail.p2p_21)
+    assert np.allclose(hybrid.energies, np.r_[head.energies, tail.energies])
+    # More full steps than steps: every step at full resolution, i.e. the plain run.
+    every = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, full_steps=99)
+    plain = zoomout(C0, P1, P2, m2, k_final=20, step=2)
+    assert np.allclose(every.fmap_12, plain.fmap_12, atol=1e-12)
 
 
 def test_farthest_point_sampling_is_deterministic_and_greedy():
@@ -305,6 +343,10 @@ def test_bad_inputs_raise_matching_error(pair):
         lambda: zoomout(C, P1, P2, m2, k_final=10, step=0),
         lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=5),  # fewer samples than k
         lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=(np.arange(20), np.full(20, -1))),
+        lambda: zoomout(C, P1, P2, m2, k_final=10, positions=(pair["V1"], pair["V2"])),
+        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=50,
+                        positions=(pair["V1"][:-1], pair["V2"])),
+        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=50, full_steps=-1),
         lambda: pmf(pair["e1"], bad, pair["m1"], pair["e2"], P2, m2),
     ]
     for case in cases:
