@@ -34,7 +34,7 @@ from matching.api import match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import evaluate_map, read_vts
 from matching.icp import icp_refine
-from matching.knn import MatchingError
+from matching.knn import MatchingError, partitioned_nearest_neighbors
 from matching.zoomout import zoomout
 
 __all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes", "pair_parameters"]
@@ -57,7 +57,13 @@ class PairOptions:
         lift: "fmap" or "p2p".
         regularization: α of the lift's Laplacian-commutativity term.
         fine_refine: "zoomout", "icp" or "none".
-        zoomout_samples: farthest-point samples of the fine ZoomOut iterations (None: all).
+        zoomout_samples, zoomout_step: farthest-point samples of the ZoomOut iterations (None:
+            all vertices) and the size increase per step (matching's defaults: measured on
+            134 TOSCA-5K pairs, see the README).
+        n_probe: the fine point map compares each target vertex with the source vertices of
+            its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
+            partitioned_nearest_neighbors`); 0 searches every source vertex. 8 gave 99.5 % of
+            the exact point map on cat0 → cat3 at 3.4× less time.
         orientation: orientation-preserving term in the initial map.
         threads: BLAS threads (threadpoolctl) for the pair stage.
     """
@@ -69,7 +75,9 @@ class PairOptions:
     lift: str = "fmap"
     regularization: float = 0.0
     fine_refine: str = "zoomout"
-    zoomout_samples: int | None = 2000
+    zoomout_samples: int | None = 2500
+    zoomout_step: int = 2
+    n_probe: int = 8
     orientation: bool = True
     threads: int = 1
 
@@ -84,7 +92,10 @@ class PairOptions:
         if self.k_proxy is not None and (isinstance(self.k_proxy, bool) or not isinstance(
                 self.k_proxy, Integral) or self.k_proxy < 2):
             raise MatchingError(f"k_proxy must be an integer ≥ 2 or None, got {self.k_proxy!r}")
-        for name in ("k_init", "k_lift", "threads"):
+        if isinstance(self.n_probe, bool) or not isinstance(self.n_probe, Integral) \
+                or self.n_probe < 0:
+            raise MatchingError(f"n_probe must be an integer ≥ 0, got {self.n_probe!r}")
+        for name in ("k_init", "k_lift", "threads", "zoomout_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
                 raise MatchingError(f"{name} must be a positive integer, got {value!r}")
@@ -130,11 +141,16 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     t0 = time.perf_counter()
     k_match = K if direct else min(K, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1],
                                    options.k_proxy or K)
+    # the cached descriptors were computed from each shape's whole matched spectrum
+    cached_descr = (k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
                        k_init=options.k_init, spectrum1=x.matched_spectrum,
                        spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
                        n_descr=x.options.n_descr, subsample=x.options.descr_subsample,
                        orientation=options.orientation, zoomout_samples=options.zoomout_samples,
+                       zoomout_step=options.zoomout_step,
+                       descriptors1=x.descriptors if cached_descr else None,
+                       descriptors2=y.descriptors if cached_descr else None,
                        threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
     for stage in ("init", "refine"):
@@ -177,6 +193,9 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
     K = x.options.k
     kl = min(options.k_lift, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1], K)
     phi_x, phi_y, m_y = x.fine.evecs, y.fine.evecs, y.fine.mass
+    # The fine point map searches, for each target vertex, the source vertices of the
+    # n_probe proxy cells nearest to it in the embedding (None: every source vertex).
+    cells = x.simplification.assignment if options.n_probe else None
     with threadpool_limits(limits=options.threads, user_api="blas"):
         t0 = time.perf_counter()
         coarse_fmap = p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
@@ -199,13 +218,16 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
             samples = options.zoomout_samples
             if samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
                 samples = None
-            r = zoomout(C, phi_x, phi_y, m_y, k_final=K, subsample=samples)
+            r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
+                        subsample=samples, final_cells=cells, n_probe=options.n_probe)
             C, p2p = r.fmap_12, r.p2p_21
         elif options.fine_refine == "icp":
             r = icp_refine(C, phi_x[:, :kl], phi_y[:, :kl])
             C, p2p = r.fmap_12, r.p2p_21
         elif p2p is None:
-            p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl])
+            p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl]) if cells is None else \
+                partitioned_nearest_neighbors(phi_y[:, :kl], phi_x[:, :kl] @ C.T, cells,
+                                              n_probe=options.n_probe)
         timings["fine_refine"] = time.perf_counter() - t0
     return C, p2p, coarse_fmap, np.asarray(p2p_coarse, dtype=np.int64)
 
@@ -285,7 +307,7 @@ def evaluate_correspondence(corr: Correspondence, x: PreparedShape, y: PreparedS
 def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: str = "spectral",
           refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
           k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
-          zoomout_samples: int | None = 2000, gt: Any = None, cache: bool = True,
+          zoomout_samples: int | None = 2500, gt: Any = None, cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
           target_name: str | None = None, threads: int = 1, jobs: int = 2,
           progress: bool = False) -> Correspondence:

@@ -14,6 +14,7 @@ from numbers import Integral
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from matching._checks import check_matrix
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
@@ -101,6 +102,8 @@ def match_meshes(
     orientation: bool = True,
     zoomout_samples: int | None = 2500,
     zoomout_step: int = 2,
+    descriptors1: np.ndarray | None = None,
+    descriptors2: np.ndarray | None = None,
     threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
@@ -137,6 +140,8 @@ def match_meshes(
             setting). One thread by default: the refinements are chains of mid-sized GEMMs,
             and on a shared 2-core machine two OpenBLAS threads made a sampled ZoomOut 8×
             slower (12.0 s against 1.5 s on a TOSCA-5K pair).
+        descriptors1, descriptors2: precomputed (n1, d) and (n2, d) descriptor matrices (e.g.
+            from a cache); then ``descriptor``, ``n_descr`` and ``subsample`` are not used.
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -147,7 +152,7 @@ def match_meshes(
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
-                      progress=progress)
+                      given=(descriptors1, descriptors2), progress=progress)
     if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
         raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
     with threadpool_limits(limits=int(threads), user_api="blas"):
@@ -155,11 +160,12 @@ def match_meshes(
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
-                      progress=progress)
+                      given=(descriptors1, descriptors2), progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
-           subsample, orientation, zoomout_samples, zoomout_step, progress) -> MatchResult:
+           subsample, orientation, zoomout_samples, zoomout_step, given,
+           progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
@@ -192,8 +198,17 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass
 
     t0 = time.perf_counter()
-    d1 = descriptors(ev1, phi1, m1, kind=descriptor, n_descr=n_descr, subsample=subsample)
-    d2 = descriptors(ev2, phi2, m2, kind=descriptor, n_descr=n_descr, subsample=subsample)
+    if given[0] is None and given[1] is None:
+        d1 = descriptors(ev1, phi1, m1, kind=descriptor, n_descr=n_descr, subsample=subsample)
+        d2 = descriptors(ev2, phi2, m2, kind=descriptor, n_descr=n_descr, subsample=subsample)
+    elif given[0] is None or given[1] is None:
+        raise MatchingError("pass both descriptors1 and descriptors2, or neither")
+    else:
+        d1 = check_matrix("descriptors1", given[0], n1)
+        d2 = check_matrix("descriptors2", given[1], n2)
+        if d1.shape[1] != d2.shape[1]:
+            raise MatchingError(f"descriptors1 and descriptors2 have {d1.shape[1]} and "
+                                f"{d2.shape[1]} columns; they must match")
     timings["descriptors"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

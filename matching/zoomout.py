@@ -68,7 +68,7 @@ from scipy.linalg import solve_triangular
 from matching._checks import check_basis, check_count, check_fmap, check_indices, check_weights
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.icp import RefineResult
-from matching.knn import MatchingError, nearest_neighbors
+from matching.knn import MatchingError, nearest_neighbors, partitioned_nearest_neighbors
 
 
 def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarray:
@@ -124,7 +124,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             k_final: int, step: int = 1,
             subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
             positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
-            adjoint: bool = False, seed: int = 0) -> RefineResult:
+            adjoint: bool = False, seed: int = 0,
+            final_cells: np.ndarray | None = None, n_probe: int = 8) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
 
     Args:
@@ -145,6 +146,13 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             the sampled ones (``subsample`` only; 0 = all steps on the samples).
         adjoint: nearest neighbours of rows of Φ2 C among rows of Φ1 (see ``fmap_to_p2p``).
         seed: seed of the farthest-point sampling (int ``subsample`` only).
+        final_cells: (n1,) cell labels of shape 1's vertices (e.g. the proxy vertex each was
+            merged into). When given, the final full-resolution point map searches only the
+            ``n_probe`` nearest cells of each vertex of shape 2
+            (:func:`matching.knn.partitioned_nearest_neighbors`) instead of all of shape 1:
+            on TOSCA full-res cat0 → cat3 (27,894 vertices, k = 100, 600 cells) 99.5 % of the
+            point map was identical at n_probe = 8, 3.4× faster. Not with ``adjoint``.
+        n_probe: cells searched per vertex with ``final_cells``.
 
     Returns:
         :class:`RefineResult`: the (k_final × k_final) map, the full-resolution point map it
@@ -224,6 +232,14 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             C = solve_triangular(R[:k_next, :k_next], rhs, lower=False)
         energies.append(orthogonality_defect(C))
         k = k_next
-    p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint)
+    if final_cells is None:
+        p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint)
+    else:
+        if adjoint:
+            raise MatchingError("final_cells searches rows of Φ1 Cᵀ; it does not apply to the "
+                                "adjoint conversion")
+        k = C.shape[0]
+        p2p_full = partitioned_nearest_neighbors(evecs2[:, :k], evecs1[:, :k] @ C.T,
+                                                 final_cells, n_probe=n_probe)
     return RefineResult(fmap_12=C, p2p_21=p2p_full, energies=np.asarray(energies),
                         n_iterations=len(energies))

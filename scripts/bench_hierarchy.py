@@ -4,9 +4,10 @@
 On one pair with identity ground truth (default: TOSCA full-res cat0 → cat3, 27,894 vertices
 each, ``../shared/data/tosca_fullres``), in one process:
 
-* **direct**: ``fmap_hier.match(coarse=0)`` from scratch, no cache — both fine eigensolves,
-  descriptors, the 20 × 20 init with the orientation term, ZoomOut 20 → K (our sampled
-  variant). This is the baseline; every ratio is against its time, measured in the same run.
+* **direct**: ``fmap_hier.match(coarse=0)`` from scratch (empty cache) — both fine
+  eigensolves, descriptors, the 20 × 20 init with the orientation term, ZoomOut 20 → K (our
+  sampled variant). This is the baseline; every ratio is against its time, measured in the
+  same run. Then the same with both fine spectra cached (the per-pair cost of direct matching);
 * **hierarchy (scratch)**: ``fmap_hier.match`` with an empty cache — both shapes' eigenpairs
   and spectral simplification included;
 * **hierarchy (cached)**: the same call again, both shapes read from the cache;
@@ -94,13 +95,16 @@ def main(argv=None) -> int:
 
         print(f"pair {args.source} -> {args.target}, K = {args.k}, proxies {args.coarse} V, "
               f"{MAX_EVALUATED} evaluated vertices, 1 BLAS thread")
-        run("direct ZoomOut (fine, scratch)", coarse=0, cache=False)
         cache = Path(tmp) / "cache"
+        run("direct ZoomOut (fine, scratch)", coarse=0, cache_dir=cache)
+        run("direct ZoomOut (fine, cached eigenpairs)", coarse=0, cache_dir=cache)
         run("hierarchy spectral (scratch)", coarse=args.coarse, cache_dir=cache)
         run("hierarchy spectral (cached)", coarse=args.coarse, cache_dir=cache)
         if not args.no_qem:
             run("hierarchy qem (scratch)", coarse=args.coarse, cost="qem", cache_dir=cache)
             run("hierarchy qem (cached)", coarse=args.coarse, cost="qem", cache_dir=cache)
+            run("qem cached, fine_refine=none", coarse=args.coarse, cost="qem",
+                cache_dir=cache, fine_refine="none")
         names = [] if args.variants == "none" else [v for v in args.variants.split(",") if v]
         for name in names:
             run(f"spectral cached, {name}", coarse=args.coarse, cache_dir=cache,

@@ -58,6 +58,27 @@ def test_precomputed_spectra_are_used(spot_pair):
     assert np.array_equal(a.p2p_21, b.p2p_21)
 
 
+def test_precomputed_descriptors_are_used(spot_pair):
+    from matching.descriptors import descriptors
+
+    V1, F1, V2, F2, perm = spot_pair
+    s1 = mesh_spectrum(V1, F1, 40)[1]
+    s2 = mesh_spectrum(V2, F2, 40)[1]
+    d1 = descriptors(s1.evals, s1.evecs, s1.mass, kind="wks", n_descr=100, subsample=5)
+    d2 = descriptors(s2.evals, s2.evecs, s2.mass, kind="wks", n_descr=100, subsample=5)
+    kw = {"k": 40, "k_init": 20, "spectrum1": s1, "spectrum2": s2}
+    a = match_meshes(V1, F1, V2, F2, descriptors1=d1, descriptors2=d2, **kw)
+    b = match_meshes(V1, F1, V2, F2, **kw)
+    assert np.array_equal(a.p2p_21, b.p2p_21)
+    # other descriptors change the initial map: they are really used
+    c = match_meshes(V1, F1, V2, F2, descriptors1=d1[:, :3], descriptors2=d2[:, :3], **kw)
+    assert not np.array_equal(c.fmap_init, b.fmap_init)
+    with pytest.raises(MatchingError, match="both"):
+        match_meshes(V1, F1, V2, F2, descriptors1=d1, **kw)
+    with pytest.raises(MatchingError, match="columns"):
+        match_meshes(V1, F1, V2, F2, descriptors1=d1, descriptors2=d2[:, :5], **kw)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

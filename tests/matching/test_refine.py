@@ -117,6 +117,23 @@ def test_zoomout_subsampled_improves_the_map(pair):
     assert mean_error(pair, res.p2p_21) < 0.25 * before
 
 
+def test_zoomout_final_cells_search_agrees_with_the_full_search(pair):
+    from scipy.cluster.vq import kmeans2
+
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    kw = {"k_final": 20, "subsample": 300}
+    full = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], **kw)
+    # compact cells of shape 1 (k-means of its positions), all probed: exactly the full search
+    _, cells = kmeans2(pair["V1"], 30, seed=1, minit="++")
+    every = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, n_probe=30, **kw)
+    np.testing.assert_array_equal(every.p2p_21, full.p2p_21)
+    np.testing.assert_array_equal(every.fmap_12, full.fmap_12)
+    few = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, n_probe=4, **kw)
+    assert (few.p2p_21 == full.p2p_21).mean() > 0.95
+    with pytest.raises(MatchingError, match="adjoint"):
+        zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, adjoint=True, **kw)
+
+
 def test_zoomout_explicit_samples_all_vertices_matches_full(pair):
     # Every vertex as a sample: each Voronoi cell is the vertex itself, so the weighted
     # least-squares fit is the M2-orthonormal projection and the result equals the full run.
