@@ -59,7 +59,10 @@ class PairOptions:
         fine_refine: "zoomout", "icp" or "none".
         zoomout_samples, zoomout_step: farthest-point samples of the ZoomOut iterations (None:
             all vertices) and the size increase per step (matching's defaults: measured on
-            134 TOSCA-5K pairs, see the README).
+            134 TOSCA-5K pairs, see the README). ``zoomout_samples="proxy"``: the fine polish
+            iterates on one fine vertex per proxy vertex (the one nearest to it) instead of
+            farthest-point samples — on cat0 → cat3 1.7 s instead of 4.0 s, error 19.9 instead
+            of 19.4 ×10⁻³ (README); direct matching then uses the default samples.
         n_probe: the fine point map compares each target vertex with the source vertices of
             its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
             partitioned_nearest_neighbors`); 0 searches every source vertex. 8 gave 99.5 % of
@@ -75,7 +78,7 @@ class PairOptions:
     lift: str = "fmap"
     regularization: float = 0.0
     fine_refine: str = "zoomout"
-    zoomout_samples: int | None = 2500
+    zoomout_samples: int | str | None = 2500
     zoomout_step: int = 2
     n_probe: int = 8
     orientation: bool = True
@@ -92,6 +95,11 @@ class PairOptions:
         if self.k_proxy is not None and (isinstance(self.k_proxy, bool) or not isinstance(
                 self.k_proxy, Integral) or self.k_proxy < 2):
             raise MatchingError(f"k_proxy must be an integer ≥ 2 or None, got {self.k_proxy!r}")
+        zs = self.zoomout_samples
+        if not (zs is None or zs == "proxy" or (isinstance(zs, Integral)
+                                                and not isinstance(zs, bool) and zs >= 1)):
+            raise MatchingError(f"zoomout_samples must be a positive integer, None or 'proxy', "
+                                f"got {zs!r}")
         if isinstance(self.n_probe, bool) or not isinstance(self.n_probe, Integral) \
                 or self.n_probe < 0:
             raise MatchingError(f"n_probe must be an integer ≥ 0, got {self.n_probe!r}")
@@ -141,13 +149,16 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     t0 = time.perf_counter()
     k_match = K if direct else min(K, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1],
                                    options.k_proxy or K)
+    match_samples = options.zoomout_samples
+    if match_samples == "proxy":
+        match_samples = PairOptions.zoomout_samples
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = (k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
                        k_init=options.k_init, spectrum1=x.matched_spectrum,
                        spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
                        n_descr=x.options.n_descr, subsample=x.options.descr_subsample,
-                       orientation=options.orientation, zoomout_samples=options.zoomout_samples,
+                       orientation=options.orientation, zoomout_samples=match_samples,
                        zoomout_step=options.zoomout_step,
                        descriptors1=x.descriptors if cached_descr else None,
                        descriptors2=y.descriptors if cached_descr else None,
@@ -216,7 +227,12 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
         t0 = time.perf_counter()
         if options.fine_refine == "zoomout":
             samples = options.zoomout_samples
-            if samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
+            if samples == "proxy":
+                samples = tuple(representative_vertices(s.unit_vertices,
+                                                        s.simplification.vertices * s.scale,
+                                                        s.simplification.assignment)
+                                for s in (x, y))
+            elif samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
                 samples = None
             r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
                         subsample=samples, final_cells=cells, n_probe=options.n_probe)

@@ -39,6 +39,7 @@ from threadpoolctl import threadpool_limits
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data"
 VARIANTS = {
+    "zoomout_samples=proxy": {"zoomout_samples": "proxy"},
     "lift=p2p": {"lift": "p2p"},
     "fine_refine=none": {"fine_refine": "none"},
     "fine_refine=icp": {"fine_refine": "icp"},

@@ -33,6 +33,14 @@ def gt_spec(text: str) -> Any:
     return tuple(parts)
 
 
+def _samples(text: str):
+    if text == "proxy":
+        return "proxy"
+    if text == "all":
+        return None
+    return positive_int(text)
+
+
 def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared by ``match`` and ``demo``: shape stage, pair stage, cache."""
     p.add_argument("--coarse", type=non_negative_int, default=600, metavar="N",
@@ -54,6 +62,10 @@ def add_pair_arguments(p: argparse.ArgumentParser) -> None:
                         "as a point map through the assignments ('p2p') (default: %(default)s)")
     p.add_argument("--k-lift", type=positive_int, default=20, metavar="K",
                    help="size of the proxy map that is lifted (default: %(default)s)")
+    p.add_argument("--zoomout-samples", type=_samples, default=2500, metavar="N|proxy|all",
+                   help="samples of the ZoomOut iterations: a count of farthest-point samples, "
+                        "'proxy' (one fine vertex per proxy vertex: faster, slightly less "
+                        "accurate, see the README) or 'all' (default: %(default)s)")
     p.add_argument("--regularization", type=non_negative_float, default=0.0, metavar="A",
                    help="weight of the lift's Laplacian-commutativity regulariser "
                         "(default: %(default)s)")
@@ -138,6 +150,7 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
         corr = match_fn(source, target, coarse=args.coarse, k=args.k, cost=args.cost,
                         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift,
                         k_lift=args.k_lift, regularization=args.regularization,
+                        zoomout_samples=args.zoomout_samples,
                         gt=getattr(args, "gt", None), cache=not args.no_cache,
                         cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
                         **extra)

@@ -54,6 +54,21 @@ def test_second_match_reads_both_shapes_from_the_cache(demo_result, demo):
     np.testing.assert_array_equal(again.fmap, corr.fmap)
 
 
+@pytest.mark.parametrize("options", [
+    {"zoomout_samples": "proxy"}, {"lift": "p2p"}, {"fine_refine": "icp"},
+    {"fine_refine": "none", "n_probe": 0}, {"regularization": 1e-3},
+])
+def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
+    _, cache = demo_result
+    x = prepare_shape((demo.V1, demo.F1), cache_dir=cache)
+    y = prepare_shape((demo.V2, demo.F2), cache_dir=cache)
+    corr = match_shapes(x, y, PairOptions(**options), gt=(demo.gt_source, demo.gt_target))
+    bound = 0.08 if options.get("fine_refine") == "none" else DEMO_BOUND
+    assert corr.mean_geodesic_error < bound, corr.mean_geodesic_error
+    for key, value in options.items():
+        assert corr.parameters["pair"][key] == value
+
+
 def test_correspondence_round_trip(tmp_path, demo_result):
     corr, _ = demo_result
     path = corr.save(tmp_path / "pair.h5")
@@ -122,6 +137,10 @@ def test_bad_inputs_are_clear_errors(tmp_path, demo):
         PairOptions(refine="magic")
     with pytest.raises(MatchingError, match="k_lift"):
         PairOptions(k_lift=0)
+    with pytest.raises(MatchingError, match="zoomout_samples"):
+        PairOptions(zoomout_samples="some")
+    with pytest.raises(MatchingError, match="n_probe"):
+        PairOptions(n_probe=-1)
     with pytest.raises(MatchingError, match="equal size"):
         ground_truth("identity", 10, 11)
     with pytest.raises(MatchingError, match="exceed"):
