@@ -28,13 +28,10 @@ processes that need the same shape compute it once: the others wait and then rea
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import hashlib
 import json
 import os
 import warnings
-from collections.abc import Iterator
 from pathlib import Path
 
 import h5py
@@ -42,6 +39,7 @@ import numpy as np
 
 from fmap_hier.storage import (
     _package_version,
+    file_lock,
     read_simplification,
     write_hdf5_atomic,
     write_simplification,
@@ -94,19 +92,10 @@ def shape_path(folder: Path, key: str) -> Path:
     return Path(folder) / f"{key}.h5"
 
 
-@contextlib.contextmanager
-def entry_lock(folder: Path, key: str) -> Iterator[None]:
-    """Hold an exclusive lock on the cache entry ``key`` (blocks while another process has it)."""
-    lock = Path(folder) / f"{key}.lock"
-    try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as exc:
-        raise StorageError(f"cannot create the cache lock {str(lock)!r}: {exc}") from exc
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)  # closing releases the lock
+def entry_lock(folder: Path, key: str):
+    """Exclusive lock on the cache entry ``key`` (a context manager; blocks while another
+    process holds it)."""
+    return file_lock(Path(folder) / f"{key}.lock")
 
 
 def _datasets(fh: h5py.File) -> list[tuple[str, h5py.Dataset]]:

@@ -48,9 +48,7 @@ Guarantees
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import fcntl
 import io
 import json
 import math
@@ -70,6 +68,7 @@ import numpy as np
 
 from fmap_hier.pipeline import PairOptions, pair_parameters
 from fmap_hier.shape import ShapeOptions
+from fmap_hier.storage import file_lock, write_text_atomic
 from simplify.errors import FmapHierError, StorageError
 
 __all__ = [
@@ -363,22 +362,6 @@ def _normalise_pairs(pairs: Any, all_pairs: bool, dataset: Path) -> list[tuple[s
 # ---------------------------------------------------------------------------------------------
 
 
-def _write_text_atomic(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
-        raise
-    return path
-
-
 def _pid_alive(pid: int) -> bool:
     if pid <= 0:
         return False
@@ -420,19 +403,6 @@ def remove_stale_temporaries(folder: str | os.PathLike[str], *,
         except FileNotFoundError:
             pass
     return removed
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path) -> Iterator[None]:
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as exc:
-        raise StorageError(f"cannot create the lock file {str(path)!r}: {exc}") from exc
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -530,7 +500,7 @@ def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            with _file_lock(Path(spec["lock"])):
+            with file_lock(Path(spec["lock"])):
                 if _is_current(out, spec["expected"], spec["source_hash"], spec["target_hash"],
                                spec["gt_tag"]):  # another process wrote it meanwhile
                     existing = _existing_row(out, spec["source"], spec["target"],
@@ -1010,8 +980,8 @@ def _write_summaries(run: DatasetRun) -> None:
     writer.writerow(SUMMARY_FIELDS)
     for r in run.pairs:
         writer.writerow([_csv_value(getattr(r, name)) for name in SUMMARY_FIELDS])
-    _write_text_atomic(run.summary_csv, buf.getvalue())
-    _write_text_atomic(run.summary_json,
+    write_text_atomic(run.summary_csv, buf.getvalue())
+    write_text_atomic(run.summary_json,
                        json.dumps(run.summary(), indent=2, allow_nan=False) + "\n")
 
 

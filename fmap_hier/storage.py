@@ -41,10 +41,12 @@ partial file and never clobbers an existing good one.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import secrets
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -296,6 +298,43 @@ def write_hdf5_atomic(path: str | os.PathLike[str], fill: Callable[[h5py.File], 
             raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
         raise
     return path
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
+    """Write a UTF-8 text file atomically (temporary name in the same folder, fsync, rename).
+
+    Raises:
+        StorageError: the file cannot be written.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
+        raise
+    return path
+
+
+@contextlib.contextmanager
+def file_lock(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold an exclusive ``fcntl.flock`` on ``path`` (created if missing; blocks while another
+    process holds it; released when the block ends or the process dies)."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise StorageError(f"cannot create the lock file {os.fspath(path)!r}: {exc}") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
 
 def _decode(value: Any) -> Any:
     if isinstance(value, bytes):

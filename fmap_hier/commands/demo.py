@@ -39,11 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _write_vts(path: Path, indices: np.ndarray) -> None:
-    import os
+    """A ``.vts`` file: one 1-based vertex index per line."""
+    from fmap_hier.storage import write_text_atomic
 
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    np.savetxt(tmp, np.asarray(indices, dtype=np.int64) + 1, fmt="%d")
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(f"{i + 1}\n" for i in np.asarray(indices, dtype=np.int64)))
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:

@@ -157,31 +157,22 @@ def _check_dest(label: str, dest: str | None, mesh_path: Path) -> None:
 def write_values(path: str | os.PathLike[str], values: np.ndarray, *, sources: np.ndarray | None,
                  times: np.ndarray | None, attrs: dict) -> Path:
     """Write the output file (layout: module docstring) atomically."""
-    import h5py
-
     from fmap_hier import __version__
+    from fmap_hier.storage import write_hdf5_atomic
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with h5py.File(tmp, "w") as fh:
-            fh.create_dataset("values", data=np.asarray(values, dtype=np.float64))
-            if sources is not None:
-                fh.create_dataset("sources", data=np.asarray(sources, dtype=np.int64))
-            if times is not None:
-                fh.create_dataset("times", data=np.asarray(times, dtype=np.float64))
-            fh.attrs["format"] = FORMAT
-            fh.attrs["format_version"] = np.int64(FORMAT_VERSION)
-            fh.attrs["package_version"] = __version__
-            for key, value in attrs.items():
-                fh.attrs[key] = value
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
-        raise
-    return path
+    def fill(fh) -> None:
+        fh.create_dataset("values", data=np.asarray(values, dtype=np.float64))
+        if sources is not None:
+            fh.create_dataset("sources", data=np.asarray(sources, dtype=np.int64))
+        if times is not None:
+            fh.create_dataset("times", data=np.asarray(times, dtype=np.float64))
+        fh.attrs["format"] = FORMAT
+        fh.attrs["format_version"] = np.int64(FORMAT_VERSION)
+        fh.attrs["package_version"] = __version__
+        for key, value in attrs.items():
+            fh.attrs[key] = value
+
+    return write_hdf5_atomic(path, fill)
 
 
 def _load_proxy(path: str, mesh_path: Path, n: int):

@@ -14,6 +14,7 @@ from fmap_hier.commands._common import (
     example_mesh_path,
     fmt_seconds,
     non_negative_float,
+    non_negative_int,
     open_ratio,
     positive_int,
 )
@@ -113,16 +114,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="no progress bars and no summary (errors and a warning when the target "
                         "size is not reached still go to stderr)")
     p.set_defaults(func=run)
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
 
 
 def _prereduce_arg(text: str) -> str | int | None:
