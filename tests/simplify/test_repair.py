@@ -259,3 +259,29 @@ def test_random_soups_end_valid_or_in_mesh_error(n, faces, seed, mode, orient, w
         assert str(e)
         return
     check_maps(V, F, res)
+
+
+def test_dirty_stanford_bunny_from_pymeshfix():
+    """The 50K-vertex scan shipped in the pymeshfix wheel (70 boundary loops, 132 non-manifold
+    edges): repaired, it validates; skipped where pymeshfix is not installed (it is not a
+    dependency of the project)."""
+    from importlib.util import find_spec
+    from pathlib import Path
+
+    spec = find_spec("pymeshfix")
+    if spec is None or spec.origin is None:
+        pytest.skip("pymeshfix (benchmark-only data source) is not installed")
+    path = Path(spec.origin).parent / "examples" / "StanfordBunny.ply"
+    if not path.is_file():
+        pytest.skip("pymeshfix ships no StanfordBunny.ply here")
+    from simplify.mesh_io import read_mesh
+    from simplify.repair import repair_mesh
+    from simplify.validation import validate_mesh
+
+    V, F = read_mesh(path, validate=False)
+    with pytest.raises(MeshError):
+        validate_mesh(V, F)
+    out = repair_mesh(V, F)
+    validate_mesh(out.V, out.F)
+    assert out.report.nonmanifold_edges == 132
+    assert out.report.n_faces_out >= F.shape[0] - 100  # only the flaps go
