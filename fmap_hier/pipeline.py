@@ -65,8 +65,8 @@ class PairOptions:
             of 19.4 ×10⁻³ (README); direct matching then uses the default samples.
         n_probe: the fine point map compares each target vertex with the source vertices of
             its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
-            partitioned_nearest_neighbors`); 0 searches every source vertex. 8 gave 99.5 % of
-            the exact point map on cat0 → cat3 at 3.4× less time.
+            partitioned_nearest_neighbors`); 0 searches every source vertex. 16 gave 99.98 % of
+            the exact point map on cat0 → cat3 at 7.3× less time (8: 99.4 %, 9.9×).
         orientation: orientation-preserving term in the initial map.
         threads: BLAS threads (threadpoolctl) for the pair stage.
     """
@@ -80,7 +80,7 @@ class PairOptions:
     fine_refine: str = "zoomout"
     zoomout_samples: int | str | None = 2500
     zoomout_step: int = 2
-    n_probe: int = 8
+    n_probe: int = 16
     orientation: bool = True
     threads: int = 1
 

@@ -8,7 +8,6 @@ blocks that keep the (block × n_reference) distance matrix in a few MB.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from simplify.errors import FmapHierError
 
@@ -65,26 +64,38 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
     return idx
 
 
-@njit(cache=True)
-def _scan_cells(query, reference, ref_sq, cell_start, probes):  # pragma: no cover - compiled
-    q, d = query.shape
-    n_probe = probes.shape[1]
-    out = np.empty(q, dtype=np.int64)
-    for i in range(q):
-        best = np.inf
-        arg = -1
-        for p in range(n_probe):
-            c = probes[i, p]
-            for j in range(cell_start[c], cell_start[c + 1]):
-                dot = 0.0
-                for t in range(d):
-                    dot += query[i, t] * reference[j, t]
-                dist = ref_sq[j] - 2.0 * dot
-                if dist < best or (dist == best and j < arg):
-                    best = dist
-                    arg = j
-        out[i] = arg
-    return out
+def _scan_cells(query: np.ndarray, reference: np.ndarray, ref_sq: np.ndarray,
+                cell_start: np.ndarray, probes: np.ndarray) -> np.ndarray:
+    """Nearest row of ``reference`` (sorted by cell) among each query's probed cells.
+
+    One GEMM per cell, between the queries that probe it and its rows, so the work runs at
+    BLAS speed (a compiled scalar loop without fastmath — which the project avoids for
+    determinism — measured 8× slower on cat0 → cat3). Ties go to the lowest row.
+    """
+    q, n_probe = probes.shape
+    m = cell_start.size - 1
+    best = np.full(q, np.inf)
+    arg = np.full(q, np.iinfo(np.int64).max, dtype=np.int64)
+    pair_query = np.repeat(np.arange(q, dtype=np.int64), n_probe)
+    pair_cell = probes.ravel()
+    order = np.argsort(pair_cell, kind="stable")
+    pair_query, pair_cell = pair_query[order], pair_cell[order]
+    bounds = np.searchsorted(pair_cell, np.arange(m + 1))
+    for c in range(m):
+        lo, hi = bounds[c], bounds[c + 1]
+        start, stop = cell_start[c], cell_start[c + 1]
+        if lo == hi or start == stop:
+            continue
+        rows = pair_query[lo:hi]  # distinct: a query probes a cell at most once
+        d = query[rows] @ (-2.0 * reference[start:stop].T)
+        d += ref_sq[None, start:stop]
+        j = np.argmin(d, axis=1)
+        dj = d[np.arange(rows.size), j]
+        gj = j + start
+        better = (dj < best[rows]) | ((dj == best[rows]) & (gj < arg[rows]))
+        best[rows[better]] = dj[better]
+        arg[rows[better]] = gj[better]
+    return arg
 
 
 def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cells: np.ndarray,
@@ -135,7 +146,7 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     np.add.at(centroids, dense, reference)
     centroids /= counts[:, None]
     n_probe = int(min(n_probe, m))
-    probes = np.empty((query.shape[0], n_probe), dtype=np.int64)
+    probes = np.empty((query.shape[0], n_probe), dtype=np.int64)  # distinct cells per row
     cen_sq = np.einsum("ij,ij->i", centroids, centroids)
     block = max(1, min(query.shape[0], _BLOCK_BYTES // (8 * m)))
     for start in range(0, query.shape[0], block):

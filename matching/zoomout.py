@@ -125,7 +125,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
             positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
             adjoint: bool = False, seed: int = 0,
-            final_cells: np.ndarray | None = None, n_probe: int = 8) -> RefineResult:
+            final_cells: np.ndarray | None = None, n_probe: int = 16) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
 
     Args:
@@ -150,8 +150,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             merged into). When given, the final full-resolution point map searches only the
             ``n_probe`` nearest cells of each vertex of shape 2
             (:func:`matching.knn.partitioned_nearest_neighbors`) instead of all of shape 1:
-            on TOSCA full-res cat0 → cat3 (27,894 vertices, k = 100, 600 cells) 99.5 % of the
-            point map was identical at n_probe = 8, 3.4× faster. Not with ``adjoint``.
+            on TOSCA full-res cat0 → cat3 (27,894 vertices, k = 100, 600 cells) the point map was
+            99.98 % identical at n_probe = 16 (99.4 % at 8), 7.3× (9.9×) faster than the full
+            search. Not with ``adjoint``.
         n_probe: cells searched per vertex with ``final_cells``.
 
     Returns:
