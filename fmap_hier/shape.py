@@ -18,6 +18,7 @@ import hashlib
 import json
 import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from numbers import Integral
 from pathlib import Path
@@ -354,18 +355,28 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
             PARALLEL_MIN_VERTICES:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
 
         t0 = time.perf_counter()
         ctx = multiprocessing.get_context("spawn")  # fork + numba/BLAS threads can deadlock
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-            futures = [(i, pool.submit(_prepare_worker, V, F, {**kwargs, "name": label}))
-                       for i, V, F, label in todo]
-            for i, fut in futures:
-                out[i] = fut.result()
-        share = (time.perf_counter() - t0) / len(todo)
-        for i, *_ in todo:
-            seconds[i] = share
-    else:
+        try:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
+                futures = [(i, pool.submit(_prepare_worker, V, F, {**kwargs, "name": label}))
+                           for i, V, F, label in todo]
+                for i, fut in futures:
+                    out[i] = fut.result()
+            share = (time.perf_counter() - t0) / len(todo)
+            for i, *_ in todo:
+                seconds[i] = share
+            todo = []
+        except BrokenProcessPool:
+            # Typically a script without an ``if __name__ == "__main__":`` guard, which spawned
+            # workers cannot import; the shapes are then prepared here, one after the other.
+            warnings.warn("worker processes could not start (guard the calling script with "
+                          "`if __name__ == \"__main__\":`, or pass jobs=1); preparing the "
+                          "shapes in this process", RuntimeWarning, stacklevel=2)
+            todo = [item for item in todo if out[item[0]] is None]
+    if todo:
         for i, V, F, label in todo:
             t0 = time.perf_counter()
             out[i] = prepare_shape((V, F), name=label, progress=progress, **kwargs)
