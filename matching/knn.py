@@ -69,8 +69,9 @@ def _scan_cells(query: np.ndarray, reference: np.ndarray, ref_sq: np.ndarray,
     """Nearest row of ``reference`` (sorted by cell) among each query's probed cells.
 
     One GEMM per cell, between the queries that probe it and its rows, so the work runs at
-    BLAS speed (a compiled scalar loop without fastmath — which the project avoids for
-    determinism — measured 8× slower on cat0 → cat3). Ties go to the lowest row.
+    BLAS speed. A compiled scalar loop without fastmath (which the project avoids for
+    determinism) measured about 3× slower on cat0 → cat3: 1.14 s for its scan alone against
+    0.43 s for this whole search, 8 cells. Ties go to the lowest row.
     """
     q, n_probe = probes.shape
     m = cell_start.size - 1
