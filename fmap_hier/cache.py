@@ -39,6 +39,7 @@ import numpy as np
 
 from fmap_hier.storage import (
     _package_version,
+    attr_text,
     file_lock,
     read_simplification,
     write_hdf5_atomic,
@@ -110,7 +111,7 @@ def checksum(fh: h5py.File) -> str:
     shape, dtype, bytes), in sorted order."""
     h = hashlib.sha256()
     for key in sorted(k for k in fh.attrs if k != "checksum"):
-        h.update(f"@{key}={_text(fh.attrs[key])}|".encode())
+        h.update(f"@{key}={attr_text(fh.attrs[key])}|".encode())
     for name, dset in _datasets(fh):
         data = np.ascontiguousarray(dset[()])
         h.update(f"{name}|{data.shape}|{data.dtype.str}|".encode())
@@ -147,10 +148,6 @@ def save_shape(folder: Path, shape) -> Path:
     return write_hdf5_atomic(shape_path(folder, shape.key), fill)
 
 
-def _text(value) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
-
-
 def load_shape(folder: Path, key: str, *, name: str | None = None):
     """The cached :class:`~fmap_hier.shape.PreparedShape` for ``key``, or None on a miss.
 
@@ -166,21 +163,21 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
         with h5py.File(path, "r") as fh:
             attrs = fh.attrs
             problem = None
-            if _text(attrs.get("format", "")) != FORMAT:
+            if attr_text(attrs.get("format", "")) != FORMAT:
                 problem = "not a shape cache file"
             elif int(attrs.get("format_version", -1)) != FORMAT_VERSION:
                 problem = f"format version {attrs.get('format_version')}"
             elif int(attrs.get("pipeline_version", -1)) != PIPELINE_VERSION:
                 problem = f"pipeline version {attrs.get('pipeline_version')} (stale)"
-            elif _text(attrs.get("key", "")) != key:
+            elif attr_text(attrs.get("key", "")) != key:
                 problem = "its key does not match its name"
-            elif _text(attrs.get("checksum", "")) != checksum(fh):
+            elif attr_text(attrs.get("checksum", "")) != checksum(fh):
                 problem = "checksum mismatch (corrupt)"
             if problem is not None:
                 warnings.warn(f"ignoring cache file {str(path)!r}: {problem}; recomputing",
                               CacheWarning, stacklevel=2)
                 return None
-            options = ShapeOptions(**json.loads(_text(attrs["options"])))
+            options = ShapeOptions(**json.loads(attr_text(attrs["options"])))
             fine = Spectrum(fh["fine/eigenvalues"][()], fh["fine/eigenvectors"][()],
                             fh["fine/mass"][()])
             simp, coarse = None, None
@@ -191,8 +188,8 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
             timings = {k[len(TIMING_PREFIX):]: float(v) for k, v in attrs.items()
                        if k.startswith(TIMING_PREFIX)}
             return PreparedShape(
-                name=name or _text(attrs["name"]), vertices=fh["mesh/vertices"][()],
-                faces=fh["mesh/faces"][()], mesh_hash=_text(attrs["mesh_hash"]),
+                name=name or attr_text(attrs["name"]), vertices=fh["mesh/vertices"][()],
+                faces=fh["mesh/faces"][()], mesh_hash=attr_text(attrs["mesh_hash"]),
                 options=options, key=key, scale=float(attrs["scale"]), fine=fine,
                 simplification=simp, coarse=coarse, descriptors=fh["descriptors"][()],
                 timings=timings, from_cache=True)

@@ -32,7 +32,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fmap_hier.storage import _package_version, write_hdf5_atomic
+from fmap_hier.storage import _package_version, attr_text, write_hdf5_atomic
 from simplify.errors import StorageError
 
 FORMAT = "fmap-hier/correspondence"
@@ -155,12 +155,8 @@ class Correspondence:
                 from exc
 
 
-def _text(value: Any) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
-
-
 def _check_format(fh: h5py.File) -> None:
-    fmt = _text(fh.attrs.get("format", ""))
+    fmt = attr_text(fh.attrs.get("format", ""))
     if fmt != FORMAT:
         raise StorageError(f"not a {FORMAT!r} file (format attribute: {fmt!r})")
     version = int(fh.attrs.get("format_version", -1))
@@ -184,17 +180,17 @@ def _load(fh: h5py.File) -> Correspondence:
             mean_geodesic_error=float(a["mean_geodesic_error"]), errors=fh["errors"][()],
             mean_symmetric_geodesic_error=(float(a["mean_symmetric_geodesic_error"])
                                            if "mean_symmetric_geodesic_error" in a else None),
-            symmetric_errors=sym, method=_text(a.get("geodesic_method", "heat")))
+            symmetric_errors=sym, method=attr_text(a.get("geodesic_method", "heat")))
     return Correspondence(
         fmap=fh["fmap"][()], p2p=fh["p2p"][()].astype(np.int64),
         coarse_fmap=fh["coarse/fmap"][()] if "coarse/fmap" in fh else None,
         coarse_p2p=fh["coarse/p2p"][()].astype(np.int64) if "coarse/p2p" in fh else None,
-        source_name=_text(a["source_name"]), target_name=_text(a["target_name"]),
-        source_hash=_text(a["source_hash"]), target_hash=_text(a["target_hash"]),
-        n_source=int(a["n_source"]), parameters=json.loads(_text(a["parameters"])),
+        source_name=attr_text(a["source_name"]), target_name=attr_text(a["target_name"]),
+        source_hash=attr_text(a["source_hash"]), target_hash=attr_text(a["target_hash"]),
+        n_source=int(a["n_source"]), parameters=json.loads(attr_text(a["parameters"])),
         timings={k[len(TIMING_PREFIX):]: float(v) for k, v in a.items()
                  if k.startswith(TIMING_PREFIX)},
-        evaluation=evaluation, package_version=_text(a.get("package_version", "unknown")))
+        evaluation=evaluation, package_version=attr_text(a.get("package_version", "unknown")))
 
 
 def read_parameters(path: str | os.PathLike[str]) -> dict[str, Any] | None:
@@ -203,8 +199,8 @@ def read_parameters(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     try:
         with h5py.File(path, "r") as fh:
             _check_format(fh)
-            return {"parameters": json.loads(_text(fh.attrs["parameters"])),
-                    "source_hash": _text(fh.attrs["source_hash"]),
-                    "target_hash": _text(fh.attrs["target_hash"])}
+            return {"parameters": json.loads(attr_text(fh.attrs["parameters"])),
+                    "source_hash": attr_text(fh.attrs["source_hash"]),
+                    "target_hash": attr_text(fh.attrs["target_hash"])}
     except (OSError, KeyError, ValueError, TypeError, StorageError):
         return None

@@ -19,7 +19,6 @@ and raised by ``elev`` degrees. Side-by-side pictures use the camera of the firs
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fmap_hier.colored_ply import coordinate_colors, scalar_colors, transfer_colors
+from simplify.atomic import atomic_path
 from simplify.errors import FmapHierError, StorageError
 
 __all__ = [
@@ -60,23 +60,12 @@ def _figure(width: float, height: float):
 
 def _save_png(fig, path: str | os.PathLike[str], dpi: int) -> Path:
     """Write ``fig`` to ``path`` as PNG atomically; the directory must exist."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise StorageError(f"cannot write {str(path)!r}: directory {str(path.parent)!r} does "
-                           "not exist")
-    if path.is_dir():
-        raise StorageError(f"cannot write {str(path)!r}: it is a directory")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(path, error=StorageError) as tmp, open(tmp, "wb") as fh:
             fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
-        raise
-    return path
+    except OSError as exc:
+        raise StorageError(f"cannot write {os.fspath(path)!r}: {exc}") from exc
+    return Path(path)
 
 
 # ---------------------------------------------------------------------------------------------

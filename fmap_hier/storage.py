@@ -33,7 +33,7 @@ Root attributes:
 Strings are stored as variable-length UTF-8. The fine eigenvectors (n × K, possibly large) are
 not stored; :func:`load_simplification` returns ``fine_eigenvectors=None``.
 
-Files are written atomically: the data goes to a temporary file ``.<name>.tmp-<pid>`` in the
+Files are written atomically: the data goes to a temporary file ``.<name>.tmp-<pid>-<hex>`` in the
 target directory, which is closed, flushed to disk and then renamed over the target with
 :func:`os.replace`. On any error the temporary file is deleted, so an interrupted run leaves no
 partial file and never clobbers an existing good one.
@@ -45,7 +45,6 @@ import contextlib
 import fcntl
 import hashlib
 import os
-import secrets
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -54,6 +53,7 @@ import h5py
 import numpy as np
 import scipy.sparse as sp
 
+from simplify.atomic import atomic_path
 from simplify.errors import FmapHierError, StorageError
 from simplify.result import Simplification
 
@@ -266,59 +266,36 @@ def save_simplification(
 def write_hdf5_atomic(path: str | os.PathLike[str], fill: Callable[[h5py.File], None]) -> Path:
     """Create the HDF5 file ``path`` atomically: ``fill(fh)`` writes into a temporary file
     ``.<name>.tmp-<pid>-<random>`` in the same directory, which is closed, flushed to disk and
-    renamed over ``path`` (:func:`os.replace`). On any error or ``KeyboardInterrupt`` the
-    temporary file is deleted; a process killed outright (SIGKILL) can leave it behind, never
-    ``path`` itself: ``path`` is either the complete new file or untouched (dataset runs delete
-    such leftovers of dead processes, :func:`fmap_hier.dataset.remove_stale_temporaries`).
+    renamed over ``path`` (:func:`simplify.atomic.atomic_path`). On any error or
+    ``KeyboardInterrupt`` the temporary file is deleted; a process killed outright (SIGKILL)
+    can leave it behind, never ``path`` itself: ``path`` is either the complete new file or
+    untouched (dataset runs delete such leftovers of dead processes,
+    :func:`fmap_hier.dataset.remove_stale_temporaries`).
 
     Raises:
         StorageError: the directory is missing, ``path`` is a directory, or writing fails.
     """
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise StorageError(f"cannot write {str(path)!r}: directory {str(path.parent)!r} "
-                           "does not exist")
-    if path.is_dir():
-        raise StorageError(f"cannot write {str(path)!r}: it is a directory")
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     try:
-        with h5py.File(tmp, "w") as fh:
+        with atomic_path(path, error=StorageError) as tmp, h5py.File(tmp, "w") as fh:
             fill(fh)
-        with open(tmp, "rb+") as raw:
-            os.fsync(raw.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            tmp.unlink()
-        except FileNotFoundError:
-            pass
-        except OSError:  # pragma: no cover - nothing more we can do
-            pass
-        if isinstance(exc, OSError):
-            raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
-        raise
-    return path
+    except OSError as exc:
+        raise StorageError(f"cannot write {os.fspath(path)!r}: {exc}") from exc
+    return Path(path)
+
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """Write a UTF-8 text file atomically (temporary name in the same folder, fsync, rename).
+    """Write a UTF-8 text file atomically (:func:`simplify.atomic.atomic_path`).
 
     Raises:
         StorageError: the file cannot be written.
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     try:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+        with atomic_path(path, error=StorageError) as tmp, \
+                open(tmp, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise StorageError(f"cannot write {str(path)!r}: {exc}") from exc
-        raise
-    return path
+    except OSError as exc:
+        raise StorageError(f"cannot write {os.fspath(path)!r}: {exc}") from exc
+    return Path(path)
 
 
 @contextlib.contextmanager
@@ -334,6 +311,11 @@ def file_lock(path: str | os.PathLike[str]) -> Iterator[None]:
         yield
     finally:
         os.close(fd)  # closing releases the lock
+
+
+def attr_text(value: Any) -> str:
+    """An HDF5 string attribute as ``str`` (h5py returns ``bytes`` for fixed-length strings)."""
+    return str(_decode(value))
 
 
 def _decode(value: Any) -> Any:

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import os
 import re
-import secrets
-import shutil
 import struct
 import warnings
 from collections.abc import Callable
@@ -28,6 +26,7 @@ from typing import BinaryIO
 
 import numpy as np
 
+from simplify.atomic import atomic_path
 from simplify.errors import MeshError
 from simplify.validation import _coerce_arrays, validate_mesh
 
@@ -976,41 +975,10 @@ def _colors_unit(C: np.ndarray) -> np.ndarray:
 
 
 def _atomic_write(path: str, write: Callable[[BinaryIO], None]) -> None:
-    """Call ``write(fh)`` on a temporary file next to ``path``, then move it over ``path``.
-
-    The temporary file lives in the target's directory so that :func:`os.replace` is an atomic
-    rename on the same file system; on any exception (including KeyboardInterrupt) it is
-    removed, so neither a partial file nor a clobbered target can result.
-    """
-    target = os.path.realpath(path)  # write through symlinks, like open() would
-    directory = os.path.dirname(target)
-    if not os.path.isdir(directory):
-        raise MeshError(f"{path}: directory {directory!r} does not exist; create it first")
-    base = os.path.basename(target)
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
-    while True:
-        tmp = os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp")
-        try:
-            # 0o666 filtered by the umask gives the permissions a plain open() would give
-            # (tempfile.mkstemp would force 0o600).
-            fd = os.open(tmp, flags, 0o666)
-            break
-        except FileExistsError:
-            continue
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if os.path.exists(target):
-            shutil.copymode(target, tmp)  # replacing a file keeps its permissions
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """Call ``write(fh)`` on a temporary file next to ``path``, then move it over ``path``
+    (:func:`simplify.atomic.atomic_path`: neither a partial file nor a clobbered target)."""
+    with atomic_path(path, error=MeshError) as tmp, open(tmp, "wb") as fh:
+        write(fh)
 
 
 def _format_rows(fmt: str, A: np.ndarray) -> bytes:
