@@ -28,7 +28,7 @@ import numpy as np
 
 from matching.api import Spectrum, mesh_spectrum
 from matching.descriptors import KINDS, descriptors
-from simplify.errors import FmapHierError, MeshError, SimplificationError
+from simplify.errors import MeshError, SimplificationError
 from simplify.mesh_io import read_mesh
 from simplify.operators import normalize_area, vertex_masses
 from simplify.result import Simplification
@@ -273,12 +273,19 @@ def prepare_shape(
         MeshError: unreadable or invalid mesh. SimplificationError: bad options.
         StorageError: the cache folder cannot be written.
     """
-    from fmap_hier import cache as shape_cache
-
     options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
                            descriptor=descriptor)
     V, F, label, t_read = _load_input(source, name, drop_unreferenced)
-    digest = mesh_hash(V, F)
+    return _prepare_loaded(V, F, label, mesh_hash(V, F), options, cache=cache,
+                           cache_dir=cache_dir, progress=progress, t_read=t_read)
+
+
+def _prepare_loaded(V: np.ndarray, F: np.ndarray, label: str, digest: str,
+                    options: ShapeOptions, *, cache: bool, cache_dir: Any, progress: bool,
+                    t_read: float = 0.0) -> PreparedShape:
+    """:func:`prepare_shape` after the mesh was read, validated and hashed."""
+    from fmap_hier import cache as shape_cache
+
     if not cache:
         shape = compute_shape(V, F, options, name=label, digest=digest, progress=progress)
         shape.timings["read"] = t_read
@@ -300,26 +307,28 @@ def prepare_shape(
     return shape
 
 
-def is_project_error(exc: BaseException) -> bool:
-    """Whether ``exc`` was raised on purpose by the project (or is an I/O error)."""
-    return isinstance(exc, (FmapHierError, OSError))
-
-
 #: Smallest mesh for which :func:`prepare_shapes` uses worker processes: starting one costs
 #: about 3 s (imports), more than a whole 3,000-vertex shape takes (measured on the demo pair:
 #: 5.5 s in one process, 8.1 s with two workers).
 PARALLEL_MIN_VERTICES = 10_000
 
 
-def _prepare_worker(V: np.ndarray, F: np.ndarray, kwargs: dict[str, Any]) -> PreparedShape:
-    return prepare_shape((V, F), **kwargs)
+def _prepare_worker(V: np.ndarray, F: np.ndarray, label: str, digest: str,
+                    options: ShapeOptions, cache: bool, cache_dir: Any) -> PreparedShape:
+    return _prepare_loaded(V, F, label, digest, options, cache=cache, cache_dir=cache_dir,
+                           progress=False)
 
 
 def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
-                   jobs: int = 2, **kwargs: Any) -> tuple[list[PreparedShape], list[float]]:
-    """:func:`prepare_shape` for several shapes; the ones missing from the cache are computed
-    in ``jobs`` worker processes at once (each on one BLAS thread) when there are several and
-    they have at least :data:`PARALLEL_MIN_VERTICES` vertices.
+                   jobs: int = 2, k: int = 100, coarse: int = 600, cost: str = "spectral",
+                   mass_weight: float | None = None, descriptor: str = "wks",
+                   cache: bool = True, cache_dir: str | os.PathLike[str] | None = None,
+                   drop_unreferenced: bool = False, progress: bool = False
+                   ) -> tuple[list[PreparedShape], list[float]]:
+    """:func:`prepare_shape` for several shapes (same options); the ones missing from the
+    cache are computed in ``jobs`` worker processes at once (each on one BLAS thread) when
+    there are several and they have at least :data:`PARALLEL_MIN_VERTICES` vertices. Each mesh
+    is read, validated and hashed once, here.
 
     Returns:
         The shapes, and the wall seconds each took (its own preparation, or its share of the
@@ -330,28 +339,25 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
     names = list(names) if names is not None else [None] * len(sources)
     if isinstance(jobs, bool) or not isinstance(jobs, Integral) or jobs < 1:
         raise SimplificationError(f"jobs must be a positive integer, got {jobs!r}")
-    progress = kwargs.pop("progress", False)
-    drop = kwargs.get("drop_unreferenced", False)
-    options = ShapeOptions(k=kwargs.get("k", 100), coarse=kwargs.get("coarse", 600),
-                           cost=kwargs.get("cost", "spectral"),
-                           mass_weight=kwargs.get("mass_weight"),
-                           descriptor=kwargs.get("descriptor", "wks"))
+    options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
+                           descriptor=descriptor)
+    folder = shape_cache.resolve_cache_dir(cache_dir) if cache else None
     out: list[PreparedShape | None] = [None] * len(sources)
     seconds = [0.0] * len(sources)
     todo = []
     for i, (src, name) in enumerate(zip(sources, names, strict=True)):
         t0 = time.perf_counter()
-        V, F, label, _ = _load_input(src, name, drop)
-        if kwargs.get("cache", True):
-            folder = shape_cache.resolve_cache_dir(kwargs.get("cache_dir"))
-            found = shape_cache.load_shape(folder, shape_key(mesh_hash(V, F), options),
-                                           name=label)
+        V, F, label, t_read = _load_input(src, name, drop_unreferenced)
+        digest = mesh_hash(V, F)
+        if folder is not None:
+            found = shape_cache.load_shape(folder, shape_key(digest, options), name=label)
             if found is not None:
+                found.timings["read"] = t_read
                 out[i] = found
                 seconds[i] = time.perf_counter() - t0
                 continue
-        todo.append((i, V, F, label))
-    if len(todo) > 1 and jobs > 1 and min(V.shape[0] for _, V, _, _ in todo) >= \
+        todo.append((i, V, F, label, digest, t_read, time.perf_counter() - t0))
+    if len(todo) > 1 and jobs > 1 and min(item[1].shape[0] for item in todo) >= \
             PARALLEL_MIN_VERTICES:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
@@ -361,13 +367,14 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
         ctx = multiprocessing.get_context("spawn")  # fork + numba/BLAS threads can deadlock
         try:
             with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-                futures = [(i, pool.submit(_prepare_worker, V, F, {**kwargs, "name": label}))
-                           for i, V, F, label in todo]
+                futures = [(item[0], pool.submit(_prepare_worker, *item[1:5], options, cache,
+                                                 cache_dir)) for item in todo]
                 for i, fut in futures:
                     out[i] = fut.result()
             share = (time.perf_counter() - t0) / len(todo)
-            for i, *_ in todo:
-                seconds[i] = share
+            for i, *_, t_read, t_load in todo:
+                out[i].timings["read"] = t_read
+                seconds[i] = t_load + share
             todo = []
         except BrokenProcessPool:
             # Typically a script without an ``if __name__ == "__main__":`` guard, which spawned
@@ -377,8 +384,9 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
                           "shapes in this process", RuntimeWarning, stacklevel=2)
             todo = [item for item in todo if out[item[0]] is None]
     if todo:
-        for i, V, F, label in todo:
+        for i, V, F, label, digest, t_read, t_load in todo:
             t0 = time.perf_counter()
-            out[i] = prepare_shape((V, F), name=label, progress=progress, **kwargs)
-            seconds[i] = time.perf_counter() - t0
+            out[i] = _prepare_loaded(V, F, label, digest, options, cache=cache,
+                                     cache_dir=cache_dir, progress=progress, t_read=t_read)
+            seconds[i] = t_load + time.perf_counter() - t0
     return out, seconds  # type: ignore[return-value]
