@@ -470,7 +470,7 @@ def _solve_dense(L: sp.csr_matrix, m: np.ndarray, k: int) -> tuple[np.ndarray, n
     return w, Y * isq[:, None]
 
 
-def _eigsh(solve, m, kk, sigma, tol, project, v0, avail):
+def _eigsh(L, solve, m, kk, sigma, tol, project, v0, avail):
     """ARPACK shift-invert on D⁻¹LD⁻¹ restricted by ``project``; eigenvectors in ψ = Dφ."""
     n = m.shape[0]
     sq = np.sqrt(m)
@@ -479,8 +479,9 @@ def _eigsh(solve, m, kk, sigma, tol, project, v0, avail):
         x = np.ravel(x)
         return project(sq * solve(sq * project(x)))
 
-    def amul(x: np.ndarray) -> np.ndarray:  # never called in mode 3, present for completeness
-        raise NotImplementedError  # pragma: no cover
+    def amul(x: np.ndarray) -> np.ndarray:  # D⁻¹LD⁻¹ x; ARPACK's mode 3 only needs OPinv
+        x = np.ravel(x)
+        return project((L @ (project(x) / sq)) / sq)  # pragma: no cover
 
     OPinv = sla.LinearOperator((n, n), matvec=opinv, dtype=np.float64)
     A = sla.LinearOperator((n, n), matvec=amul, dtype=np.float64)
@@ -550,7 +551,7 @@ def _complete(L, m, w, Y, kk, c, solve, sigma, tol, project):
             return y - Q @ (Q.T @ y)
 
         v0 = _start_vector(n, m, proj2, stream=attempt)
-        w2, Y2 = _eigsh(solve, m, k2, sigma, tol, proj2, v0, avail)
+        w2, Y2 = _eigsh(L, solve, m, k2, sigma, tol, proj2, v0, avail)
         tau = float(np.max(w)) * (1.0 - 1e-8)
         if not np.any(w2 < tau):  # nothing new below λ_k: trust what we have
             return w, Y
@@ -569,7 +570,7 @@ def _solve_arpack(L, m, kk, sigma, tol, labels, cholmod):
     project = _deflation(labels, m)
     c = 0 if labels is None else int(labels.max()) + 1
     v0 = _start_vector(n, m, project)
-    w, Y = _eigsh(solve, m, kk, sigma, tol, project, v0, n - c)
+    w, Y = _eigsh(L, solve, m, kk, sigma, tol, project, v0, n - c)
     w, Y = _complete(L, m, w, Y, kk, c, solve, sigma, tol, project)
     return w, Y / np.sqrt(m)[:, None]
 
