@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from fmap_hier.demo import example_mesh_path
 
-__all__ = ["PROG", "HelpFormatter", "example_mesh_path", "fmt_seconds", "non_negative_float",
-           "non_negative_int", "open_ratio", "positive_int"]
+__all__ = ["PROG", "HelpFormatter", "example_mesh_path", "fmt_seconds", "int_at_least",
+           "non_negative_float", "non_negative_int", "open_ratio", "positive_int"]
 
 PROG = "fmap-hier"
 
@@ -16,24 +17,26 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Keep the description's line breaks; wrap option help as usual."""
 
 
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
+def int_at_least(minimum: int, description: str | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer ≥ ``minimum``; ``description`` names it in the error
+    message (default "an integer >= MINIMUM")."""
+    what = description or f"an integer >= {minimum}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        return value
+
+    parse.__name__ = f"int_at_least_{minimum}"
+    return parse
 
 
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+non_negative_int = int_at_least(0)
+positive_int = int_at_least(1, "a positive integer")
 
 
 def non_negative_float(text: str) -> float:

@@ -27,6 +27,7 @@ from fmap_hier.commands._common import (
     HelpFormatter,
     example_mesh_path,
     fmt_seconds,
+    int_at_least,
     non_negative_int,
 )
 from simplify.errors import FmapHierError, MeshError, StorageError
@@ -62,14 +63,7 @@ def _float_list(text: str) -> list[float]:
     return values
 
 
-def _k_type(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {text!r}") from None
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
-    return value
+_k_type = int_at_least(2)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
