@@ -172,24 +172,10 @@ def simplify_mesh(
     evals, evecs = laplacian_eigenpairs(L, mass, k)
     t_eig = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    engine = CollapseEngine(Vu, F, cost=cost, placement=placement,
-                            basis=evecs if cost == "spectral" else None,
-                            mass_weight=MASS_WEIGHT_SCALE * k * float(mass_weight))
-    reached = engine.run(n_vertices, progress=progress, desc=f"simplify ({cost})")
-    out = engine.output(reached)
-    t_red = time.perf_counter() - t0
-    if not reached:
-        warnings.warn(
-            f"no valid collapse remains at {out.vertices.shape[0]} vertices (target "
-            f"{n_vertices}); the result is larger than asked", SimplificationWarning,
-            stacklevel=2)
-
-    t0 = time.perf_counter()
-    Lc, mass_c = laplacian_operators(out.vertices, out.faces)
-    kc = min(k, out.vertices.shape[0])
-    cevals, cevecs = laplacian_eigenpairs(Lc, mass_c, kc)
-    t_ceig = time.perf_counter() - t0
+    out, reached, t_red = _reduce(Vu, F, n_vertices, cost=cost, placement=placement,
+                                  basis=evecs, k=k, mass_weight=float(mass_weight),
+                                  progress=progress, stacklevel=3)
+    cevals, cevecs, mass_c, t_ceig = _coarse_spectrum(out, k)
 
     P = out.restriction
     PF = P @ evecs
@@ -219,6 +205,35 @@ def simplify_mesh(
         coarse_eigenvectors=cevecs,
         scale=scale,
     )
+
+
+def _reduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, cost: str, placement: str,
+            basis: np.ndarray, k: int, mass_weight: float, progress: bool, stacklevel: int):
+    """Run the collapse engine on a unit-area mesh down to ``n_vertices``; warn when it runs
+    out of valid collapses. Returns (engine output, reached, seconds)."""
+    t0 = time.perf_counter()
+    engine = CollapseEngine(V, F, cost=cost, placement=placement,
+                            basis=basis if cost == "spectral" else None,
+                            mass_weight=MASS_WEIGHT_SCALE * k * mass_weight)
+    reached = engine.run(n_vertices, progress=progress, desc=f"simplify ({cost})")
+    out = engine.output(reached)
+    del engine  # its per-vertex state is large; free it before the coarse eigensolve
+    seconds = time.perf_counter() - t0
+    if not reached:
+        warnings.warn(
+            f"no valid collapse remains at {out.vertices.shape[0]} vertices (target "
+            f"{n_vertices}); the result is larger than asked", SimplificationWarning,
+            stacklevel=stacklevel)
+    return out, reached, seconds
+
+
+def _coarse_spectrum(out, k: int):
+    """min(k, m) eigenpairs of the coarse mesh (at the fine mesh's unit-area scale), its lumped
+    mass and the seconds taken."""
+    t0 = time.perf_counter()
+    Lc, mass_c = laplacian_operators(out.vertices, out.faces)
+    cevals, cevecs = laplacian_eigenpairs(Lc, mass_c, min(k, out.vertices.shape[0]))
+    return cevals, cevecs, mass_c, time.perf_counter() - t0
 
 
 def _count_components(F: np.ndarray, n: int) -> int:
@@ -276,25 +291,10 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
     evals_w, evecs_w = laplacian_eigenpairs(Lw, mass_w, k)
     timings["working_eigensolve"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    engine = CollapseEngine(Vw, Fw, cost=cost, placement=placement,
-                            basis=evecs_w if cost == "spectral" else None,
-                            mass_weight=MASS_WEIGHT_SCALE * k * mass_weight)
-    reached = engine.run(n_vertices, progress=progress, desc=f"simplify ({cost})")
-    out = engine.output(reached)
-    del engine
-    timings["reduction"] = time.perf_counter() - t0
-    if not reached:
-        warnings.warn(
-            f"no valid collapse remains at {out.vertices.shape[0]} vertices (target "
-            f"{n_vertices}); the result is larger than asked", SimplificationWarning,
-            stacklevel=3)
-
-    t0 = time.perf_counter()
-    Lc, mass_c = laplacian_operators(out.vertices, out.faces)
-    kc = min(k, out.vertices.shape[0])
-    cevals, cevecs = laplacian_eigenpairs(Lc, mass_c, kc)
-    timings["coarse_eigensolve"] = time.perf_counter() - t0
+    out, reached, timings["reduction"] = _reduce(
+        Vw, Fw, n_vertices, cost=cost, placement=placement, basis=evecs_w, k=k,
+        mass_weight=mass_weight, progress=progress, stacklevel=4)
+    cevals, cevecs, mass_c, timings["coarse_eigensolve"] = _coarse_spectrum(out, k)
 
     # Composition: both factors are row-stochastic, so is the product.
     P = (out.restriction @ pre.restriction).tocsr()
