@@ -990,24 +990,8 @@ def _write_summaries(run: DatasetRun) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _SourceMesh:
-    """The part of a prepared shape that the evaluation reads."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-
-    @property
-    def n_vertices(self) -> int:
-        return int(self.vertices.shape[0])
-
-
-@dataclass(frozen=True)
-class _TargetSize:
-    n_vertices: int
-
-
-def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None) -> _SourceMesh:
+def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """The validated source mesh of a result: from the dataset (checked against the stored
     hash), else from the shape cache; DatasetError when neither has it."""
     from fmap_hier.shape import mesh_hash, shape_key
@@ -1019,7 +1003,7 @@ def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None) -> _SourceM
         if path is not None:
             V, F = read_mesh(path)
             if mesh_hash(V, F) == corr.source_hash:
-                return _SourceMesh(V, F)
+                return V, F
             tried.append(f"{path} differs from the mesh the result was computed on")
         else:
             tried.append(f"no {corr.source_name} mesh in {dataset}")
@@ -1033,7 +1017,7 @@ def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None) -> _SourceM
         if options is not None:
             shape = load_shape(cache_dir, shape_key(corr.source_hash, options))
             if shape is not None:
-                return _SourceMesh(shape.vertices, shape.faces)
+                return shape.vertices, shape.faces
         tried.append(f"not in the shape cache {cache_dir}")
     raise DatasetError(f"cannot find the source mesh {corr.source_name!r} to evaluate: "
                        + "; ".join(tried or ["give --dataset or --cache-dir"]))
@@ -1086,12 +1070,12 @@ def evaluate_results(results_dir: str | os.PathLike[str], *, gt: str | None = No
                 stored_gt = corr.parameters.get("ground_truth")
                 status = "ok"
                 if gt is not None and (force or corr.evaluation is None or stored_gt != gt):
-                    x = _source_mesh(corr, dataset, cache_path)
+                    V_src, F_src = _source_mesh(corr, dataset, cache_path)
                     gt_arg, problem = _ground_truth_spec(gt, dataset or results, source, target,
-                                                         x.n_vertices, corr.n_target)
+                                                         V_src.shape[0], corr.n_target)
                     if problem:
                         raise DatasetError(problem)
-                    corr = evaluate_correspondence(corr, x, _TargetSize(corr.n_target), gt_arg)
+                    corr = evaluate_correspondence(corr, V_src, F_src, gt_arg)
                     corr.timings["evaluate"] = time.perf_counter() - t0
                     corr = replace(corr, parameters={**corr.parameters, "ground_truth": gt})
                     corr.save(path)

@@ -181,7 +181,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                           timings=timings)
     if gt is not None:
         t0 = time.perf_counter()
-        corr = evaluate_correspondence(corr, x, y, gt)
+        corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
         corr.timings["evaluate"] = time.perf_counter() - t0
     return corr
 
@@ -293,22 +293,26 @@ def ground_truth(gt: Any, n_source: int, n_target: int
     return arrays[0], arrays[1], arrays[2] if len(arrays) == 3 else None
 
 
-def evaluate_correspondence(corr: Correspondence, x: PreparedShape, y: PreparedShape, gt: Any,
-                            *, method: str = "heat",
+def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source: np.ndarray,
+                            gt: Any, *, method: str = "heat",
                             max_evaluated: int = MAX_EVALUATED) -> Correspondence:
     """``corr`` with its :class:`Evaluation` against ``gt`` (see :func:`ground_truth`): mean
-    geodesic error on the source, normalised by sqrt(source area), direct and (with a mirrored
-    truth) symmetric; at most ``max_evaluated`` ground-truth pairs (a seeded random subset)."""
+    geodesic error on the source mesh (V_source, F_source; the map points into it), normalised
+    by sqrt(source area), direct and (with a mirrored truth) symmetric; at most
+    ``max_evaluated`` ground-truth pairs (a seeded random subset)."""
     from dataclasses import replace
 
-    g_x, g_y, g_sym = ground_truth(gt, x.n_vertices, y.n_vertices)
+    if np.shape(V_source)[0] != corr.n_source:
+        raise MatchingError(f"the source mesh has {np.shape(V_source)[0]} vertices, the "
+                            f"correspondence {corr.n_source}")
+    g_x, g_y, g_sym = ground_truth(gt, corr.n_source, corr.n_target)
     if g_x.size == 0:
         raise MatchingError("the ground truth is empty")
     if g_x.size > max_evaluated:
         keep = np.sort(np.random.default_rng(0).choice(g_x.size, max_evaluated, replace=False))
         g_x, g_y = g_x[keep], g_y[keep]
         g_sym = None if g_sym is None else g_sym[keep]
-    ev = evaluate_map(x.vertices, x.faces, corr.p2p, g_x, g_y, gt_1_sym=g_sym, method=method)
+    ev = evaluate_map(V_source, F_source, corr.p2p, g_x, g_y, gt_1_sym=g_sym, method=method)
     return replace(corr, evaluation=Evaluation(
         mean_geodesic_error=ev.mean_error, errors=ev.errors,
         mean_symmetric_geodesic_error=ev.mean_symmetric_error,
