@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 
 from fmap_hier.correspondence import Correspondence, Evaluation
-from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices
+from fmap_hier.lift import lift_fmap, lift_point_map
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
 from matching.api import match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import evaluate_map, read_vts
 from matching.icp import icp_refine
-from matching.knn import MatchingError, partitioned_nearest_neighbors
+from matching.knn import MatchingError
 from matching.zoomout import zoomout
 
 __all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes", "pair_parameters"]
@@ -217,10 +217,8 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
                           evals_source=x.fine.evals, evals_target=y.fine.evals)
             p2p = None
         else:
-            sx = x.simplification
-            reps = representative_vertices(x.unit_vertices, sx.vertices * x.scale,
-                                           sx.assignment)
-            p2p = lift_point_map(p2p_coarse, y.simplification.assignment, reps)
+            p2p = lift_point_map(p2p_coarse, y.simplification.assignment,
+                                 x.proxy_representatives())
             C = p2p_to_fmap(p2p, phi_x[:, :kl], phi_y[:, :kl], m_y)
         timings["lift"] = time.perf_counter() - t0
 
@@ -228,10 +226,7 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
         if options.fine_refine == "zoomout":
             samples = options.zoomout_samples
             if samples == "proxy":
-                samples = tuple(representative_vertices(s.unit_vertices,
-                                                        s.simplification.vertices * s.scale,
-                                                        s.simplification.assignment)
-                                for s in (x, y))
+                samples = (x.proxy_representatives(), y.proxy_representatives())
             elif samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
                 samples = None
             r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
@@ -241,9 +236,8 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
             r = icp_refine(C, phi_x[:, :kl], phi_y[:, :kl])
             C, p2p = r.fmap_12, r.p2p_21
         elif p2p is None:
-            p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl]) if cells is None else \
-                partitioned_nearest_neighbors(phi_y[:, :kl], phi_x[:, :kl] @ C.T, cells,
-                                              n_probe=options.n_probe)
+            p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
+                              n_probe=options.n_probe)
         timings["fine_refine"] = time.perf_counter() - t0
     return C, p2p, coarse_fmap, np.asarray(p2p_coarse, dtype=np.int64)
 

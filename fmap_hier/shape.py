@@ -140,6 +140,17 @@ class PreparedShape:
             return self.vertices, self.faces
         return self.simplification.vertices, self.simplification.faces
 
+    def proxy_representatives(self) -> np.ndarray:
+        """(m,) for each proxy vertex, the fine vertex merged into it that lies closest to it
+        (:func:`fmap_hier.lift.representative_vertices`)."""
+        from fmap_hier.lift import representative_vertices
+
+        if self.simplification is None:
+            raise SimplificationError(f"{self.name} was prepared without a proxy (coarse=0)")
+        s = self.simplification
+        return representative_vertices(self.unit_vertices, s.vertices * self.scale,
+                                       s.assignment)
+
     @property
     def matched_spectrum(self) -> Spectrum:
         return self.fine if self.coarse is None else self.coarse

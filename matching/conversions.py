@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from matching._checks import check_basis, check_fmap, check_point_map, check_weights
-from matching.knn import nearest_neighbors
+from matching.knn import MatchingError, nearest_neighbors, partitioned_nearest_neighbors
 
 # check_point_map lives in matching._checks with the other validators; it is also imported
 # from here, where the point-map conventions are defined.
@@ -36,18 +36,29 @@ def p2p_to_fmap(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
 
 
 def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
-                adjoint: bool = False) -> np.ndarray:
+                adjoint: bool = False, cells1: np.ndarray | None = None,
+                n_probe: int = 16) -> np.ndarray:
     """Point map p2p_21 (n2,) from a functional map C_12 (k2 × k1).
 
     Default (pyFM's): each vertex of shape 2, embedded as its row of Φ2, is matched to the
     nearest row of Φ1 C_12ᵀ. ``adjoint=True`` matches rows of Φ2 C_12 to rows of Φ1 instead
     (the adjoint map; equivalent when C_12 is orthogonal, more robust when it is not).
+
+    ``cells1``: (n1,) cell labels of shape 1's vertices (e.g. the proxy vertex each was merged
+    into); each vertex of shape 2 is then compared with the rows of its ``n_probe`` nearest
+    cells only (:func:`matching.knn.partitioned_nearest_neighbors`). Not with ``adjoint``.
     """
     fmap_12 = check_fmap(fmap_12)
     k2, k1 = fmap_12.shape
     basis1 = check_basis("basis1", basis1, k1)
     basis2 = check_basis("basis2", basis2, k2)
     if adjoint:
+        if cells1 is not None:
+            raise MatchingError("cells1 partitions the rows of Φ1 Cᵀ; it does not apply to the "
+                                "adjoint conversion")
         return nearest_neighbors(basis2 @ fmap_12, basis1)
+    if cells1 is not None:
+        return partitioned_nearest_neighbors(basis2, basis1 @ fmap_12.T, cells1,
+                                             n_probe=n_probe)
     return nearest_neighbors(basis2, basis1 @ fmap_12.T)
 

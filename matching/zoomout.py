@@ -68,7 +68,7 @@ from scipy.linalg import solve_triangular
 from matching._checks import check_basis, check_count, check_fmap, check_indices, check_weights
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.icp import RefineResult
-from matching.knn import MatchingError, nearest_neighbors, partitioned_nearest_neighbors
+from matching.knn import MatchingError, nearest_neighbors
 
 
 def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarray:
@@ -149,7 +149,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         final_cells: (n1,) cell labels of shape 1's vertices (e.g. the proxy vertex each was
             merged into). When given, the final full-resolution point map searches only the
             ``n_probe`` nearest cells of each vertex of shape 2
-            (:func:`matching.knn.partitioned_nearest_neighbors`) instead of all of shape 1:
+            (``fmap_to_p2p(..., cells1=)``) instead of all of shape 1:
             on TOSCA full-res cat0 → cat3 (27,894 vertices, k = 100, 600 cells) the point map was
             99.98 % identical at n_probe = 16 (99.4 % at 8), 7.3× (9.9×) faster than the full
             search. Not with ``adjoint``.
@@ -233,14 +233,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             C = solve_triangular(R[:k_next, :k_next], rhs, lower=False)
         energies.append(orthogonality_defect(C))
         k = k_next
-    if final_cells is None:
-        p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint)
-    else:
-        if adjoint:
-            raise MatchingError("final_cells searches rows of Φ1 Cᵀ; it does not apply to the "
-                                "adjoint conversion")
-        k = C.shape[0]
-        p2p_full = partitioned_nearest_neighbors(evecs2[:, :k], evecs1[:, :k] @ C.T,
-                                                 final_cells, n_probe=n_probe)
+    p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint, cells1=final_cells,
+                           n_probe=n_probe)
     return RefineResult(fmap_12=C, p2p_21=p2p_full, energies=np.asarray(energies),
                         n_iterations=len(energies))
