@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 
@@ -93,3 +95,12 @@ def two_spheres(level: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Two disjoint icospheres (two connected components)."""
     V, F = icosphere(level)
     return np.vstack([V, V + [3.0, 0.0, 0.0]]), np.vstack([F, F + len(V)])
+
+
+def write_off(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
+    """Write an ASCII OFF file by hand (independently of simplify.mesh_io) and return its path."""
+    lines = ["OFF", f"{len(V)} {len(F)} 0"]
+    lines += [f"{x:.17g} {y:.17g} {z:.17g}" for x, y, z in V]
+    lines += [f"3 {a} {b} {c}" for a, b, c in F]
+    path.write_text("\n".join(lines) + "\n")
+    return path

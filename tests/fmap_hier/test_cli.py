@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from meshes import icosphere
+from meshes import icosphere, write_off
 
 import simplify
 from fmap_hier.cli import main
@@ -28,14 +28,6 @@ from simplify.result import Simplification
 
 # --------------------------------------------------------------------------------------------
 # helpers
-
-
-def write_off(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
-    lines = ["OFF", f"{len(V)} {len(F)} 0"]
-    lines += [f"{x:.17g} {y:.17g} {z:.17g}" for x, y, z in V]
-    lines += [f"3 {a} {b} {c}" for a, b, c in F]
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 @pytest.fixture

@@ -8,20 +8,12 @@ import h5py
 import numpy as np
 import pytest
 from matplotlib.image import imread
-from meshes import icosphere
+from meshes import icosphere, write_off
 
 from fmap_hier.cli import main
 from simplify.eigen import laplacian_eigenpairs
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.spectral_distances import spectral_distances
-
-
-def write_off(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
-    lines = ["OFF", f"{len(V)} {len(F)} 0"]
-    lines += [f"{x:.17g} {y:.17g} {z:.17g}" for x, y, z in V]
-    lines += [f"3 {a} {b} {c}" for a, b, c in F]
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 @pytest.fixture
