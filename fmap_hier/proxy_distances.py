@@ -19,6 +19,18 @@ merged into) and the restriction P (m × n, rows sum to 1):
   area), so lifted fields are piecewise linear on the proxy's triangles. Needs the fine
   positions once, when the proxy is built.
 
+Scale (``proxy_spectrum(..., unit_area=True)``, the default): the proxy is rescaled to its *own*
+unit area before its eigenpairs are used, λ̃ ← Ã λ̃ and Φ̃ ← √Ã Φ̃, Ã the proxy's area at the fine
+mesh's unit-area scale — the project's convention for every mesh, and what the quantities are
+defined for. Spectral placements on the collapsed edges cut convex regions inward, so spectral
+proxies lose ≈ 5–10 % of the area (QEM proxies ≈ 0.3 %); at the fine scale that deficit raises
+the low proxy eigenvalues by the same factor and biases diffusion and biharmonic distances and
+the HKS. Measured on TOSCA cat0 (27,894 → 600, K = K̃ = 100, 20 sources, assignment lift):
+spectral proxy area 0.930, relative L2 error 0.096 → 0.067 (diffusion), 0.053 → 0.046
+(biharmonic); the commute-time distance is scale-invariant and unchanged; QEM (area 1.003)
+changes by < 0.001. ``unit_area=False`` keeps the fine scale (the scale of the stored
+C_{X,X̃}).
+
 Query (``source_map``): the distances are measured from the coarse vertex ``assignment[x]``, or
 from the interpolated embedding point Σ_j T[x, j] ψ̃(j) (T = W or B, ψ̃ the proxy's spectral
 embedding). Result (``lift``): fine vertex y gets d̃(assignment[y]) or Σ_j T[y, j] d̃(j).
@@ -36,7 +48,7 @@ import scipy.sparse as sp
 
 from simplify.eigen import laplacian_eigenpairs
 from simplify.errors import FmapHierError
-from simplify.operators import laplacian_operators
+from simplify.operators import laplacian_operators, surface_area
 from simplify.result import Simplification
 from simplify.spectral_distances import (
     DISTANCE_KINDS,
@@ -64,8 +76,9 @@ class ProxySpectrum:
     """What evaluating spectral quantities on a proxy needs (n fine, m coarse, K̃ eigenpairs).
 
     Attributes:
-        evals: (K̃,) proxy eigenvalues λ̃ at the fine mesh's unit-area scale.
-        evecs: (m, K̃) proxy eigenvectors Φ̃, M̃-orthonormal.
+        evals: (K̃,) proxy eigenvalues λ̃ (at the proxy's own unit area by default; see the
+            module docstring, "Scale").
+        evecs: (m, K̃) proxy eigenvectors Φ̃, M̃-orthonormal at that scale.
         assignment: (n,) int64 coarse vertex of each fine vertex.
         weights: W, (n, m) CSR, rows sum to 1 (module docstring).
         barycentric: B, (n, m) CSR, rows sum to 1, or None when the fine positions were not
@@ -144,12 +157,15 @@ def barycentric_transfer(fine_vertices: np.ndarray, coarse_vertices: np.ndarray,
 
 
 def proxy_spectrum(simplification: Simplification, *, k: int | None = None,
-                   fine_vertices: np.ndarray | None = None) -> ProxySpectrum:
+                   fine_vertices: np.ndarray | None = None,
+                   unit_area: bool = True) -> ProxySpectrum:
     """The proxy's spectrum and the fine ↔ coarse transfer of a simplification.
 
     Uses the stored coarse eigenpairs (truncated to ``k``) when there are enough of them;
     otherwise (e.g. a file saved without coarse eigenvectors, or ``k`` larger than stored)
-    solves for them on the coarse mesh at the fine mesh's unit-area scale.
+    solves for them on the coarse mesh at the fine mesh's unit-area scale. Then, with
+    ``unit_area``, rescales them to the proxy's own unit area: λ̃ ← Ã λ̃, Φ̃ ← √Ã Φ̃ (Ã = the
+    proxy's area at the fine scale; module docstring, "Scale").
 
     Args:
         simplification: result of :func:`simplify.simplify_mesh` or
@@ -157,6 +173,7 @@ def proxy_spectrum(simplification: Simplification, *, k: int | None = None,
         k: number of proxy eigenpairs K̃ (default: all stored, else min(100, m)).
         fine_vertices: (n, 3) fine positions in the input's units; enables the "barycentric"
             transfer (one closest-point query per fine vertex, done here once).
+        unit_area: rescale the proxy to its own unit area (default) or keep the fine scale.
     """
     s = simplification
     m = s.n_coarse
@@ -171,6 +188,12 @@ def proxy_spectrum(simplification: Simplification, *, k: int | None = None,
         kk = min(100, m) if k is None else int(k)
         L, mass = laplacian_operators(np.asarray(s.vertices) * s.scale, s.faces)
         evals, evecs = laplacian_eigenpairs(L, mass, kk)
+    if unit_area:
+        # Eigenpairs of the proxy scaled by 1/√Ã in length: λ scales by Ã, and Φ by √Ã to
+        # stay orthonormal for the mass matrix, which scales by 1/Ã.
+        area = surface_area(np.asarray(s.vertices, dtype=np.float64) * s.scale, s.faces)
+        evals = evals * area
+        evecs = evecs * np.sqrt(area)
     assignment = np.asarray(s.assignment, dtype=np.int64)
     if assignment.min() < 0 or assignment.max() >= m:
         raise FmapHierError("simplification assignment has coarse indices out of range")

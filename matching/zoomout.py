@@ -41,6 +41,13 @@ loaded 2-core machine (compare within a group of runs only):
     2,500 samples, step 2, last 1 / 2 steps full        58.7 / 58.6 (50.7 / 50.6)   5.8 / 6.4 s
     2,500 / 3,000 samples in 3D, step 2                 59.4 / 59.5    5.7 / 9.2 s  same run
 
+and, in a later run on all 17 pairs (17-pair means; time as a fraction of pyFM's in the same
+process): the default 50.8 at 0.163, pyFM 51.2; every step at full resolution with the
+inverted-file search of ``partitioned_nearest_neighbors`` instead of samples (cells = the 3D
+Voronoi cells of 64 or 128 farthest points of shape 1; 8 or 16 probed) — step 2: 51.3 at 0.168
+(64 / 8), 50.0 at 0.209 (128 / 16); step 1: 50.9 at 0.329 (64 / 8), 52.5 at 0.406 (128 / 16).
+Within the pair-to-pair noise of the default, and not faster, so the default stays.
+
 Sampling perturbs the trajectory of the iterations; a few pairs move by several ×10⁻³ either
 way (another FPS seed moves them as much) and dominate the means. The full-resolution hybrid
 barely helps (−0.1 ×10⁻³ per full step, for one 5K × 5K search each, ~0.2 s here) — the

@@ -21,7 +21,9 @@ from fmap_hier.proxy_distances import (
     proxy_spectrum,
 )
 from simplify import simplify_mesh
+from simplify.eigen import laplacian_eigenpairs
 from simplify.errors import FmapHierError, SimplificationWarning
+from simplify.operators import laplacian_operators, normalize_area, surface_area
 from simplify.spectral_distances import (
     default_diffusion_time,
     heat_kernel_signature,
@@ -82,7 +84,8 @@ def test_assignment_lift_is_piecewise_constant_and_matches_the_coarse_values(pro
     cells = proxy.assignment
     coarse = spectral_distances(proxy.evals, proxy.evecs, cells[5], kind="biharmonic")
     other = np.arange(proxy.n_fine) != 5
-    np.testing.assert_allclose(d[other], coarse[cells][other], rtol=1e-9, atol=1e-12)
+    # atol: at the source's own cell d = sqrt(rounding of d² ≈ 1e-18), i.e. ~1e-9, not 0.
+    np.testing.assert_allclose(d[other], coarse[cells][other], rtol=1e-9, atol=1e-7)
 
 
 def test_engine_restriction_makes_weights_equal_assignment(proxy):
@@ -135,10 +138,34 @@ def test_recomputed_proxy_spectrum_gives_the_same_distances(bumpy, proxy):
     np.testing.assert_allclose(again.evals, proxy.evals, rtol=1e-6, atol=1e-9)
     d1 = proxy_distances(proxy, [1, 300], kind="commute")
     d2 = proxy_distances(again, [1, 300], kind="commute")
-    np.testing.assert_allclose(d2, d1, rtol=1e-5, atol=1e-8)
+    np.testing.assert_allclose(d2, d1, rtol=1e-5, atol=1e-7)  # sqrt of rounding near 0
     # A Simplification works directly too, and a scalar source gives a 1-D result.
     assert proxy_distances(simp, 1, kind="commute").shape == (simp.n_fine,)
     assert proxy_spectrum(simp, k=10).evecs.shape == (simp.n_coarse, 10)
+
+
+def test_unit_area_proxy_spectrum_is_the_spectrum_of_the_rescaled_proxy(bumpy, proxy):
+    _, _, simp = bumpy
+    k = proxy.evals.size
+    Vc, _ = normalize_area(simp.vertices, simp.faces)  # the proxy at its own unit area
+    L, mass = laplacian_operators(Vc, simp.faces)
+    evals, evecs = laplacian_eigenpairs(L, mass, k)
+    np.testing.assert_allclose(proxy.evals[1:], evals[1:], rtol=1e-6)
+    # Φ̃ is M̃-orthonormal for the rescaled proxy; φ² (sign-free) equals the direct solve's
+    # wherever the eigenvalue is simple.
+    np.testing.assert_allclose(proxy.evecs.T @ (mass[:, None] * proxy.evecs), np.eye(k),
+                               atol=1e-8)
+    simple = np.flatnonzero(np.diff(evals[:8]) > 1e-6 * evals[7])[:3]
+    np.testing.assert_allclose(proxy.evecs[:, simple] ** 2, evecs[:, simple] ** 2, atol=1e-8)
+    # unit_area=False returns the stored eigenpairs (the fine mesh's scale) untouched.
+    fine_scale = proxy_spectrum(simp, k=k, unit_area=False)
+    np.testing.assert_array_equal(fine_scale.evals, simp.coarse_eigenvalues[:k])
+    area = surface_area(simp.vertices * simp.scale, simp.faces)
+    assert area != pytest.approx(1.0, abs=1e-3)  # the rescaling is not a no-op here
+    np.testing.assert_allclose(proxy.evals, fine_scale.evals * area, rtol=1e-12)
+    # The commute-time distance is scale-invariant: both scales give it.
+    np.testing.assert_allclose(proxy_distances(proxy, [3], kind="commute"),
+                               proxy_distances(fine_scale, [3], kind="commute"), rtol=1e-9)
 
 
 def test_errors(bumpy, proxy):
