@@ -15,6 +15,11 @@ so (:func:`lift_fmap`) C_{X,Y} = argmin_C ‖C_{Y,Ỹ} C − C_{X̃,Ỹ} C_{X,X�
 regulariser (α = 0: plain least squares, C = C_{Y,Ỹ}⁺ C_{X̃,Ỹ} C_{X,X̃}). The fine point map
 then comes from nearest neighbours in the spectral embedding (``matching.fmap_to_p2p``).
 
+The converse (:func:`restrict_fmap`) takes a fine map to the proxies by the same relation,
+C_{X̃,Ỹ} = argmin_C̃ ‖C̃ C_{X,X̃} − C_{Y,Ỹ} C_{X,Y}‖²_F = C_{Y,Ỹ} C_{X,Y} C_{X,X̃}⁺ (restricted
+to the leading blocks): the pipeline estimates its initial map on the fine meshes, where the
+orientation term is reliable, and refines it on the proxies.
+
 The other lift (:func:`lift_point_map`) carries the coarse point map through the binary
 assignment: fine y → its proxy vertex ỹ → the matched proxy vertex x̃ → one representative fine
 vertex of x̃ (the fine vertex merged into x̃ that lies closest to it).
@@ -27,7 +32,7 @@ import numpy as np
 from matching._checks import check_evals, check_fmap, check_indices, check_point_map
 from matching.knn import MatchingError
 
-__all__ = ["lift_fmap", "lift_point_map", "representative_vertices"]
+__all__ = ["lift_fmap", "lift_point_map", "representative_vertices", "restrict_fmap"]
 
 
 def lift_fmap(fmap_coarse: np.ndarray, reduction_source: np.ndarray,
@@ -111,6 +116,37 @@ def representative_vertices(vertices: np.ndarray, coarse_vertices: np.ndarray,
     if np.count_nonzero(first) != m:
         raise MatchingError("some coarse vertex has no fine vertex assigned to it")
     return order[first].astype(np.int64)
+
+
+def restrict_fmap(fmap_fine: np.ndarray, reduction_source: np.ndarray,
+                  reduction_target: np.ndarray, *, size: tuple[int, int] | None = None
+                  ) -> np.ndarray:
+    r"""Coarse functional map C_{X̃,Ỹ} of a fine one: the least-squares inverse of
+    :func:`lift_fmap` (α = 0).
+
+    C_{X̃,Ỹ} = A_Y C_{X,Y} A_X⁺ with A_X = C_{X,X̃}[:k̃_X, :k_X] and A_Y = C_{Y,Ỹ}[:k̃_Y, :k_Y],
+    the minimiser of ‖C̃ A_X − A_Y C_{X,Y}‖²_F. When A_X has full column rank (k_X ≤ k̃_X),
+    ``lift_fmap(restrict_fmap(C), ...)`` returns C.
+
+    Args:
+        fmap_fine: (k_Y, k_X) C_{X,Y}.
+        reduction_source: (≥k̃_X, ≥k_X) C_{X,X̃}. reduction_target: (≥k̃_Y, ≥k_Y) C_{Y,Ỹ}.
+        size: (k̃_Y, k̃_X) of the result; default (k_Y, k_X).
+
+    Returns:
+        (k̃_Y, k̃_X) C_{X̃,Ỹ}.
+    """
+    fmap_fine = check_fmap(fmap_fine, name="fmap_fine")
+    k_y, k_x = fmap_fine.shape
+    kc_y, kc_x = (k_y, k_x) if size is None else (int(size[0]), int(size[1]))
+    red_x = check_fmap(reduction_source, name="reduction_source")
+    red_y = check_fmap(reduction_target, name="reduction_target")
+    if kc_x < 1 or kc_y < 1 or red_x.shape[0] < kc_x or red_x.shape[1] < k_x \
+            or red_y.shape[0] < kc_y or red_y.shape[1] < k_y:
+        raise MatchingError(
+            f"cannot restrict a {k_y} × {k_x} map to {kc_y} × {kc_x} with reduced maps of "
+            f"shapes {red_y.shape} (target) and {red_x.shape} (source)")
+    return red_y[:kc_y, :k_y] @ fmap_fine @ np.linalg.pinv(red_x[:kc_x, :k_x])
 
 
 def lift_point_map(p2p_coarse: np.ndarray, assignment_target: np.ndarray,

@@ -2,9 +2,16 @@ r"""The hierarchical matching pipeline: match the proxies, lift the result, poli
 
 Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
 
-1. **Proxy matching** — :func:`matching.match_meshes` on the two proxies (descriptor init with
-   the orientation term, then ``refine``: BCICP-style, ICP or ZoomOut), giving the proxy point
-   map p2p_{ỸX̃} and from it C_{X̃,Ỹ} = Φ̃_Yᵀ M̃_Y Φ̃_X[p2p] of size ``k_lift``.
+1. **Proxy matching** — :func:`matching.match_meshes` on the two proxies (an initial map, then
+   ``refine``: BCICP-style, ICP or ZoomOut), giving the proxy point map p2p_{ỸX̃} and from it
+   C_{X̃,Ỹ} = Φ̃_Yᵀ M̃_Y Φ̃_X[p2p] of size ``k_lift``. The initial map (``init``): ``"fine"``
+   (default) fits the k_init × k_init descriptor map with the orientation term on the *fine*
+   meshes (:func:`matching.fit_initial_map`) and restricts it to the proxies,
+   C⁰_{X̃,Ỹ} = C_{Y,Ỹ} C⁰_{X,Y} C_{X,X̃}⁺ (:func:`fmap_hier.lift.restrict_fmap`); ``"proxy"``
+   fits it on the proxies. On 600-vertex proxies of left/right-symmetric shapes the
+   orientation term is much less reliable than on the fine meshes: on the 134 TOSCA-5K test
+   pairs ``"proxy"`` gave a mean error of 0.0517 with 24 pairs counted as mirrored, ``"fine"``
+   0.0415 with 19 (direct ZoomOut 0.0501, 17; README).
 2. **Lift** — ``lift="fmap"``: C_{X,Y} = argmin ‖C_{Y,Ỹ} C − C_{X̃,Ỹ} C_{X,X̃}‖²
    (:func:`fmap_hier.lift.lift_fmap`, optional Laplacian-commutativity regulariser);
    ``lift="p2p"``: the proxy point map carried through the assignments
@@ -28,9 +35,9 @@ from typing import Any
 import numpy as np
 
 from fmap_hier.correspondence import Correspondence, Evaluation
-from fmap_hier.lift import lift_fmap, lift_point_map
+from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
-from matching.api import match_meshes
+from matching.api import fit_initial_map, match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import evaluate_map, read_vts
 from matching.icp import icp_refine
@@ -42,6 +49,7 @@ __all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes", "p
 REFINES = ("bcicp", "icp", "zoomout", "pmf", "none")
 FINE_REFINES = ("zoomout", "icp", "none")
 LIFTS = ("fmap", "p2p")
+INITS = ("fine", "proxy")
 
 
 @dataclass(frozen=True)
@@ -67,6 +75,8 @@ class PairOptions:
             its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
             partitioned_nearest_neighbors`); 0 searches every source vertex. 16 gave 99.98 % of
             the exact point map on cat0 → cat3 at 7.3× less time (8: 99.4 %, 9.9×).
+        init: where the initial map is fitted with proxies: "fine" (then restricted to the
+            proxies) or "proxy" (module docstring).
         orientation: orientation-preserving term in the initial map.
         threads: BLAS threads (threadpoolctl) for the pair stage.
     """
@@ -81,6 +91,7 @@ class PairOptions:
     zoomout_samples: int | str | None = 2500
     zoomout_step: int = 2
     n_probe: int = 16
+    init: str = "fine"
     orientation: bool = True
     threads: int = 1
 
@@ -90,6 +101,8 @@ class PairOptions:
         if self.fine_refine not in FINE_REFINES:
             raise MatchingError(f"unknown fine_refine {self.fine_refine!r}; choose one of "
                                 f"{FINE_REFINES}")
+        if self.init not in INITS:
+            raise MatchingError(f"unknown init {self.init!r}; choose one of {INITS}")
         if self.lift not in LIFTS:
             raise MatchingError(f"unknown lift {self.lift!r}; choose one of {LIFTS}")
         if self.k_proxy is not None and (isinstance(self.k_proxy, bool) or not isinstance(
@@ -146,6 +159,9 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
 
     Vx, Fx = x.matched_mesh
     Vy, Fy = y.matched_mesh
+    fmap_init = None
+    if not direct and options.init == "fine":
+        fmap_init = _fine_initial_map(x, y, options, timings)  # its own stage, "fine_init"
     t0 = time.perf_counter()
     k_match = K if direct else min(K, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1],
                                    options.k_proxy or K)
@@ -162,10 +178,11 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                        zoomout_step=options.zoomout_step,
                        descriptors1=x.descriptors if cached_descr else None,
                        descriptors2=y.descriptors if cached_descr else None,
-                       threads=options.threads, progress=progress)
+                       fmap_init=fmap_init, threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
-    for stage in ("init", "refine"):
-        timings[f"{'' if direct else 'coarse_'}{stage}"] = res.timings.get(stage, 0.0)
+    if fmap_init is None:
+        timings[f"{'' if direct else 'coarse_'}init"] = res.timings.get("init", 0.0)
+    timings[f"{'' if direct else 'coarse_'}refine"] = res.timings.get("refine", 0.0)
 
     coarse_fmap = coarse_p2p = None
     if direct:
@@ -195,6 +212,23 @@ def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
     params = {"shape": shape.as_dict(), "pair": asdict(pair),
               "refine_used": pair.resolved_refine(shape.coarse == 0)}
     return json.loads(json.dumps(params, sort_keys=True))
+
+
+def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
+                      timings: dict[str, float]) -> np.ndarray:
+    """The k_init × k_init initial map fitted on the fine meshes, restricted to the proxies."""
+    from threadpoolctl import threadpool_limits
+
+    t0 = time.perf_counter()
+    k = options.k_init
+    with threadpool_limits(limits=options.threads, user_api="blas"):
+        C_fine, _ = fit_initial_map(
+            x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine, k_init=k,
+            descriptor=x.options.descriptor, n_descr=x.options.n_descr,
+            subsample=x.options.descr_subsample, orientation=options.orientation)
+    C = restrict_fmap(C_fine, x.simplification.fmap, y.simplification.fmap, size=(k, k))
+    timings["fine_init"] = time.perf_counter() - t0
+    return C
 
 
 def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
@@ -321,7 +355,8 @@ def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source
 def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: str = "spectral",
           refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
           k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
-          zoomout_samples: int | None = 2500, gt: Any = None, cache: bool = True,
+          zoomout_samples: int | None = 2500, init: str = "fine", gt: Any = None,
+          cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
           target_name: str | None = None, threads: int = 1, jobs: int = 2,
           progress: bool = False) -> Correspondence:
@@ -331,8 +366,8 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
         source, target: mesh file paths or (V, F) pairs of arrays.
         coarse: proxy size (0: match the fine meshes directly, the baseline). k: eigenpairs.
         cost: the simplifier's cost ("spectral", or "qem" / "edge_length" for comparison).
-        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples, threads:
-            :class:`PairOptions`.
+        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples, init,
+            threads: :class:`PairOptions`.
         gt: ground truth for an evaluation (:func:`ground_truth`), or None.
         cache, cache_dir: the shape cache (:mod:`fmap_hier.cache`); on by default.
         source_name, target_name: labels (default: file stems).
@@ -347,7 +382,7 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
     """
     options = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
                           regularization=regularization, fine_refine=fine_refine,
-                          zoomout_samples=zoomout_samples, threads=threads)
+                          zoomout_samples=zoomout_samples, init=init, threads=threads)
     t_start = time.perf_counter()
     shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
                                         jobs=jobs, k=k, coarse=coarse, cost=cost, cache=cache,

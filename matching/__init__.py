@@ -9,7 +9,14 @@ for each vertex of shape 2, a vertex of shape 1 (it pulls functions back: f2 = f
 engine, and never imports ``fmap_hier``.
 """
 
-from matching.api import REFINEMENTS, MatchResult, Spectrum, match_meshes, mesh_spectrum
+from matching.api import (
+    REFINEMENTS,
+    MatchResult,
+    Spectrum,
+    fit_initial_map,
+    match_meshes,
+    mesh_spectrum,
+)
 from matching.bcicp import BCICPResult, bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors, hks, wks
@@ -47,6 +54,7 @@ __all__ = [
     "descriptors",
     "evaluate_map",
     "fit_fmap",
+    "fit_initial_map",
     "fmap_to_p2p",
     "geodesic_distances",
     "geodesic_errors",

@@ -14,7 +14,7 @@ from numbers import Integral
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from matching._checks import check_matrix
+from matching._checks import check_fmap, check_matrix
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
@@ -85,6 +85,60 @@ def _check_spectrum(name: str, spectrum: Spectrum, n: int, k: int) -> Spectrum:
     return Spectrum(evals, evecs, mass)
 
 
+def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.ndarray,
+                    F2: np.ndarray, spectrum2: Spectrum, *, k_init: int = 20,
+                    descriptor: str = "wks", n_descr: int = 100, subsample: int = 5,
+                    orientation: bool = True, descriptors1: np.ndarray | None = None,
+                    descriptors2: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, dict[str, float]]:
+    """The descriptor-based initial map of :func:`match_meshes`, on its own.
+
+    Descriptors (unless given) → C_12 of size ``k_init`` × ``k_init`` by L-BFGS-B over
+    descriptor preservation, Laplacian and descriptor commutativity and, with ``orientation``,
+    the orientation-preserving term (:func:`matching.fmap_solve.fit_fmap`).
+
+    Args:
+        V1, F1, V2, F2: validated meshes, in any units (scaled to unit area here, for the
+            orientation term's normals and gradients).
+        spectrum1, spectrum2: their unit-area :class:`Spectrum` (≥ k_init pairs).
+        k_init, descriptor, n_descr, subsample, orientation, descriptors1, descriptors2: as in
+            :func:`match_meshes`.
+
+    Returns:
+        ``(C_12 (k_init, k_init), timings)`` with timings "descriptors" and "init" (seconds).
+    """
+    k_init = int(k_init)
+    n1, n2 = np.shape(V1)[0], np.shape(V2)[0]
+    spectrum1 = _check_spectrum("spectrum1", spectrum1, n1, k_init)
+    spectrum2 = _check_spectrum("spectrum2", spectrum2, n2, k_init)
+    ev1, phi1, m1 = spectrum1.evals, spectrum1.evecs, spectrum1.mass
+    ev2, phi2, m2 = spectrum2.evals, spectrum2.evecs, spectrum2.mass
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if descriptors1 is None and descriptors2 is None:
+        d1 = descriptors(ev1, phi1, m1, kind=descriptor, n_descr=n_descr, subsample=subsample)
+        d2 = descriptors(ev2, phi2, m2, kind=descriptor, n_descr=n_descr, subsample=subsample)
+    elif descriptors1 is None or descriptors2 is None:
+        raise MatchingError("pass both descriptors1 and descriptors2, or neither")
+    else:
+        d1 = check_matrix("descriptors1", descriptors1, n1)
+        d2 = check_matrix("descriptors2", descriptors2, n2)
+        if d1.shape[1] != d2.shape[1]:
+            raise MatchingError(f"descriptors1 and descriptors2 have {d1.shape[1]} and "
+                                f"{d2.shape[1]} columns; they must match")
+    timings["descriptors"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    mesh_kw = {}
+    if orientation:
+        mesh_kw = {"V1": normalize_area(V1, F1)[0], "F1": F1,
+                   "V2": normalize_area(V2, F2)[0], "F2": F2}
+    fit = fit_fmap(d1, d2, ev1, phi1, m1, ev2, phi2, m2, k1=k_init, k2=k_init,
+                   w_orient=None if orientation else 0.0, **mesh_kw)
+    timings["init"] = time.perf_counter() - t0
+    return fit.fmap_12, timings
+
+
 def match_meshes(
     V1: np.ndarray,
     F1: np.ndarray,
@@ -104,6 +158,7 @@ def match_meshes(
     zoomout_step: int = 2,
     descriptors1: np.ndarray | None = None,
     descriptors2: np.ndarray | None = None,
+    fmap_init: np.ndarray | None = None,
     threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
@@ -142,6 +197,10 @@ def match_meshes(
             slower (12.0 s against 1.5 s on a TOSCA-5K pair).
         descriptors1, descriptors2: precomputed (n1, d) and (n2, d) descriptor matrices (e.g.
             from a cache); then ``descriptor``, ``n_descr`` and ``subsample`` are not used.
+        fmap_init: a (k_init, k_init) initial C_12 to refine instead of the descriptor-based
+            one (no descriptors are computed; e.g. a map estimated on other meshes and
+            transported, as the hierarchical pipeline does; :func:`fit_initial_map` is the
+            default init on its own).
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -152,7 +211,8 @@ def match_meshes(
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
-                      given=(descriptors1, descriptors2), progress=progress)
+                      given=(descriptors1, descriptors2), fmap_init=fmap_init,
+                      progress=progress)
     if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
         raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
     with threadpool_limits(limits=int(threads), user_api="blas"):
@@ -160,11 +220,12 @@ def match_meshes(
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
-                      given=(descriptors1, descriptors2), progress=progress)
+                      given=(descriptors1, descriptors2), fmap_init=fmap_init,
+                      progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
-           subsample, orientation, zoomout_samples, zoomout_step, given,
+           subsample, orientation, zoomout_samples, zoomout_step, given, fmap_init,
            progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
@@ -197,26 +258,16 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     ev1, phi1, m1 = spectrum1.evals[:k], spectrum1.evecs[:, :k], spectrum1.mass
     ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass
 
-    t0 = time.perf_counter()
-    if given[0] is None and given[1] is None:
-        d1 = descriptors(ev1, phi1, m1, kind=descriptor, n_descr=n_descr, subsample=subsample)
-        d2 = descriptors(ev2, phi2, m2, kind=descriptor, n_descr=n_descr, subsample=subsample)
-    elif given[0] is None or given[1] is None:
-        raise MatchingError("pass both descriptors1 and descriptors2, or neither")
+    if fmap_init is None:
+        C0, t_init = fit_initial_map(V1, F1, Spectrum(ev1, phi1, m1), V2, F2,
+                                     Spectrum(ev2, phi2, m2), k_init=k_init,
+                                     descriptor=descriptor, n_descr=n_descr,
+                                     subsample=subsample, orientation=orientation,
+                                     descriptors1=given[0], descriptors2=given[1])
+        timings.update(t_init)
     else:
-        d1 = check_matrix("descriptors1", given[0], n1)
-        d2 = check_matrix("descriptors2", given[1], n2)
-        if d1.shape[1] != d2.shape[1]:
-            raise MatchingError(f"descriptors1 and descriptors2 have {d1.shape[1]} and "
-                                f"{d2.shape[1]} columns; they must match")
-    timings["descriptors"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    mesh_kw = {"V1": V1, "F1": F1, "V2": V2, "F2": F2} if orientation else {}
-    fit = fit_fmap(d1, d2, ev1, phi1, m1, ev2, phi2, m2, k1=k_init, k2=k_init,
-                   w_orient=None if orientation else 0.0, **mesh_kw)
-    C0 = fit.fmap_12
-    timings["init"] = time.perf_counter() - t0
+        C0 = check_fmap(fmap_init, name="fmap_init", shape=(k_init, k_init))
+        timings["descriptors"] = timings["init"] = 0.0
 
     t0 = time.perf_counter()
     p2p_12 = None

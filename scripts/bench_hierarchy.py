@@ -44,6 +44,7 @@ VARIANTS = {
     "fine_refine=none": {"fine_refine": "none"},
     "fine_refine=icp": {"fine_refine": "icp"},
     "refine=icp": {"refine": "icp"},
+    "init=proxy": {"init": "proxy"},
 }
 
 

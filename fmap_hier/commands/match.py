@@ -57,6 +57,10 @@ def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fine-refine", choices=("zoomout", "icp", "none"), default="zoomout",
                    help="polish of the lifted map on the fine meshes (default: %(default)s; "
                         "see the README for the measured trade-off)")
+    p.add_argument("--init", choices=("fine", "proxy"), default="fine",
+                   help="fit the initial map (descriptors + orientation term) on the fine "
+                        "meshes and restrict it to the proxies, or on the proxies (default: "
+                        "%(default)s; see the README)")
     p.add_argument("--lift", choices=("fmap", "p2p"), default="fmap",
                    help="lift the proxy map as a functional map by least squares ('fmap') or "
                         "as a point map through the assignments ('p2p') (default: %(default)s)")
@@ -150,7 +154,7 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
         corr = match_fn(source, target, coarse=args.coarse, k=args.k, cost=args.cost,
                         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift,
                         k_lift=args.k_lift, regularization=args.regularization,
-                        zoomout_samples=args.zoomout_samples,
+                        zoomout_samples=args.zoomout_samples, init=args.init,
                         gt=getattr(args, "gt", None), cache=not args.no_cache,
                         cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
                         **extra)

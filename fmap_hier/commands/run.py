@@ -14,7 +14,7 @@ COSTS = ("spectral", "qem", "edge_length")
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` subcommand to the subparsers ``sub``."""
-    from fmap_hier.pipeline import FINE_REFINES, LIFTS, REFINES, PairOptions
+    from fmap_hier.pipeline import FINE_REFINES, INITS, LIFTS, REFINES, PairOptions
     from fmap_hier.shape import ShapeOptions
 
     shape_defaults, pair_defaults = ShapeOptions(), PairOptions()
@@ -70,6 +70,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="proxy map refinement (default: bcicp with proxies, zoomout without)")
     p.add_argument("--fine-refine", choices=FINE_REFINES, default=pair_defaults.fine_refine,
                    help="polish of the lifted map on the fine meshes (default: %(default)s)")
+    p.add_argument("--init", choices=INITS, default=pair_defaults.init,
+                   help="where the initial map is fitted: on the fine meshes, then restricted "
+                        "to the proxies, or on the proxies (default: %(default)s)")
     p.add_argument("--lift", choices=LIFTS, default=pair_defaults.lift,
                    help="how the proxy map is lifted (default: %(default)s)")
     p.add_argument("--k-lift", type=positive_int, default=pair_defaults.k_lift, metavar="K",
@@ -98,7 +101,7 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         jobs=args.jobs, scheduler=args.scheduler, cache=not args.no_cache,
         cache_dir=args.cache_dir, k=args.k, coarse=args.coarse, cost=args.cost,
         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
-        progress=not args.quiet)
+        init=args.init, progress=not args.quiet)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2), file=out)

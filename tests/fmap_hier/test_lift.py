@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices
+from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices, restrict_fmap
 from fmap_hier.shape import prepare_shape
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.knn import MatchingError
@@ -66,6 +66,26 @@ def test_lift_of_the_identity_chain_is_exact():
     C_true = rng.normal(size=(k, k))
     coarse = red_y @ C_true @ np.linalg.inv(red_x)
     np.testing.assert_allclose(lift_fmap(coarse, red_x, red_y), C_true, atol=1e-9)
+
+
+def test_restriction_is_the_least_squares_inverse_of_the_lift():
+    # Reduced maps with more coarse rows than fine columns (full column rank): restricting a
+    # fine map to the proxies and lifting it back returns it exactly.
+    rng = np.random.default_rng(2)
+    red_x = rng.normal(size=(30, 20))
+    red_y = rng.normal(size=(30, 20))
+    C = rng.normal(size=(20, 20))
+    coarse = restrict_fmap(C, red_x, red_y, size=(30, 30))
+    assert coarse.shape == (30, 30)
+    np.testing.assert_allclose(lift_fmap(coarse, red_x, red_y), C, atol=1e-9)
+    # It minimises ‖C̃ A_X − A_Y C‖: the residual is orthogonal to the rows of A_X.
+    residual = coarse @ red_x - red_y @ C
+    np.testing.assert_allclose(residual @ red_x.T, 0.0, atol=1e-8)
+    # Leading blocks: a 20 × 20 map restricted to 10 × 10 uses C_{X,X̃}[:10, :20].
+    small = restrict_fmap(C, red_x, red_y, size=(10, 10))
+    np.testing.assert_allclose(small, red_y[:10] @ C @ np.linalg.pinv(red_x[:10]), atol=1e-12)
+    with pytest.raises(MatchingError, match="cannot restrict"):
+        restrict_fmap(C, red_x, red_y, size=(40, 10))
 
 
 def test_regularized_lift_solves_its_normal_equations():

@@ -39,8 +39,8 @@ def test_demo_pair_is_matched_within_the_bound(demo_result, demo):
     assert corr.coarse_p2p.shape == (600,)
     assert corr.evaluation is not None
     assert corr.mean_geodesic_error < DEMO_BOUND
-    for stage in ("prepare_source", "prepare_target", "coarse_match", "lift", "fine_refine",
-                  "total"):
+    for stage in ("prepare_source", "prepare_target", "fine_init", "coarse_match", "lift",
+                  "fine_refine", "total"):
         assert stage in corr.timings
 
 
@@ -56,7 +56,7 @@ def test_second_match_reads_both_shapes_from_the_cache(demo_result, demo):
 
 @pytest.mark.parametrize("options", [
     {"zoomout_samples": "proxy"}, {"lift": "p2p"}, {"fine_refine": "icp"},
-    {"fine_refine": "none", "n_probe": 0}, {"regularization": 1e-3},
+    {"fine_refine": "none", "n_probe": 0}, {"regularization": 1e-3}, {"init": "proxy"},
 ])
 def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
     _, cache = demo_result
@@ -141,6 +141,8 @@ def test_bad_inputs_are_clear_errors(tmp_path, demo):
         PairOptions(zoomout_samples="some")
     with pytest.raises(MatchingError, match="n_probe"):
         PairOptions(n_probe=-1)
+    with pytest.raises(MatchingError, match="unknown init"):
+        PairOptions(init="coarse")
     with pytest.raises(MatchingError, match="equal size"):
         ground_truth("identity", 10, 11)
     with pytest.raises(MatchingError, match="exceed"):

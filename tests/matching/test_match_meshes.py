@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from matching.api import Spectrum, match_meshes, mesh_spectrum
+from matching.api import Spectrum, fit_initial_map, match_meshes, mesh_spectrum
 from matching.knn import MatchingError
 from simplify import read_mesh, simplify_mesh
 
@@ -77,6 +77,27 @@ def test_precomputed_descriptors_are_used(spot_pair):
         match_meshes(V1, F1, V2, F2, descriptors1=d1, **kw)
     with pytest.raises(MatchingError, match="columns"):
         match_meshes(V1, F1, V2, F2, descriptors1=d1, descriptors2=d2[:, :5], **kw)
+
+
+def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
+    V1, F1, V2, F2, perm = spot_pair
+    s1 = mesh_spectrum(V1, F1, 40)[1]
+    s2 = mesh_spectrum(V2, F2, 40)[1]
+    kw = {"k": 40, "k_init": 20, "spectrum1": s1, "spectrum2": s2}
+    C0, timings = fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20)
+    assert set(timings) == {"descriptors", "init"}
+    default = match_meshes(V1, F1, V2, F2, **kw)
+    np.testing.assert_array_equal(C0, default.fmap_init)  # the same init, on its own
+    given = match_meshes(V1, F1, V2, F2, fmap_init=C0, **kw)
+    np.testing.assert_array_equal(given.p2p_21, default.p2p_21)
+    assert given.timings["init"] == 0.0
+    # A different start is really used: the mirror-like map -C0 ends elsewhere.
+    other = match_meshes(V1, F1, V2, F2, refine="none", fmap_init=-C0, **kw)
+    assert not np.array_equal(other.p2p_21, default.p2p_21)
+    with pytest.raises(MatchingError, match="fmap_init must have shape"):
+        match_meshes(V1, F1, V2, F2, fmap_init=C0[:10, :10], **kw)
+    with pytest.raises(MatchingError, match="NaN"):
+        match_meshes(V1, F1, V2, F2, fmap_init=np.full((20, 20), np.nan), **kw)
 
 
 @pytest.mark.parametrize(
