@@ -14,8 +14,9 @@ from fmap_hier.shape import prepare_shape
 from matching.knn import MatchingError
 from simplify.errors import MeshError, SimplificationError, StorageError
 
-#: Mean geodesic error (× sqrt(area)) the demo pair must stay under. Measured 0.0140 with the
-#: defaults (direct fine ZoomOut: 0.0140); a left/right flip or a broken lift gives > 0.1.
+#: Mean geodesic error (× sqrt(area)) the demo pair must stay under. Measured 0.0138 with the
+#: defaults (0.0140 with the proxy init; direct fine ZoomOut: 0.0140); a left/right flip or a
+#: broken lift gives > 0.1.
 DEMO_BOUND = 0.03
 
 
