@@ -14,7 +14,7 @@ from numbers import Integral
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from matching._checks import check_fmap, check_matrix
+from matching._checks import check_fmap, check_matrix, check_mesh
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
@@ -98,8 +98,9 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     the orientation-preserving term (:func:`matching.fmap_solve.fit_fmap`).
 
     Args:
-        V1, F1, V2, F2: validated meshes, in any units (scaled to unit area here, for the
-            orientation term's normals and gradients).
+        V1, F1, V2, F2: validated meshes (:func:`simplify.validate_mesh`; only array-level
+            checks here), in any units (scaled to unit area here, for the orientation term's
+            normals and gradients).
         spectrum1, spectrum2: their unit-area :class:`Spectrum` (≥ k_init pairs).
         k_init, descriptor, n_descr, subsample, orientation, descriptors1, descriptors2: as in
             :func:`match_meshes`.
@@ -107,8 +108,12 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     Returns:
         ``(C_12 (k_init, k_init), timings)`` with timings "descriptors" and "init" (seconds).
     """
+    V1, F1 = check_mesh(V1, F1, "shape 1")
+    V2, F2 = check_mesh(V2, F2, "shape 2")
+    if isinstance(k_init, bool) or not isinstance(k_init, Integral) or k_init < 1:
+        raise MatchingError(f"k_init must be a positive integer, got {k_init!r}")
     k_init = int(k_init)
-    n1, n2 = np.shape(V1)[0], np.shape(V2)[0]
+    n1, n2 = V1.shape[0], V2.shape[0]
     spectrum1 = _check_spectrum("spectrum1", spectrum1, n1, k_init)
     spectrum2 = _check_spectrum("spectrum2", spectrum2, n2, k_init)
     ev1, phi1, m1 = spectrum1.evals, spectrum1.evecs, spectrum1.mass

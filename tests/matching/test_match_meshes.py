@@ -94,6 +94,12 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
     # A different start is really used: the mirror-like map -C0 ends elsewhere.
     other = match_meshes(V1, F1, V2, F2, refine="none", fmap_init=-C0, **kw)
     assert not np.array_equal(other.p2p_21, default.p2p_21)
+    with pytest.raises(MatchingError, match="F indices"):
+        fit_initial_map(V1, F1 + V1.shape[0], s1, V2, F2, s2)
+    with pytest.raises(MatchingError, match="eigenpairs given"):
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=41)
+    with pytest.raises(MatchingError, match="k_init"):
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=0)
     with pytest.raises(MatchingError, match="fmap_init must have shape"):
         match_meshes(V1, F1, V2, F2, fmap_init=C0[:10, :10], **kw)
     with pytest.raises(MatchingError, match="NaN"):
