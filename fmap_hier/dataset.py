@@ -756,6 +756,7 @@ def run_dataset(
     k_lift: int = _PAIR["k_lift"],
     regularization: float = _PAIR["regularization"],
     zoomout_samples: int | None = _PAIR["zoomout_samples"],
+    zoomout_final_iterations: int = _PAIR["zoomout_final_iterations"],
     init: str = _PAIR["init"],
     progress: bool = True,
 ) -> DatasetRun:
@@ -775,7 +776,8 @@ def run_dataset(
             folder, deleted at the end). cache_dir: default ``results_dir/cache``.
         k, coarse, cost, mass_weight, descriptor: per-shape options
             (:func:`fmap_hier.shape.prepare_shape`).
-        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples, init: per-pair
+        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
+            zoomout_final_iterations, init: per-pair
             options (:class:`fmap_hier.pipeline.PairOptions`; one BLAS thread per task).
             Every default is the pipeline's (``ShapeOptions`` / ``PairOptions``).
         progress: tqdm bars on stderr for each stage.
@@ -800,7 +802,9 @@ def run_dataset(
                               descriptor=descriptor)
     pair_opts = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
                             regularization=regularization, fine_refine=fine_refine,
-                            zoomout_samples=zoomout_samples, init=init, threads=1)
+                            zoomout_samples=zoomout_samples,
+                            zoomout_final_iterations=zoomout_final_iterations, init=init,
+                            threads=1)
     pair_list = _normalise_pairs(pairs, all_pairs, dataset)
 
     results = Path(results_dir)

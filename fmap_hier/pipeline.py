@@ -71,6 +71,8 @@ class PairOptions:
             iterates on one fine vertex per proxy vertex (the one nearest to it) instead of
             farthest-point samples — on cat0 → cat3 1.7 s instead of 4.0 s, error 19.9 instead
             of 19.4 ×10⁻³ (README); direct matching then uses the default samples.
+        zoomout_final_iterations: full-resolution ZoomOut iterations at size K after the last
+            step, in the fine polish and in direct matching (``matching.zoomout``).
         n_probe: the fine point map compares each target vertex with the source vertices of
             its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
             partitioned_nearest_neighbors`); 0 searches every source vertex. 16 gave 99.98 % of
@@ -90,6 +92,7 @@ class PairOptions:
     fine_refine: str = "zoomout"
     zoomout_samples: int | str | None = 2500
     zoomout_step: int = 2
+    zoomout_final_iterations: int = 0
     n_probe: int = 16
     init: str = "fine"
     orientation: bool = True
@@ -116,6 +119,9 @@ class PairOptions:
         if isinstance(self.n_probe, bool) or not isinstance(self.n_probe, Integral) \
                 or self.n_probe < 0:
             raise MatchingError(f"n_probe must be an integer ≥ 0, got {self.n_probe!r}")
+        fi = self.zoomout_final_iterations
+        if isinstance(fi, bool) or not isinstance(fi, Integral) or fi < 0:
+            raise MatchingError(f"zoomout_final_iterations must be an integer ≥ 0, got {fi!r}")
         for name in ("k_init", "k_lift", "threads", "zoomout_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
@@ -176,6 +182,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                        n_descr=x.options.n_descr, subsample=x.options.descr_subsample,
                        orientation=options.orientation, zoomout_samples=match_samples,
                        zoomout_step=options.zoomout_step,
+                       zoomout_final_iterations=options.zoomout_final_iterations,
                        descriptors1=x.descriptors if cached_descr else None,
                        descriptors2=y.descriptors if cached_descr else None,
                        fmap_init=fmap_init, threads=options.threads, progress=progress)
@@ -264,7 +271,8 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
             elif samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
                 samples = None
             r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
-                        subsample=samples, final_cells=cells, n_probe=options.n_probe)
+                        subsample=samples, final_cells=cells, n_probe=options.n_probe,
+                        final_iterations=options.zoomout_final_iterations)
             C, p2p = r.fmap_12, r.p2p_21
         elif options.fine_refine == "icp":
             r = icp_refine(C, phi_x[:, :kl], phi_y[:, :kl])
@@ -355,7 +363,8 @@ def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source
 def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: str = "spectral",
           refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
           k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
-          zoomout_samples: int | None = 2500, init: str = "fine", gt: Any = None,
+          zoomout_samples: int | None = 2500, zoomout_final_iterations: int = 0,
+          init: str = "fine", gt: Any = None,
           cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
           target_name: str | None = None, threads: int = 1, jobs: int = 2,
@@ -366,8 +375,8 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
         source, target: mesh file paths or (V, F) pairs of arrays.
         coarse: proxy size (0: match the fine meshes directly, the baseline). k: eigenpairs.
         cost: the simplifier's cost ("spectral", or "qem" / "edge_length" for comparison).
-        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples, init,
-            threads: :class:`PairOptions`.
+        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
+            zoomout_final_iterations, init, threads: :class:`PairOptions`.
         gt: ground truth for an evaluation (:func:`ground_truth`), or None.
         cache, cache_dir: the shape cache (:mod:`fmap_hier.cache`); on by default.
         source_name, target_name: labels (default: file stems).
@@ -382,7 +391,9 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
     """
     options = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
                           regularization=regularization, fine_refine=fine_refine,
-                          zoomout_samples=zoomout_samples, init=init, threads=threads)
+                          zoomout_samples=zoomout_samples,
+                          zoomout_final_iterations=zoomout_final_iterations, init=init,
+                          threads=threads)
     t_start = time.perf_counter()
     shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
                                         jobs=jobs, k=k, coarse=coarse, cost=cost, cache=cache,

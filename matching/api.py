@@ -161,6 +161,7 @@ def match_meshes(
     orientation: bool = True,
     zoomout_samples: int | None = 2500,
     zoomout_step: int = 2,
+    zoomout_final_iterations: int = 0,
     descriptors1: np.ndarray | None = None,
     descriptors2: np.ndarray | None = None,
     fmap_init: np.ndarray | None = None,
@@ -190,6 +191,8 @@ def match_meshes(
             this many farthest-point samples of each shape's spectral embedding, the final point
             map at full resolution. ``None`` (or meshes not larger than this) runs every step
             at full resolution.
+        zoomout_final_iterations: extra full-resolution iterations at size k after the last
+            step (``matching.zoomout``'s ``final_iterations``; each one more n2 × n1 search).
         zoomout_step: ZoomOut's size increase per iteration (k_init → k).
             The defaults (2,500 samples, step 2) were chosen on TOSCA-5K against pyFM's
             full-resolution step-1 ZoomOut from the same init: on all 134 test pairs 5.7×
@@ -216,6 +219,7 @@ def match_meshes(
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
+                      zoomout_final_iterations=zoomout_final_iterations,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
                       progress=progress)
     if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
@@ -225,12 +229,14 @@ def match_meshes(
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
+                      zoomout_final_iterations=zoomout_final_iterations,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
                       progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
-           subsample, orientation, zoomout_samples, zoomout_step, given, fmap_init,
+           subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
+           given, fmap_init,
            progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
@@ -285,7 +291,8 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         samples = zoomout_samples
         if samples is not None and min(n1, n2) <= samples:
             samples = None
-        res = zoomout(C0, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples)
+        res = zoomout(C0, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples,
+                      final_iterations=zoomout_final_iterations)
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "bcicp":
         res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=C0,

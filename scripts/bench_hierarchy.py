@@ -45,6 +45,7 @@ VARIANTS = {
     "fine_refine=icp": {"fine_refine": "icp"},
     "refine=icp": {"refine": "icp"},
     "init=proxy": {"init": "proxy"},
+    "zoomout_final_iterations=2": {"zoomout_final_iterations": 2},
 }
 
 

@@ -43,6 +43,8 @@ def _samples(text: str):
 
 def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared by ``match`` and ``demo``: shape stage, pair stage, cache."""
+    from fmap_hier.pipeline import PairOptions
+
     p.add_argument("--coarse", type=non_negative_int, default=600, metavar="N",
                    help="proxy size in vertices; 0 matches the fine meshes directly (the "
                         "baseline) (default: %(default)s)")
@@ -70,6 +72,11 @@ def add_pair_arguments(p: argparse.ArgumentParser) -> None:
                    help="samples of the ZoomOut iterations: a count of farthest-point samples, "
                         "'proxy' (one fine vertex per proxy vertex: faster, slightly less "
                         "accurate, see the README) or 'all' (default: %(default)s)")
+    p.add_argument("--zoomout-final-iterations", type=non_negative_int,
+                   default=PairOptions.zoomout_final_iterations, metavar="N",
+                   help="full-resolution ZoomOut iterations at the final size after the last "
+                        "step, searching only nearby proxy cells (default: %(default)s; see "
+                        "the README)")
     p.add_argument("--regularization", type=non_negative_float, default=0.0, metavar="A",
                    help="weight of the lift's Laplacian-commutativity regulariser "
                         "(default: %(default)s)")
@@ -154,7 +161,8 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
         corr = match_fn(source, target, coarse=args.coarse, k=args.k, cost=args.cost,
                         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift,
                         k_lift=args.k_lift, regularization=args.regularization,
-                        zoomout_samples=args.zoomout_samples, init=args.init,
+                        zoomout_samples=args.zoomout_samples,
+                        zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
                         gt=getattr(args, "gt", None), cache=not args.no_cache,
                         cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
                         **extra)

@@ -73,6 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init", choices=INITS, default=pair_defaults.init,
                    help="where the initial map is fitted: on the fine meshes, then restricted "
                         "to the proxies, or on the proxies (default: %(default)s)")
+    p.add_argument("--zoomout-final-iterations", type=non_negative_int,
+                   default=pair_defaults.zoomout_final_iterations, metavar="N",
+                   help="full-resolution ZoomOut iterations at the final size (default: "
+                        "%(default)s)")
     p.add_argument("--lift", choices=LIFTS, default=pair_defaults.lift,
                    help="how the proxy map is lifted (default: %(default)s)")
     p.add_argument("--k-lift", type=positive_int, default=pair_defaults.k_lift, metavar="K",
@@ -101,7 +105,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         jobs=args.jobs, scheduler=args.scheduler, cache=not args.no_cache,
         cache_dir=args.cache_dir, k=args.k, coarse=args.coarse, cost=args.cost,
         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
-        init=args.init, progress=not args.quiet)
+        zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
+        progress=not args.quiet)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2), file=out)

@@ -35,7 +35,8 @@ def test_match_json_with_vts_ground_truth(pair_files, tmp_path, capsys):
     out = tmp_path / "ab.h5"
     code, stdout, _ = _run(["match", pair_files / "a.obj", pair_files / "b.ply", "-o", out,
                             "--coarse", "300", "--k", "60", "--json", "--cache-dir",
-                            tmp_path / "cache",
+                            tmp_path / "cache", "--init", "proxy",
+                            "--zoomout-final-iterations", "1",
                             "--gt", f"{pair_files / 'a.vts'},{pair_files / 'b.vts'}"], capsys)
     assert code == 0
     summary = json.loads(stdout)
@@ -46,6 +47,8 @@ def test_match_json_with_vts_ground_truth(pair_files, tmp_path, capsys):
     assert corr.p2p.shape == (2500,) and corr.fmap.shape == (60, 60)
     assert corr.source_name == "a" and corr.target_name == "b"
     assert corr.parameters["shape"]["coarse"] == 300
+    assert corr.parameters["pair"]["init"] == "proxy"
+    assert corr.parameters["pair"]["zoomout_final_iterations"] == 1
 
 
 def test_match_text_summary_and_baseline(pair_files, tmp_path, capsys):

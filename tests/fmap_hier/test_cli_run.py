@@ -51,6 +51,12 @@ def test_run_prints_a_summary_then_resumes(dataset, tmp_path, capsys) -> None:
     assert summary["mean_geodesic_error"] == pytest.approx(
         sum(float(r["mean_geodesic_error"]) for r in rows) / 6)
     assert summary == json.loads((out / "summary.json").read_text())
+    # A pair-stage option reaches the pairs: a changed option redoes them, and is recorded.
+    rc, text, _ = _cli(_run_args(data, out, cache, "--gt", "vts", "--json", "--init", "proxy"),
+                       capsys)
+    summary = json.loads(text)
+    assert rc == 0 and summary["counts"]["ok"] == 6
+    assert summary["parameters"]["pair"]["init"] == "proxy"
 
 
 def test_run_with_a_bad_mesh_exits_1_and_names_it(dataset, tmp_path, capsys) -> None:

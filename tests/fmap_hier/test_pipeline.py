@@ -58,6 +58,7 @@ def test_second_match_reads_both_shapes_from_the_cache(demo_result, demo):
 @pytest.mark.parametrize("options", [
     {"zoomout_samples": "proxy"}, {"lift": "p2p"}, {"fine_refine": "icp"},
     {"fine_refine": "none", "n_probe": 0}, {"regularization": 1e-3}, {"init": "proxy"},
+    {"zoomout_final_iterations": 2},
 ])
 def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
     _, cache = demo_result
@@ -142,6 +143,8 @@ def test_bad_inputs_are_clear_errors(tmp_path, demo):
         PairOptions(zoomout_samples="some")
     with pytest.raises(MatchingError, match="n_probe"):
         PairOptions(n_probe=-1)
+    with pytest.raises(MatchingError, match="zoomout_final_iterations"):
+        PairOptions(zoomout_final_iterations=-1)
     with pytest.raises(MatchingError, match="unknown init"):
         PairOptions(init="coarse")
     with pytest.raises(MatchingError, match="equal size"):

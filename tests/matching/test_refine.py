@@ -11,7 +11,7 @@ import pytest
 from meshes import icosphere
 from scipy.optimize import linear_sum_assignment
 
-from matching.conversions import fmap_to_p2p
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.icp import icp_energy, icp_refine, procrustes_fmap
 from matching.knn import MatchingError
 from matching.pmf import MAX_PMF_VERTICES, pmf
@@ -182,6 +182,25 @@ def test_zoomout_full_steps_finish_at_full_resolution(pair):
     every = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, full_steps=99)
     plain = zoomout(C0, P1, P2, m2, k_final=20, step=2)
     assert np.allclose(every.fmap_12, plain.fmap_12, atol=1e-12)
+
+
+def test_zoomout_final_iterations_are_full_resolution_fixed_point_steps(pair):
+    # Each final iteration is one full-resolution conversion + full M2 fit at size k_final.
+    P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
+    C0 = noisy_init(pair, 4, 0.2, seed=5)
+    base = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150)
+    more = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, final_iterations=2)
+    C = base.fmap_12
+    for _ in range(2):
+        C = p2p_to_fmap(fmap_to_p2p(C, P1[:, :20], P2[:, :20]), P1[:, :20], P2[:, :20], m2)
+    np.testing.assert_allclose(more.fmap_12, C, atol=1e-12)
+    np.testing.assert_array_equal(more.p2p_21, fmap_to_p2p(C, P1[:, :20], P2[:, :20]))
+    assert more.n_iterations == base.n_iterations + 2
+    np.testing.assert_allclose(more.energies[:base.n_iterations], base.energies)
+    # On this exact isometry they do not lose what the sampled run found.
+    assert mean_error(pair, more.p2p_21) <= mean_error(pair, base.p2p_21) + 1e-12
+    with pytest.raises(MatchingError, match="final_iterations"):
+        zoomout(C0, P1, P2, m2, k_final=20, final_iterations=-1)
 
 
 def test_farthest_point_sampling_is_deterministic_and_greedy():
