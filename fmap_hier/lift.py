@@ -16,9 +16,9 @@ regulariser (α = 0: plain least squares, C = C_{Y,Ỹ}⁺ C_{X̃,Ỹ} C_{X,X̃}
 then comes from nearest neighbours in the spectral embedding (``matching.fmap_to_p2p``).
 
 The converse (:func:`restrict_fmap`) takes a fine map to the proxies by the same relation,
-C_{X̃,Ỹ} = argmin_C̃ ‖C̃ C_{X,X̃} − C_{Y,Ỹ} C_{X,Y}‖²_F = C_{Y,Ỹ} C_{X,Y} C_{X,X̃}⁺ (restricted
-to the leading blocks): the pipeline estimates its initial map on the fine meshes, where the
-orientation term is reliable, and refines it on the proxies.
+C_{X̃,Ỹ} = argmin_C̃ ‖C̃ C_{X,X̃} − C_{Y,Ỹ} C_{X,Y}‖²_F = C_{Y,Ỹ} C_{X,Y} C_{X,X̃}⁺, solved with
+all K̃ coarse rows and then truncated: the pipeline estimates its initial map on the fine
+meshes, where the orientation term is reliable, and refines it on the proxies.
 
 The other lift (:func:`lift_point_map`) carries the coarse point map through the binary
 assignment: fine y → its proxy vertex ỹ → the matched proxy vertex x̃ → one representative fine
@@ -124,9 +124,14 @@ def restrict_fmap(fmap_fine: np.ndarray, reduction_source: np.ndarray,
     r"""Coarse functional map C_{X̃,Ỹ} of a fine one: the least-squares inverse of
     :func:`lift_fmap` (α = 0).
 
-    C_{X̃,Ỹ} = A_Y C_{X,Y} A_X⁺ with A_X = C_{X,X̃}[:k̃_X, :k_X] and A_Y = C_{Y,Ỹ}[:k̃_Y, :k_Y],
-    the minimiser of ‖C̃ A_X − A_Y C_{X,Y}‖²_F. When A_X has full column rank (k_X ≤ k̃_X),
-    ``lift_fmap(restrict_fmap(C), ...)`` returns C.
+    C_{X̃,Ỹ} = (A_Y C_{X,Y} A_X⁺)[:k̃_Y, :k̃_X] with A_X = C_{X,X̃}[:, :k_X] and
+    A_Y = C_{Y,Ỹ}[:, :k_Y] (all K̃ coarse rows): the minimiser of ‖C̃ A_X − A_Y C_{X,Y}‖²_F over
+    K̃ × K̃ maps, truncated to the requested size. All rows, not the leading square block:
+    near-repeated eigenvalues on either side of index k mix the k-th fine and coarse
+    eigenvectors, which makes C_{X,X̃}[:k, :k] nearly singular (condition number 61 on the
+    demo target at k = 20; its pseudo-inverse amplified a 20 × 20 map's norm 11×), while its
+    full column block stays well conditioned. When A_X has full column rank and the size is
+    the full K̃_Y × K̃_X, ``lift_fmap(restrict_fmap(C), ...)`` returns C.
 
     Args:
         fmap_fine: (k_Y, k_X) C_{X,Y}.
@@ -146,7 +151,8 @@ def restrict_fmap(fmap_fine: np.ndarray, reduction_source: np.ndarray,
         raise MatchingError(
             f"cannot restrict a {k_y} × {k_x} map to {kc_y} × {kc_x} with reduced maps of "
             f"shapes {red_y.shape} (target) and {red_x.shape} (source)")
-    return red_y[:kc_y, :k_y] @ fmap_fine @ np.linalg.pinv(red_x[:kc_x, :k_x])
+    full = red_y[:, :k_y] @ fmap_fine @ np.linalg.pinv(red_x[:, :k_x])
+    return np.ascontiguousarray(full[:kc_y, :kc_x])
 
 
 def lift_point_map(p2p_coarse: np.ndarray, assignment_target: np.ndarray,

@@ -11,7 +11,7 @@ Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
    fits it on the proxies. On 600-vertex proxies of left/right-symmetric shapes the
    orientation term is much less reliable than on the fine meshes: on the 134 TOSCA-5K test
    pairs ``"proxy"`` gave a mean error of 0.0517 with 24 pairs counted as mirrored, ``"fine"``
-   0.0415 with 19 (direct ZoomOut 0.0501, 17; README).
+   0.0415 with 20 (direct ZoomOut 0.0501, 17; README).
 2. **Lift** — ``lift="fmap"``: C_{X,Y} = argmin ‖C_{Y,Ỹ} C − C_{X̃,Ỹ} C_{X,X̃}‖²
    (:func:`fmap_hier.lift.lift_fmap`, optional Laplacian-commutativity regulariser);
    ``lift="p2p"``: the proxy point map carried through the assignments
@@ -71,8 +71,11 @@ class PairOptions:
             iterates on one fine vertex per proxy vertex (the one nearest to it) instead of
             farthest-point samples — on cat0 → cat3 1.7 s instead of 4.0 s, error 19.9 instead
             of 19.4 ×10⁻³ (README); direct matching then uses the default samples.
-        zoomout_final_iterations: full-resolution ZoomOut iterations at size K after the last
-            step, in the fine polish and in direct matching (``matching.zoomout``).
+        zoomout_final_iterations: full-resolution iterations at the final size after the last
+            ZoomOut step (``matching.zoomout``'s ``final_iterations``), wherever ZoomOut runs:
+            the fine polish (``fine_refine="zoomout"``; searching the ``n_probe`` nearest
+            proxy cells), direct matching, and the proxy match with ``refine="zoomout"``.
+            Unused by the other refinements.
         n_probe: the fine point map compares each target vertex with the source vertices of
             its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
             partitioned_nearest_neighbors`); 0 searches every source vertex. 16 gave 99.98 % of
@@ -216,7 +219,10 @@ def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
     runs compare it with a file's to decide whether a pair is already done."""
     import json
 
-    params = {"shape": shape.as_dict(), "pair": asdict(pair),
+    pair_dict = asdict(pair)
+    if shape.coarse == 0:
+        pair_dict["init"] = None  # direct matching fits its own init: the option is unused
+    params = {"shape": shape.as_dict(), "pair": pair_dict,
               "refine_used": pair.resolved_refine(shape.coarse == 0)}
     return json.loads(json.dumps(params, sort_keys=True))
 

@@ -110,8 +110,8 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     """
     V1, F1 = check_mesh(V1, F1, "shape 1")
     V2, F2 = check_mesh(V2, F2, "shape 2")
-    if isinstance(k_init, bool) or not isinstance(k_init, Integral) or k_init < 1:
-        raise MatchingError(f"k_init must be a positive integer, got {k_init!r}")
+    if isinstance(k_init, bool) or not isinstance(k_init, Integral) or k_init < 2:
+        raise MatchingError(f"k_init must be an integer ≥ 2, got {k_init!r}")
     k_init = int(k_init)
     n1, n2 = V1.shape[0], V2.shape[0]
     spectrum1 = _check_spectrum("spectrum1", spectrum1, n1, k_init)
@@ -246,6 +246,9 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
             raise MatchingError(f"{name} must be an integer ≥ 2, got {value!r}")
     if k_init > k:
         raise MatchingError(f"k_init = {k_init} exceeds k = {k}")
+    fi = zoomout_final_iterations
+    if isinstance(fi, bool) or not isinstance(fi, Integral) or fi < 0:
+        raise MatchingError(f"zoomout_final_iterations must be an integer ≥ 0, got {fi!r}")
     V1, F1 = validate_mesh(V1, F1)
     V2, F2 = validate_mesh(V2, F2)
     n1, n2 = V1.shape[0], V2.shape[0]

@@ -43,7 +43,7 @@ def _samples(text: str):
 
 def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared by ``match`` and ``demo``: shape stage, pair stage, cache."""
-    from fmap_hier.pipeline import PairOptions
+    from fmap_hier.pipeline import INITS, PairOptions
 
     p.add_argument("--coarse", type=non_negative_int, default=600, metavar="N",
                    help="proxy size in vertices; 0 matches the fine meshes directly (the "
@@ -59,7 +59,7 @@ def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fine-refine", choices=("zoomout", "icp", "none"), default="zoomout",
                    help="polish of the lifted map on the fine meshes (default: %(default)s; "
                         "see the README for the measured trade-off)")
-    p.add_argument("--init", choices=("fine", "proxy"), default="fine",
+    p.add_argument("--init", choices=INITS, default=PairOptions.init,
                    help="fit the initial map (descriptors + orientation term) on the fine "
                         "meshes and restrict it to the proxies, or on the proxies (default: "
                         "%(default)s; see the README)")

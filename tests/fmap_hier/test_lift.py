@@ -81,11 +81,29 @@ def test_restriction_is_the_least_squares_inverse_of_the_lift():
     # It minimises ‖C̃ A_X − A_Y C‖: the residual is orthogonal to the rows of A_X.
     residual = coarse @ red_x - red_y @ C
     np.testing.assert_allclose(residual @ red_x.T, 0.0, atol=1e-8)
-    # Leading blocks: a 20 × 20 map restricted to 10 × 10 uses C_{X,X̃}[:10, :20].
+    # A smaller size is the leading block of the full solution (all coarse rows are used).
     small = restrict_fmap(C, red_x, red_y, size=(10, 10))
-    np.testing.assert_allclose(small, red_y[:10] @ C @ np.linalg.pinv(red_x[:10]), atol=1e-12)
+    np.testing.assert_allclose(small, coarse[:10, :10], atol=1e-12)
     with pytest.raises(MatchingError, match="cannot restrict"):
         restrict_fmap(C, red_x, red_y, size=(40, 10))
+
+
+def test_restriction_is_well_conditioned_across_a_near_degenerate_pair():
+    # Fine eigenvectors k-1 and k nearly degenerate: the coarse basis mixes them by a 45°
+    # rotation, so the leading k × k block of C_{X,X̃} is nearly singular but its full column
+    # block is orthonormal. Restricting an orthogonal map must not blow it up.
+    k, K = 20, 40
+    R = np.eye(K)
+    c = s = np.sqrt(0.5)
+    R[k - 1, k - 1], R[k - 1, k], R[k, k - 1], R[k, k] = c, -s, s, c
+    R[k - 1, k - 1] = R[k - 1, k - 1] * 1e-3  # the kept row almost loses fine vector k-1
+    Q, _ = np.linalg.qr(np.random.default_rng(3).normal(size=(k, k)))
+    red = R[:, :K]
+    small = restrict_fmap(Q, red, red, size=(k, k))
+    assert np.linalg.cond(red[:k, :k]) > 100  # the leading block is the trap
+    assert np.linalg.norm(small, 2) < 1.5  # an orthogonal map stays of norm ~1
+    naive = red[:k, :k] @ Q @ np.linalg.pinv(red[:k, :k])
+    assert np.linalg.norm(naive, 2) > 10 * np.linalg.norm(small, 2)
 
 
 def test_regularized_lift_solves_its_normal_equations():

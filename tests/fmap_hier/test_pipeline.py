@@ -71,6 +71,39 @@ def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
         assert corr.parameters["pair"][key] == value
 
 
+def test_fine_init_is_the_fine_map_restricted_to_the_proxies(demo_result, demo, monkeypatch):
+    import fmap_hier.pipeline as pipeline
+    from fmap_hier.lift import restrict_fmap
+    from matching.api import fit_initial_map
+
+    _, cache = demo_result
+    x = prepare_shape((demo.V1, demo.F1), cache_dir=cache)
+    y = prepare_shape((demo.V2, demo.F2), cache_dir=cache)
+    seen = {}
+    real = pipeline.match_meshes
+
+    def spy(*args, **kwargs):
+        seen["fmap_init"] = kwargs.get("fmap_init")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "match_meshes", spy)
+    match_shapes(x, y, PairOptions(fine_refine="none"))
+    C_fine, _ = fit_initial_map(x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine,
+                                k_init=20)
+    expected = restrict_fmap(C_fine, x.simplification.fmap, y.simplification.fmap,
+                             size=(20, 20))
+    np.testing.assert_allclose(seen["fmap_init"], expected, atol=1e-12)
+    # The restriction keeps the near-orthogonal init near-orthogonal (no blow-up).
+    assert np.linalg.norm(expected, 2) < 1.5 * max(1.0, np.linalg.norm(C_fine, 2))
+    match_shapes(x, y, PairOptions(init="proxy", fine_refine="none"))
+    assert seen["fmap_init"] is None
+    # Direct matching fits its own init on the fine meshes; the option is recorded as unused.
+    dx = prepare_shape((demo.V1, demo.F1), k=30, coarse=0, cache=False)
+    dy = prepare_shape((demo.V2, demo.F2), k=30, coarse=0, cache=False)
+    corr = match_shapes(dx, dy, PairOptions(fine_refine="none"))
+    assert seen["fmap_init"] is None and corr.parameters["pair"]["init"] is None
+
+
 def test_correspondence_round_trip(tmp_path, demo_result):
     corr, _ = demo_result
     path = corr.save(tmp_path / "pair.h5")

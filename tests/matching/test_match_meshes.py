@@ -91,15 +91,19 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
     given = match_meshes(V1, F1, V2, F2, fmap_init=C0, **kw)
     np.testing.assert_array_equal(given.p2p_21, default.p2p_21)
     assert given.timings["init"] == 0.0
-    # A different start is really used: the mirror-like map -C0 ends elsewhere.
+    # A different start is really used: -C0 gives another (unrefined) point map.
+    plain = match_meshes(V1, F1, V2, F2, refine="none", **kw)
     other = match_meshes(V1, F1, V2, F2, refine="none", fmap_init=-C0, **kw)
-    assert not np.array_equal(other.p2p_21, default.p2p_21)
+    np.testing.assert_array_equal(other.fmap_init, -C0)
+    assert (other.p2p_21 == plain.p2p_21).mean() < 0.5
     with pytest.raises(MatchingError, match="F indices"):
         fit_initial_map(V1, F1 + V1.shape[0], s1, V2, F2, s2)
     with pytest.raises(MatchingError, match="eigenpairs given"):
         fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=41)
     with pytest.raises(MatchingError, match="k_init"):
-        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=0)
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=1)
+    with pytest.raises(MatchingError, match="zoomout_final_iterations"):
+        match_meshes(V1, F1, V2, F2, refine="icp", zoomout_final_iterations=-1, **kw)
     with pytest.raises(MatchingError, match="fmap_init must have shape"):
         match_meshes(V1, F1, V2, F2, fmap_init=C0[:10, :10], **kw)
     with pytest.raises(MatchingError, match="NaN"):
