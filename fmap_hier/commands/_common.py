@@ -7,10 +7,13 @@ from collections.abc import Callable
 
 from fmap_hier.demo import example_mesh_path
 
-__all__ = ["PROG", "HelpFormatter", "example_mesh_path", "fmt_seconds", "int_at_least",
-           "non_negative_float", "non_negative_int", "open_ratio", "positive_int"]
+__all__ = ["COSTS", "PROG", "HelpFormatter", "add_shape_pair_arguments", "example_mesh_path",
+           "fmt_seconds", "int_at_least", "non_negative_float", "non_negative_int", "open_ratio",
+           "positive_int"]
 
 PROG = "fmap-hier"
+#: The simplifier's collapse costs (``simplify.simplify_mesh(cost=...)``).
+COSTS = ("spectral", "qem", "edge_length")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -63,3 +66,40 @@ def open_ratio(text: str) -> float:
 def fmt_seconds(seconds: float) -> str:
     """Seconds right-aligned in 9 columns (3 decimals; exponent form past 1e5)."""
     return f"{seconds:9.3f}" if seconds < 1e5 else f"{seconds:9.3g}"
+
+
+def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
+    """The per-shape and per-pair options that ``match``, ``demo`` and ``run`` share, with the
+    defaults of :class:`fmap_hier.shape.ShapeOptions` and
+    :class:`fmap_hier.pipeline.PairOptions`."""
+    from fmap_hier.pipeline import FINE_REFINES, INITS, LIFTS, REFINES, PairOptions
+    from fmap_hier.shape import ShapeOptions
+
+    shape, pair = ShapeOptions(), PairOptions()
+    p.add_argument("--coarse", type=non_negative_int, default=shape.coarse, metavar="N",
+                   help="proxy size in vertices; 0 matches the fine meshes directly (the "
+                        "baseline) (default: %(default)s)")
+    p.add_argument("--k", type=positive_int, default=shape.k, metavar="K",
+                   help="Laplace-Beltrami eigenpairs per shape (default: %(default)s)")
+    p.add_argument("--cost", choices=COSTS, default=shape.cost,
+                   help="the simplifier's collapse cost for the proxies (default: %(default)s)")
+    p.add_argument("--refine", choices=REFINES, default=pair.refine,
+                   help="refinement of the proxy map (default: bcicp with proxies, zoomout "
+                        "with --coarse 0)")
+    p.add_argument("--fine-refine", choices=FINE_REFINES, default=pair.fine_refine,
+                   help="polish of the lifted map on the fine meshes (default: %(default)s; "
+                        "see the README for the measured trade-off)")
+    p.add_argument("--init", choices=INITS, default=pair.init,
+                   help="fit the initial map (descriptors + orientation term) on the fine "
+                        "meshes and restrict it to the proxies, or on the proxies (default: "
+                        "%(default)s; see the README)")
+    p.add_argument("--lift", choices=LIFTS, default=pair.lift,
+                   help="lift the proxy map as a functional map by least squares ('fmap') or "
+                        "as a point map through the assignments ('p2p') (default: %(default)s)")
+    p.add_argument("--k-lift", type=positive_int, default=pair.k_lift, metavar="K",
+                   help="size of the proxy map that is lifted (default: %(default)s)")
+    p.add_argument("--zoomout-final-iterations", type=non_negative_int,
+                   default=pair.zoomout_final_iterations, metavar="N",
+                   help="full-resolution ZoomOut iterations at the final size after the last "
+                        "step, searching only nearby proxy cells (default: %(default)s; see "
+                        "the README)")

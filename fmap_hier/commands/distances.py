@@ -23,6 +23,7 @@ from typing import TextIO
 import numpy as np
 
 from fmap_hier.commands._common import (
+    COSTS,
     PROG,
     HelpFormatter,
     example_mesh_path,
@@ -112,7 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--proxy", metavar="SIMPLIFICATION.h5",
                    help="use this proxy (a file from 'fmap-hier simplify' of the same mesh) "
                         "instead of simplifying")
-    p.add_argument("--cost", choices=("spectral", "qem", "edge_length"), default="spectral",
+    p.add_argument("--cost", choices=COSTS, default="spectral",
                    help="collapse cost of the proxy (default: %(default)s)")
     p.add_argument("--k", type=_k_type, default=None, metavar="K",
                    help="number of eigenpairs (default: 100, or with --proxy the number stored "

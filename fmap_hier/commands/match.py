@@ -12,14 +12,12 @@ from typing import Any, TextIO
 from fmap_hier.commands._common import (
     PROG,
     HelpFormatter,
+    add_shape_pair_arguments,
     fmt_seconds,
     non_negative_float,
-    non_negative_int,
     positive_int,
 )
 from simplify.errors import MeshError, StorageError
-
-COSTS = ("spectral", "qem", "edge_length")
 
 
 def gt_spec(text: str) -> Any:
@@ -43,40 +41,11 @@ def _samples(text: str):
 
 def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared by ``match`` and ``demo``: shape stage, pair stage, cache."""
-    from fmap_hier.pipeline import INITS, PairOptions
-
-    p.add_argument("--coarse", type=non_negative_int, default=600, metavar="N",
-                   help="proxy size in vertices; 0 matches the fine meshes directly (the "
-                        "baseline) (default: %(default)s)")
-    p.add_argument("--k", type=positive_int, default=100, metavar="K",
-                   help="Laplace-Beltrami eigenpairs per shape (default: %(default)s)")
-    p.add_argument("--cost", choices=COSTS, default="spectral",
-                   help="the simplifier's collapse cost (default: %(default)s)")
-    p.add_argument("--refine", choices=("bcicp", "icp", "zoomout", "pmf", "none"),
-                   default=None,
-                   help="refinement of the proxy map (default: bcicp with proxies, zoomout "
-                        "with --coarse 0)")
-    p.add_argument("--fine-refine", choices=("zoomout", "icp", "none"), default="zoomout",
-                   help="polish of the lifted map on the fine meshes (default: %(default)s; "
-                        "see the README for the measured trade-off)")
-    p.add_argument("--init", choices=INITS, default=PairOptions.init,
-                   help="fit the initial map (descriptors + orientation term) on the fine "
-                        "meshes and restrict it to the proxies, or on the proxies (default: "
-                        "%(default)s; see the README)")
-    p.add_argument("--lift", choices=("fmap", "p2p"), default="fmap",
-                   help="lift the proxy map as a functional map by least squares ('fmap') or "
-                        "as a point map through the assignments ('p2p') (default: %(default)s)")
-    p.add_argument("--k-lift", type=positive_int, default=20, metavar="K",
-                   help="size of the proxy map that is lifted (default: %(default)s)")
+    add_shape_pair_arguments(p)
     p.add_argument("--zoomout-samples", type=_samples, default=2500, metavar="N|proxy|all",
                    help="samples of the ZoomOut iterations: a count of farthest-point samples, "
                         "'proxy' (one fine vertex per proxy vertex: faster, slightly less "
                         "accurate, see the README) or 'all' (default: %(default)s)")
-    p.add_argument("--zoomout-final-iterations", type=non_negative_int,
-                   default=PairOptions.zoomout_final_iterations, metavar="N",
-                   help="full-resolution ZoomOut iterations at the final size after the last "
-                        "step, searching only nearby proxy cells (default: %(default)s; see "
-                        "the README)")
     p.add_argument("--regularization", type=non_negative_float, default=0.0, metavar="A",
                    help="weight of the lift's Laplacian-commutativity regulariser "
                         "(default: %(default)s)")

@@ -7,18 +7,16 @@ import json
 from pathlib import Path
 from typing import TextIO
 
-from fmap_hier.commands._common import HelpFormatter, fmt_seconds, non_negative_int, positive_int
-
-COSTS = ("spectral", "qem", "edge_length")
+from fmap_hier.commands._common import (
+    HelpFormatter,
+    add_shape_pair_arguments,
+    fmt_seconds,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` subcommand to the subparsers ``sub``."""
-    from fmap_hier.pipeline import FINE_REFINES, INITS, LIFTS, REFINES, PairOptions
-    from fmap_hier.shape import ShapeOptions
-
-    shape_defaults, pair_defaults = ShapeOptions(), PairOptions()
-
     p = sub.add_parser(
         "run",
         help="match many pairs of a dataset folder (parallel, resumable, summary table)",
@@ -59,28 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="evaluate against ground truth: 'identity' (vertex i <-> i) or 'vts' "
                         "(DATASET_DIR/corres/NAME.vts and, when present, SOURCE.sym.vts for the "
                         "symmetric error)")
-    p.add_argument("--coarse", type=non_negative_int, default=shape_defaults.coarse, metavar="M",
-                   help="proxy size in vertices; 0 matches the fine meshes directly "
-                        "(default: %(default)s)")
-    p.add_argument("--k", type=positive_int, default=shape_defaults.k, metavar="K",
-                   help="eigenpairs per shape (default: %(default)s)")
-    p.add_argument("--cost", choices=COSTS, default=shape_defaults.cost,
-                   help="simplification cost of the proxies (default: %(default)s)")
-    p.add_argument("--refine", choices=REFINES, default=None,
-                   help="proxy map refinement (default: bcicp with proxies, zoomout without)")
-    p.add_argument("--fine-refine", choices=FINE_REFINES, default=pair_defaults.fine_refine,
-                   help="polish of the lifted map on the fine meshes (default: %(default)s)")
-    p.add_argument("--init", choices=INITS, default=pair_defaults.init,
-                   help="where the initial map is fitted: on the fine meshes, then restricted "
-                        "to the proxies, or on the proxies (default: %(default)s)")
-    p.add_argument("--zoomout-final-iterations", type=non_negative_int,
-                   default=pair_defaults.zoomout_final_iterations, metavar="N",
-                   help="full-resolution ZoomOut iterations at the final size (default: "
-                        "%(default)s)")
-    p.add_argument("--lift", choices=LIFTS, default=pair_defaults.lift,
-                   help="how the proxy map is lifted (default: %(default)s)")
-    p.add_argument("--k-lift", type=positive_int, default=pair_defaults.k_lift, metavar="K",
-                   help="size of the lifted proxy map (default: %(default)s)")
+    add_shape_pair_arguments(p)
     cache = p.add_mutually_exclusive_group()
     cache.add_argument("--cache-dir", metavar="DIR",
                        help="shape cache folder (default: RESULTS_DIR/cache, so the results "

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TextIO
 
 from fmap_hier.commands._common import (
+    COSTS,
     PROG,
     HelpFormatter,
     example_mesh_path,
@@ -22,7 +23,6 @@ from simplify.errors import MeshError, SimplificationError, SimplificationWarnin
 from simplify.report import spectral_report
 from simplify.result import Simplification
 
-COSTS = ("spectral", "qem", "edge_length")
 PLACEMENTS = ("optimal", "midpoint", "quadric")
 
 
