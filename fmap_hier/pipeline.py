@@ -37,6 +37,7 @@ import numpy as np
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
+from matching._checks import check_count
 from matching.api import fit_initial_map, match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import evaluate_map, read_vts
@@ -122,9 +123,7 @@ class PairOptions:
         if isinstance(self.n_probe, bool) or not isinstance(self.n_probe, Integral) \
                 or self.n_probe < 0:
             raise MatchingError(f"n_probe must be an integer ≥ 0, got {self.n_probe!r}")
-        fi = self.zoomout_final_iterations
-        if isinstance(fi, bool) or not isinstance(fi, Integral) or fi < 0:
-            raise MatchingError(f"zoomout_final_iterations must be an integer ≥ 0, got {fi!r}")
+        check_count("zoomout_final_iterations", self.zoomout_final_iterations, 0)
         for name in ("k_init", "k_lift", "threads", "zoomout_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:

@@ -14,7 +14,7 @@ from numbers import Integral
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from matching._checks import check_fmap, check_matrix, check_mesh
+from matching._checks import check_count, check_fmap, check_matrix, check_mesh
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
@@ -110,34 +110,38 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     """
     V1, F1 = check_mesh(V1, F1, "shape 1")
     V2, F2 = check_mesh(V2, F2, "shape 2")
-    if isinstance(k_init, bool) or not isinstance(k_init, Integral) or k_init < 2:
-        raise MatchingError(f"k_init must be an integer ≥ 2, got {k_init!r}")
-    k_init = int(k_init)
+    k_init = check_count("k_init", k_init, 2)
+    spectrum1 = _check_spectrum("spectrum1", spectrum1, V1.shape[0], k_init)
+    spectrum2 = _check_spectrum("spectrum2", spectrum2, V2.shape[0], k_init)
+    return _initial_map(normalize_area(V1, F1)[0], F1, spectrum1, normalize_area(V2, F2)[0],
+                        F2, spectrum2, k_init=k_init, descriptor=descriptor, n_descr=n_descr,
+                        subsample=subsample, orientation=orientation,
+                        given=(descriptors1, descriptors2))
+
+
+def _initial_map(V1, F1, spectrum1, V2, F2, spectrum2, *, k_init, descriptor, n_descr,
+                 subsample, orientation, given) -> tuple[np.ndarray, dict[str, float]]:
+    """:func:`fit_initial_map` on checked spectra and unit-area meshes."""
     n1, n2 = V1.shape[0], V2.shape[0]
-    spectrum1 = _check_spectrum("spectrum1", spectrum1, n1, k_init)
-    spectrum2 = _check_spectrum("spectrum2", spectrum2, n2, k_init)
     ev1, phi1, m1 = spectrum1.evals, spectrum1.evecs, spectrum1.mass
     ev2, phi2, m2 = spectrum2.evals, spectrum2.evecs, spectrum2.mass
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    if descriptors1 is None and descriptors2 is None:
+    if given[0] is None and given[1] is None:
         d1 = descriptors(ev1, phi1, m1, kind=descriptor, n_descr=n_descr, subsample=subsample)
         d2 = descriptors(ev2, phi2, m2, kind=descriptor, n_descr=n_descr, subsample=subsample)
-    elif descriptors1 is None or descriptors2 is None:
+    elif given[0] is None or given[1] is None:
         raise MatchingError("pass both descriptors1 and descriptors2, or neither")
     else:
-        d1 = check_matrix("descriptors1", descriptors1, n1)
-        d2 = check_matrix("descriptors2", descriptors2, n2)
+        d1 = check_matrix("descriptors1", given[0], n1)
+        d2 = check_matrix("descriptors2", given[1], n2)
         if d1.shape[1] != d2.shape[1]:
             raise MatchingError(f"descriptors1 and descriptors2 have {d1.shape[1]} and "
                                 f"{d2.shape[1]} columns; they must match")
     timings["descriptors"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    mesh_kw = {}
-    if orientation:
-        mesh_kw = {"V1": normalize_area(V1, F1)[0], "F1": F1,
-                   "V2": normalize_area(V2, F2)[0], "F2": F2}
+    mesh_kw = {"V1": V1, "F1": F1, "V2": V2, "F2": F2} if orientation else {}
     fit = fit_fmap(d1, d2, ev1, phi1, m1, ev2, phi2, m2, k1=k_init, k2=k_init,
                    w_orient=None if orientation else 0.0, **mesh_kw)
     timings["init"] = time.perf_counter() - t0
@@ -246,9 +250,7 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
             raise MatchingError(f"{name} must be an integer ≥ 2, got {value!r}")
     if k_init > k:
         raise MatchingError(f"k_init = {k_init} exceeds k = {k}")
-    fi = zoomout_final_iterations
-    if isinstance(fi, bool) or not isinstance(fi, Integral) or fi < 0:
-        raise MatchingError(f"zoomout_final_iterations must be an integer ≥ 0, got {fi!r}")
+    check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
     V1, F1 = validate_mesh(V1, F1)
     V2, F2 = validate_mesh(V2, F2)
     n1, n2 = V1.shape[0], V2.shape[0]
@@ -273,11 +275,10 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass
 
     if fmap_init is None:
-        C0, t_init = fit_initial_map(V1, F1, Spectrum(ev1, phi1, m1), V2, F2,
-                                     Spectrum(ev2, phi2, m2), k_init=k_init,
-                                     descriptor=descriptor, n_descr=n_descr,
-                                     subsample=subsample, orientation=orientation,
-                                     descriptors1=given[0], descriptors2=given[1])
+        C0, t_init = _initial_map(V1, F1, Spectrum(ev1, phi1, m1), V2, F2,
+                                  Spectrum(ev2, phi2, m2), k_init=k_init,
+                                  descriptor=descriptor, n_descr=n_descr, subsample=subsample,
+                                  orientation=orientation, given=given)
         timings.update(t_init)
     else:
         C0 = check_fmap(fmap_init, name="fmap_init", shape=(k_init, k_init))
