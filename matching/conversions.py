@@ -37,7 +37,7 @@ def p2p_to_fmap(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
 
 def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
                 adjoint: bool = False, cells1: np.ndarray | None = None,
-                n_probe: int = 16) -> np.ndarray:
+                n_probe: int = 16, precision: str = "double") -> np.ndarray:
     """Point map p2p_21 (n2,) from a functional map C_12 (k2 × k1).
 
     Default (pyFM's): each vertex of shape 2, embedded as its row of Φ2, is matched to the
@@ -47,18 +47,23 @@ def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
     ``cells1``: (n1,) cell labels of shape 1's vertices (e.g. the proxy vertex each was merged
     into); each vertex of shape 2 is then compared with the rows of its ``n_probe`` nearest
     cells only (:func:`matching.knn.partitioned_nearest_neighbors`). Not with ``adjoint``.
+
+    ``precision``: "double" or "single", the arithmetic of the search
+    (:func:`matching.knn.nearest_neighbors`); "single" not with ``cells1``.
     """
     fmap_12 = check_fmap(fmap_12)
     k2, k1 = fmap_12.shape
     basis1 = check_basis("basis1", basis1, k1)
     basis2 = check_basis("basis2", basis2, k2)
+    if cells1 is not None and precision != "double":
+        raise MatchingError("the partitioned search (cells1) runs in double precision only")
     if adjoint:
         if cells1 is not None:
             raise MatchingError("cells1 partitions the rows of Φ1 Cᵀ; it does not apply to the "
                                 "adjoint conversion")
-        return nearest_neighbors(basis2 @ fmap_12, basis1)
+        return nearest_neighbors(basis2 @ fmap_12, basis1, precision=precision)
     if cells1 is not None:
         return partitioned_nearest_neighbors(basis2, basis1 @ fmap_12.T, cells1,
                                              n_probe=n_probe)
-    return nearest_neighbors(basis2, basis1 @ fmap_12.T)
+    return nearest_neighbors(basis2, basis1 @ fmap_12.T, precision=precision)
 

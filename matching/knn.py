@@ -19,14 +19,27 @@ class MatchingError(FmapHierError, ValueError):
 _BLOCK_BYTES = 32 * 2**20
 
 
+#: Largest coordinate (after centring) searched in single precision; beyond it the squared
+#: norms could overflow float32, and the search silently runs in double precision.
+_SINGLE_MAX_ABS = 1e15
+
+
 def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
-                      return_distances: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+                      return_distances: bool = False,
+                      precision: str = "double") -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Index of the nearest reference row for every query row (Euclidean).
 
     Args:
         query: (q, d) points.
         reference: (r, d) points.
         return_distances: also return the (q,) Euclidean distances.
+        precision: "double" (exact up to float64 rounding) or "single": the distance GEMM in
+            float32, on points centred at the reference mean (which keeps the cancellation in
+            ‖y‖² − 2 x·y small). ``scripts/bench_knn.py`` (TOSCA-5K eigenvectors, 5,000 ×
+            5,000, one thread): 1.9× faster at d = 30, 60 and 100, with the same neighbour
+            for 100.00 % of the queries. Only near-ties can resolve differently (relative gap
+            ≲ 1e-6 of the squared norms), so use it where the point map feeds a least-squares
+            fit (ZoomOut's intermediate steps), not for a returned map.
 
     Returns:
         (q,) int64 indices into ``reference`` (ties go to the lowest index), and optionally the
@@ -41,9 +54,17 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
         raise MatchingError("nearest_neighbors: the reference set is empty")
     if not (np.isfinite(query).all() and np.isfinite(reference).all()):
         raise MatchingError("nearest_neighbors: the embeddings contain NaN or inf")
+    if precision not in ("double", "single"):
+        raise MatchingError(f"precision must be 'double' or 'single', got {precision!r}")
     q, r = query.shape[0], reference.shape[0]
+    if precision == "single" and q and query.shape[1]:
+        centre = reference.mean(axis=0)
+        query, reference = query - centre, reference - centre
+        if max(np.abs(query).max(), np.abs(reference).max()) <= _SINGLE_MAX_ABS:
+            query = query.astype(np.float32)
+            reference = reference.astype(np.float32)
     ref_sq = np.einsum("ij,ij->i", reference, reference)
-    block = max(1, min(q, _BLOCK_BYTES // (8 * r)))
+    block = max(1, min(q, _BLOCK_BYTES // (reference.itemsize * r)))
     idx = np.empty(q, dtype=np.int64)
     dist = np.empty(q) if return_distances else None
     ref_t = np.ascontiguousarray(-2.0 * reference.T)

@@ -24,40 +24,51 @@ for every step, as in the paper. ``full_steps`` runs the last steps at full reso
 (a hybrid); the final point map is always computed at full resolution.
 
 The variant ``matching.match_meshes`` uses by default — 2,500 spectral farthest-point samples,
-step 2, every step on the samples, final map at full resolution — was chosen by measurement on
-TOSCA-5K (k 20 → 100 from the same descriptor init; one BLAS thread; README, "Matching" has
-the benchmark against pyFM). Mean direct error ×10⁻³ on the first 14 of 17 pairs spread over all
-classes (every 8th test pair; 17-pair means in brackets), and refinement seconds per pair on the
-loaded 2-core machine (compare within a group of runs only):
+step 2, every step on the samples, no final iterations, final map at full resolution — was
+chosen by measurement on TOSCA-5K (k 20 → 100 from the same descriptor init; one BLAS thread;
+README, "Matching", has the benchmark against pyFM in the same process): on all 134 test pairs
+50.3 ×10⁻³ against pyFM's 49.8, 5.7× faster.
+
+Tried on 2026-12-15 to close that gap (mean direct error ×10⁻³ on the first 46 of the 134 test
+pairs; pyFM's full-resolution step-1 ``zoomout_refine`` on the same pairs: 43.15; rows with
+step 1 used single-precision searches):
+
+    2,500 samples, step 2, no final iterations (the default)            44.37
+    full resolution, step 2                                             43.98
+    2,500 samples, step 2, 2 final iterations                           43.97
+    2,500 samples, step 1, 0 / 2 / 3 final iterations                   43.39 / 43.12 / 43.04
+    3,000 samples, step 1, 2 final iterations                           44.12
+
+The step decides most of the gap on these pairs (full resolution at step 2 is no better than
+sampling at step 2 with two final iterations), and the final iterations take back most of what
+sampling costs. On all 134 pairs step 2 with 1 / 2 final iterations averaged 50.06 / 49.95 (one
+run each, without pyFM), and step 1 with 3 final iterations and single-precision searches
+(``search_precision="single"``) 50.50 against pyFM's 49.77 in the same run at 0.205 × its time
+(4.9× faster): closer to pyFM on the typical pair (median difference +0.10 against +0.4; 73–78 %
+identical point-map entries against 57–60 %), but worse on the mean, which a few unstable pairs
+decide (horse15 → horse6 111.8 against pyFM's 89.2; horse5 → horse7 37.8 against 55.3). Neither
+beats the default on both error and time, so it stays.
+
+Earlier measurements (double-precision searches, no final iterations; first 14 of 17 pairs
+spread over all classes, every 8th test pair; 17-pair means in brackets; refinement seconds
+per pair on the loaded 2-core machine, compare within a group of runs only):
 
     full resolution, step 1 (= pyFM's zoomout_refine)   59.3 (51.2)   19.5 s
-    2,000 samples, step 1 (the previous default)        62.4 (53.8)    3.8 s  same run
+    2,000 samples, step 1                               62.4 (53.8)    3.8 s  same run
     2,000 samples, step 1, last 1 / 3 steps full        62.2 / 62.1    4.3 / 5.0 s  same run
     2,000 samples, step 1, other FPS seed               62.0
     2,000 samples, step 1, adjoint final conversion     62.8
     2,000 / 3,000 samples in 3D, step 1                 61.5 / 60.1    4.3 / 9.7 s
     3,000 samples, step 1 / step 2                      63.1 / 58.1    9.7 / 5.8 s
-    2,500 samples, step 2 (default)                     58.8 (50.8)    6.5 s  same run
+    2,500 samples, step 2                               58.8 (50.8)    6.5 s  same run
     2,500 samples, step 2, last 1 / 2 steps full        58.7 / 58.6 (50.7 / 50.6)   5.8 / 6.4 s
     2,500 / 3,000 samples in 3D, step 2                 59.4 / 59.5    5.7 / 9.2 s  same run
 
-and, in a later run on all 17 pairs (17-pair means; time as a fraction of pyFM's in the same
-process): the default 50.8 at 0.163, pyFM 51.2; every step at full resolution with the
-inverted-file search of ``partitioned_nearest_neighbors`` instead of samples (cells = the 3D
-Voronoi cells of 64 or 128 farthest points of shape 1; 8 or 16 probed) — step 2: 51.3 at 0.168
-(64 / 8), 50.0 at 0.209 (128 / 16); step 1: 50.9 at 0.329 (64 / 8), 52.5 at 0.406 (128 / 16).
-Within the pair-to-pair noise of the default, and not faster, so the default stays.
-
-Sampling perturbs the trajectory of the iterations; a few pairs move by several ×10⁻³ either
-way (another FPS seed moves them as much) and dominate the means. The full-resolution hybrid
-barely helps (−0.1 ×10⁻³ per full step, for one 5K × 5K search each, ~0.2 s here) — the
-trajectory is decided at small k — and more samples at step 1 did not help either. Step 2
-halves the number of nearest-neighbour searches and was not worse than step 1 on these pairs;
-Melzi et al. treat the step as a parameter of the method. On all 134 TOSCA-5K test pairs (two
-runs of 67 with pyFM 1.3.1 in the same process) the default averaged 50.3 ×10⁻³ against pyFM's
-49.8 at 0.175 × its refinement time (5.7× faster): not worse than pyFM beyond the pair-to-pair
-noise (paired bootstrap 95 % interval of the mean difference −2.3 … +3.2 ×10⁻³), but ~0.4 ×10⁻³
-worse on the median pair and better on only a third of the pairs.
+and every step at full resolution with the inverted-file search of
+``partitioned_nearest_neighbors`` instead of samples (cells = the 3D Voronoi cells of 64 or 128
+farthest points of shape 1; 8 or 16 probed) stayed within the pair-to-pair noise and was not
+faster. Sampling perturbs the trajectory of the iterations; a few pairs move by several ×10⁻³
+either way (another FPS seed moves them as much) and dominate the means.
 
 ``energies`` (one per step, in step order, of the map C_k' each step fits, then one per final
 iteration): the orthogonality
@@ -132,7 +143,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             k_final: int, step: int = 1,
             subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
             positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
-            final_iterations: int = 0,
+            final_iterations: int = 0, search_precision: str = "double",
             adjoint: bool = False, seed: int = 0,
             final_cells: np.ndarray | None = None, n_probe: int = 16) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
@@ -157,6 +168,13 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             They undo most of what fitting the map on samples costs: on TOSCA full-res
             cat0 → cat3 (2,500 samples, 9 % of the vertices; hierarchical polish) the error went
             19.4 → 18.6 → 18.4 → 18.3 ×10⁻³ with 1, 2, 3 iterations.
+        search_precision: "single" or "double": the arithmetic of the nearest-neighbour
+            searches whose point map only feeds the next fit (every step, and the final
+            iterations without ``final_cells``; :func:`matching.knn.nearest_neighbors`). The
+            returned point map is always searched in double precision. "single" makes the
+            searches ~1.9× faster (``scripts/bench_knn.py``) and changes only near-ties;
+            measured with step 1 in the module docstring; not the default (the measured
+            defaults were run in double precision).
         full_steps: run the last ``full_steps`` steps at full resolution (every vertex) after
             the sampled ones (``subsample`` only; 0 = all steps on the samples).
         adjoint: nearest neighbours of rows of Φ2 C among rows of Φ1 (see ``fmap_to_p2p``).
@@ -190,6 +208,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     mass2 = check_weights("mass2", mass2, evecs2.shape[0])
     full_steps = check_count("full_steps", full_steps, 0)
     final_iterations = check_count("final_iterations", final_iterations, 0)
+    if search_precision not in ("single", "double"):
+        raise MatchingError(f"search_precision must be 'single' or 'double', got "
+                            f"{search_precision!r}")
     cells2 = evecs2[:, :k0]  # the embedding of shape 2's Voronoi cells
     if positions is not None:
         if subsample is None or len(positions) != 2:
@@ -241,17 +262,20 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     while k < k_final:
         k_next = min(k + step, k_final)
         if sub1 is None or k_final - k <= full_steps * step:
-            p2p = fmap_to_p2p(C, evecs1[:, :k], evecs2[:, :k], adjoint=adjoint)
+            p2p = fmap_to_p2p(C, evecs1[:, :k], evecs2[:, :k], adjoint=adjoint,
+                              precision=search_precision)
             C = p2p_to_fmap(p2p, evecs1[:, :k_next], evecs2[:, :k_next], mass2)
         else:
-            p2p = fmap_to_p2p(C, basis1[:, :k], basis2[:, :k], adjoint=adjoint)
+            p2p = fmap_to_p2p(C, basis1[:, :k], basis2[:, :k], adjoint=adjoint,
+                              precision=search_precision)
             rhs = Qw[:, :k_next].T @ basis1[p2p, :k_next]
             C = solve_triangular(R[:k_next, :k_next], rhs, lower=False)
         energies.append(orthogonality_defect(C))
         k = k_next
     for _ in range(final_iterations):
         p2p = fmap_to_p2p(C, evecs1[:, :k_final], evecs2[:, :k_final], adjoint=adjoint,
-                          cells1=final_cells, n_probe=n_probe)
+                          cells1=final_cells, n_probe=n_probe,
+                          precision="double" if final_cells is not None else search_precision)
         C = p2p_to_fmap(p2p, evecs1[:, :k_final], evecs2[:, :k_final], mass2)
         energies.append(orthogonality_defect(C))
     p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint, cells1=final_cells,

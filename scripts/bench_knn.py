@@ -1,8 +1,10 @@
 """Nearest-neighbour search in spectral embeddings: ours (blocked GEMM) against KD-trees.
 
 Prints, for spectral embeddings in d = 30, 60, 100 dimensions, the time of
-``matching.knn.nearest_neighbors``, scipy's cKDTree and scikit-learn's NearestNeighbors (brute
-and kd-tree), best of ``--repeat`` runs in the same process, with ratios to ours. The
+``matching.knn.nearest_neighbors`` (double precision, and ``precision="single"`` with the share
+of queries whose neighbour it finds exactly), scipy's cKDTree and scikit-learn's
+NearestNeighbors (brute and kd-tree), best of ``--repeat`` runs in the same process, with ratios
+to ours. The
 embeddings are the eigenvectors of two different shapes (TOSCA-5K cat0 and cat1 from
 ``../shared/data`` when present, else two random 5,000-point sets), as in ZoomOut's steps.
 
@@ -53,20 +55,25 @@ def main() -> None:
     args = ap.parse_args()
     X_all, Y_all, source = embeddings()
     print(f"{source}; best of {args.repeat}, BLAS threads = {args.threads}")
-    print("| d | ours (GEMM) s | cKDTree s | sklearn brute s | sklearn kd_tree s |")
-    print("|---:|---:|---:|---:|---:|")
+    print("| d | ours (GEMM) s | ours single s (same NN) | cKDTree s | sklearn brute s | "
+          "sklearn kd_tree s |")
+    print("|---:|---:|---:|---:|---:|---:|")
     with threadpool_limits(args.threads):
         for d in (30, 60, 100):
             X = np.ascontiguousarray(X_all[:, :d])
             Y = np.ascontiguousarray(Y_all[:, :d])
             ours = best_of(lambda X=X, Y=Y: nearest_neighbors(Y, X), args.repeat)
+            single = best_of(lambda X=X, Y=Y: nearest_neighbors(Y, X, precision="single"),
+                             args.repeat)
+            same = np.mean(nearest_neighbors(Y, X, precision="single") == nearest_neighbors(Y, X))
             tree = best_of(lambda X=X, Y=Y: cKDTree(X).query(Y), args.repeat)
             brute = best_of(lambda X=X, Y=Y: NearestNeighbors(n_neighbors=1, algorithm="brute")
                             .fit(X).kneighbors(Y), args.repeat)
             kd = best_of(lambda X=X, Y=Y: NearestNeighbors(n_neighbors=1, algorithm="kd_tree")
                          .fit(X).kneighbors(Y), args.repeat)
             assert np.array_equal(nearest_neighbors(Y, X), cKDTree(X).query(Y)[1])
-            print(f"| {d} | {ours:.3f} | {tree:.3f} ({tree / ours:.1f}×) | "
+            print(f"| {d} | {ours:.3f} | {single:.3f} ({single / ours:.2f}×; {100 * same:.2f} %) | "
+                  f"{tree:.3f} ({tree / ours:.1f}×) | "
                   f"{brute:.3f} ({brute / ours:.1f}×) | {kd:.3f} ({kd / ours:.1f}×) |")
 
 

@@ -392,11 +392,14 @@ class Bench:
             if method == "zoomout-full":
                 kw["zoomout_samples"] = None
                 kw["zoomout_step"] = 1  # the algorithm pyFM's zoomout_refine implements
+                kw["zoomout_final_iterations"] = 0
             elif method == "zoomout":
                 if args.zoomout_samples is not None:
                     kw["zoomout_samples"] = args.zoomout_samples
                 if args.zoomout_step is not None:
                     kw["zoomout_step"] = args.zoomout_step
+                if args.zoomout_final_iterations is not None:
+                    kw["zoomout_final_iterations"] = args.zoomout_final_iterations
             res = match_meshes(s1.V, s1.F, s2.V, s2.F, refine=method.removesuffix("-full"),
                                k=args.k, k_init=args.k_init, spectrum1=s1.spectrum,
                                spectrum2=s2.spectrum, **kw)
@@ -532,6 +535,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="samples of the 'zoomout' row (default: match_meshes's default)")
     ap.add_argument("--zoomout-step", type=int, default=None,
                     help="step of the 'zoomout' row (default: match_meshes's default)")
+    ap.add_argument("--zoomout-final-iterations", type=int, default=None, metavar="N",
+                    help="full-resolution iterations at size k after the last step, 'zoomout' "
+                         "row (default: match_meshes's default)")
     ap.add_argument("--stride", type=int, default=1,
                     help="run every STRIDE-th available pair, starting at --offset (applied "
                          "before --pairs), for a subset spread over all shape classes")
@@ -559,6 +565,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         ap.error("need --stride ≥ 1 and --offset ≥ 0")
     if args.zoomout_step is not None and args.zoomout_step < 1:
         ap.error("--zoomout-step must be ≥ 1")
+    if args.zoomout_final_iterations is not None and args.zoomout_final_iterations < 0:
+        ap.error("--zoomout-final-iterations must be ≥ 0")
     if args.pairs is not None and args.pairs < 1:
         ap.error("--pairs must be ≥ 1")
     if not 2 <= args.k_init <= args.k:
@@ -607,8 +615,12 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
     zoomout_step = args.zoomout_step
     if zoomout_step is None:
         zoomout_step = defaults["zoomout_step"].default
+    zoomout_final = args.zoomout_final_iterations
+    if zoomout_final is None:
+        zoomout_final = defaults["zoomout_final_iterations"].default
     if "zoomout" in args.methods:
-        print(f"zoomout: zoomout_samples = {zoomout_samples}, zoomout_step = {zoomout_step} "
+        print(f"zoomout: zoomout_samples = {zoomout_samples}, zoomout_step = {zoomout_step}, "
+              f"zoomout_final_iterations = {zoomout_final} "
               f"(match_meshes's accelerated variant; full resolution on meshes not larger than "
               f"the sample count); zoomout-full: every step at full resolution, step 1")
     if zoomout_refine is not None:
@@ -629,6 +641,7 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
     settings = {"data": str(data.resolve()), "methods": args.methods, "k": args.k,
                 "k_init": args.k_init, "bcicp_vertices": args.bcicp_vertices,
                 "zoomout_samples": zoomout_samples, "zoomout_step": zoomout_step,
+                "zoomout_final_iterations": zoomout_final,
                 "stride": args.stride, "offset": args.offset, "threads": args.threads,
                 "pyfm": pyfm_version if zoomout_refine is not None else None}
     done = load_records(args.records, settings) if args.resume else {}

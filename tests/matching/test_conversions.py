@@ -70,6 +70,10 @@ def test_permutation_round_trip(sphere_basis):
     C = p2p_to_fmap(perm, phi1, phi2, m2)
     np.testing.assert_allclose(C, np.eye(phi1.shape[1]), atol=1e-10)
     assert np.array_equal(fmap_to_p2p(C, phi1, phi2), perm)
+    assert np.array_equal(fmap_to_p2p(C, phi1, phi2, precision="single"), perm)
+    cells = np.arange(phi1.shape[0]) % 7
+    with pytest.raises(MatchingError, match="double precision only"):
+        fmap_to_p2p(C, phi1, phi2, cells1=cells, precision="single")
 
 
 def test_conversion_bad_inputs(sphere_basis):

@@ -54,3 +54,30 @@ def test_partitioned_search_rejects_bad_input():
         partitioned_nearest_neighbors(np.full((1, 2), np.nan), R, np.zeros(4, dtype=int))
     with pytest.raises(MatchingError, match="arrays"):
         partitioned_nearest_neighbors(np.zeros((1, 3)), R, np.zeros(4, dtype=int))
+
+
+def test_single_precision_search_agrees_with_double():
+    # Spectral-embedding-like data: a common offset (cancellation in ‖y‖² − 2 x·y) and a
+    # decaying spread over 60 dimensions.
+    rng = np.random.default_rng(3)
+    scale = 1.0 / (1.0 + np.arange(60))
+    R = 3.0 + rng.normal(size=(2000, 60)) * scale
+    Q = R[rng.choice(2000, 700)] + rng.normal(size=(700, 60)) * scale * 0.05
+    exact, d_exact = nearest_neighbors(Q, R, return_distances=True)
+    single, d_single = nearest_neighbors(Q, R, return_distances=True, precision="single")
+    np.testing.assert_array_equal(exact, _brute(Q, R))
+    # Only near-ties may resolve differently, and then to a point (almost) as near.
+    assert np.mean(single == exact) > 0.995
+    d_chosen = np.linalg.norm(Q - R[single], axis=1)
+    np.testing.assert_allclose(d_chosen, d_exact, rtol=1e-3, atol=1e-6)
+    np.testing.assert_allclose(d_single, d_exact, rtol=1e-3, atol=1e-3)
+
+
+def test_single_precision_search_handles_huge_coordinates_and_rejects_bad_precision():
+    rng = np.random.default_rng(4)
+    Q, R = rng.normal(size=(50, 4)) * 1e30, rng.normal(size=(80, 4)) * 1e30
+    # float32 would overflow: the search falls back to double precision and stays exact
+    np.testing.assert_array_equal(nearest_neighbors(Q, R, precision="single"),
+                                  nearest_neighbors(Q, R))
+    with pytest.raises(MatchingError, match="precision"):
+        nearest_neighbors(Q, R, precision="half")

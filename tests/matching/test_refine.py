@@ -188,8 +188,9 @@ def test_zoomout_final_iterations_are_full_resolution_fixed_point_steps(pair):
     # Each final iteration is one full-resolution conversion + full M2 fit at size k_final.
     P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
     C0 = noisy_init(pair, 4, 0.2, seed=5)
-    base = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150)
-    more = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, final_iterations=2)
+    base = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, search_precision="double")
+    more = zoomout(C0, P1, P2, m2, k_final=20, step=2, subsample=150, final_iterations=2,
+                   search_precision="double")
     C = base.fmap_12
     for _ in range(2):
         C = p2p_to_fmap(fmap_to_p2p(C, P1[:, :20], P2[:, :20]), P1[:, :20], P2[:, :20], m2)
@@ -201,6 +202,21 @@ def test_zoomout_final_iterations_are_full_resolution_fixed_point_steps(pair):
     assert mean_error(pair, more.p2p_21) <= mean_error(pair, base.p2p_21) + 1e-12
     with pytest.raises(MatchingError, match="final_iterations"):
         zoomout(C0, P1, P2, m2, k_final=20, final_iterations=-1)
+
+
+def test_zoomout_single_precision_searches_give_the_double_precision_result(pair):
+    # Single precision only changes near-ties of the intermediate searches; the returned point
+    # map is searched in double precision, and on this isometry both recover the same map.
+    P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
+    C0 = noisy_init(pair, 4, 0.2, seed=6)
+    kw = dict(k_final=20, step=2, subsample=150, final_iterations=1)
+    single = zoomout(C0, P1, P2, m2, search_precision="single", **kw)
+    double = zoomout(C0, P1, P2, m2, **kw)
+    assert np.mean(single.p2p_21 == double.p2p_21) > 0.99
+    assert mean_error(pair, single.p2p_21) <= mean_error(pair, double.p2p_21) + 1e-3
+    np.testing.assert_array_equal(single.p2p_21, fmap_to_p2p(single.fmap_12, P1, P2))
+    with pytest.raises(MatchingError, match="search_precision"):
+        zoomout(C0, P1, P2, m2, k_final=20, search_precision="float16")
 
 
 def test_farthest_point_sampling_is_deterministic_and_greedy():
