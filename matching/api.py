@@ -166,6 +166,7 @@ def match_meshes(
     zoomout_samples: int | None = 2500,
     zoomout_step: int = 2,
     zoomout_final_iterations: int = 0,
+    zoomout_search_precision: str = "single",
     descriptors1: np.ndarray | None = None,
     descriptors2: np.ndarray | None = None,
     fmap_init: np.ndarray | None = None,
@@ -197,12 +198,17 @@ def match_meshes(
             at full resolution.
         zoomout_final_iterations: extra full-resolution iterations at size k after the last
             step (``matching.zoomout``'s ``final_iterations``; each one more n2 × n1 search).
+        zoomout_search_precision: "single" (default) or "double": arithmetic of ZoomOut's
+            step searches (``matching.zoomout``'s ``search_precision``; the returned point
+            map is always searched in double precision).
         zoomout_step: ZoomOut's size increase per iteration (k_init → k).
-            The defaults (2,500 samples, step 2) were chosen on TOSCA-5K against pyFM's
-            full-resolution step-1 ZoomOut from the same init: on all 134 test pairs 5.7×
-            faster at +1.0 % mean error (50.3 against 49.8 ×10⁻³; 2,000 samples at step 1 lost
-            2.5–5 % on smaller sets). ``zoomout_samples=None, zoomout_step=1`` reproduces
-            pyFM's algorithm (``matching.zoomout`` module docstring; README, "Matching").
+            The defaults (2,500 samples, step 2, single-precision step searches) were chosen on
+            TOSCA-5K against pyFM's full-resolution step-1 ZoomOut from the same init: on all
+            134 test pairs 8.8× faster at +1.2 % mean error (50.35 against 49.77 ×10⁻³;
+            2,000 samples at step 1 lost 2.5–5 % on smaller sets; step 1 with 3 final
+            iterations 50.50 at 4.9×). ``zoomout_samples=None, zoomout_step=1`` is
+            pyFM's algorithm, up to single-precision near-ties in the step searches
+            (``matching.zoomout`` module docstring; README, "Matching").
         threads: BLAS threads for the whole call (threadpoolctl; ``None`` leaves the current
             setting). One thread by default: the refinements are chains of mid-sized GEMMs,
             and on a shared 2-core machine two OpenBLAS threads made a sampled ZoomOut 8×
@@ -224,6 +230,7 @@ def match_meshes(
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
                       zoomout_final_iterations=zoomout_final_iterations,
+                      zoomout_search_precision=zoomout_search_precision,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
                       progress=progress)
     if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
@@ -234,13 +241,14 @@ def match_meshes(
                       subsample=subsample, orientation=orientation,
                       zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
                       zoomout_final_iterations=zoomout_final_iterations,
+                      zoomout_search_precision=zoomout_search_precision,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
                       progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
-           given, fmap_init,
+           zoomout_search_precision, given, fmap_init,
            progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
@@ -251,6 +259,9 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     if k_init > k:
         raise MatchingError(f"k_init = {k_init} exceeds k = {k}")
     check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
+    if zoomout_search_precision not in ("single", "double"):
+        raise MatchingError(f"zoomout_search_precision must be 'single' or 'double', got "
+                            f"{zoomout_search_precision!r}")
     V1, F1 = validate_mesh(V1, F1)
     V2, F2 = validate_mesh(V2, F2)
     n1, n2 = V1.shape[0], V2.shape[0]
@@ -296,7 +307,8 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         if samples is not None and min(n1, n2) <= samples:
             samples = None
         res = zoomout(C0, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples,
-                      final_iterations=zoomout_final_iterations)
+                      final_iterations=zoomout_final_iterations,
+                      search_precision=zoomout_search_precision)
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "bcicp":
         res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=C0,

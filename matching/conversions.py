@@ -51,6 +51,8 @@ def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
     ``precision``: "double" or "single", the arithmetic of the search
     (:func:`matching.knn.nearest_neighbors`); "single" not with ``cells1``.
     """
+    if precision not in ("double", "single"):
+        raise MatchingError(f"precision must be 'double' or 'single', got {precision!r}")
     fmap_12 = check_fmap(fmap_12)
     k2, k1 = fmap_12.shape
     basis1 = check_basis("basis1", basis1, k1)

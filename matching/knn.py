@@ -19,11 +19,6 @@ class MatchingError(FmapHierError, ValueError):
 _BLOCK_BYTES = 32 * 2**20
 
 
-#: Largest coordinate (after centring) searched in single precision; beyond it the squared
-#: norms could overflow float32, and the search silently runs in double precision.
-_SINGLE_MAX_ABS = 1e15
-
-
 def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
                       return_distances: bool = False,
                       precision: str = "double") -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -35,11 +30,14 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
         return_distances: also return the (q,) Euclidean distances.
         precision: "double" (exact up to float64 rounding) or "single": the distance GEMM in
             float32, on points centred at the reference mean (which keeps the cancellation in
-            ‖y‖² − 2 x·y small). ``scripts/bench_knn.py`` (TOSCA-5K eigenvectors, 5,000 ×
-            5,000, one thread): 1.9× faster at d = 30, 60 and 100, with the same neighbour
-            for 100.00 % of the queries. Only near-ties can resolve differently (relative gap
-            ≲ 1e-6 of the squared norms), so use it where the point map feeds a least-squares
-            fit (ZoomOut's intermediate steps), not for a returned map.
+            ‖y‖² − 2 x·y small) and scaled by a power of two to a largest coordinate in
+            [0.5, 1) (exact, so neither overflow nor underflow can occur); returned distances
+            are recomputed in double precision for the chosen neighbours.
+            ``scripts/bench_knn.py`` (TOSCA-5K eigenvectors, 5,000 × 5,000, one thread): 1.9×
+            faster at d = 30, 60 and 100, with the same neighbour for 100.00 % of the queries.
+            Only near-ties can resolve differently (relative gap ≲ 1e-6 of the squared
+            norms), so use it where the point map feeds a least-squares fit (ZoomOut's
+            intermediate steps), not for a returned map.
 
     Returns:
         (q,) int64 indices into ``reference`` (ties go to the lowest index), and optionally the
@@ -57,12 +55,18 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
     if precision not in ("double", "single"):
         raise MatchingError(f"precision must be 'double' or 'single', got {precision!r}")
     q, r = query.shape[0], reference.shape[0]
+    exact = (query, reference)  # float64, for the distances of single-precision results
     if precision == "single" and q and query.shape[1]:
         centre = reference.mean(axis=0)
         query, reference = query - centre, reference - centre
-        if max(np.abs(query).max(), np.abs(reference).max()) <= _SINGLE_MAX_ABS:
-            query = query.astype(np.float32)
-            reference = reference.astype(np.float32)
+        largest = max(np.abs(query).max(), np.abs(reference).max())
+        if largest > 0:
+            # A power of two scales exactly: the argmin is unchanged, float32 cannot overflow
+            # or underflow into denormals.
+            scale = np.ldexp(1.0, -int(np.frexp(largest)[1]))
+            query, reference = query * scale, reference * scale
+        query = query.astype(np.float32)
+        reference = reference.astype(np.float32)
     ref_sq = np.einsum("ij,ij->i", reference, reference)
     block = max(1, min(q, _BLOCK_BYTES // (reference.itemsize * r)))
     idx = np.empty(q, dtype=np.int64)
@@ -77,7 +81,10 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
         d += ref_sq[None, :]
         best = np.argmin(d, axis=1)
         idx[start:stop] = best
-        if dist is not None:
+        if dist is not None and query.dtype == np.float32:
+            diff = exact[0][start:stop] - exact[1][best]
+            dist[start:stop] = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        elif dist is not None:
             qs = np.einsum("ij,ij->i", query[start:stop], query[start:stop])
             dist[start:stop] = np.sqrt(np.maximum(d[np.arange(stop - start), best] + qs, 0.0))
     if return_distances:

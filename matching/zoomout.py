@@ -24,10 +24,11 @@ for every step, as in the paper. ``full_steps`` runs the last steps at full reso
 (a hybrid); the final point map is always computed at full resolution.
 
 The variant ``matching.match_meshes`` uses by default — 2,500 spectral farthest-point samples,
-step 2, every step on the samples, no final iterations, final map at full resolution — was
-chosen by measurement on TOSCA-5K (k 20 → 100 from the same descriptor init; one BLAS thread;
-README, "Matching", has the benchmark against pyFM in the same process): on all 134 test pairs
-50.3 ×10⁻³ against pyFM's 49.8, 5.7× faster.
+step 2, every step on the samples with single-precision searches, no final iterations, final
+map at full resolution in double precision — was chosen by measurement on TOSCA-5K (k 20 → 100
+from the same descriptor init; one BLAS thread; README, "Matching", has the benchmark against
+pyFM in the same process): on all 134 test pairs 50.35 ×10⁻³ against pyFM's 49.77, 8.8×
+faster; with double-precision searches 50.28 at 5.7× (81 % of the pairs' errors identical).
 
 Tried on 2026-12-15 to close that gap (mean direct error ×10⁻³ on the first 46 of the 134 test
 pairs; pyFM's full-resolution step-1 ``zoomout_refine`` on the same pairs: 43.15; rows with
@@ -143,7 +144,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             k_final: int, step: int = 1,
             subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
             positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
-            final_iterations: int = 0, search_precision: str = "double",
+            final_iterations: int = 0, search_precision: str = "single",
             adjoint: bool = False, seed: int = 0,
             final_cells: np.ndarray | None = None, n_probe: int = 16) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
@@ -172,9 +173,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             searches whose point map only feeds the next fit (every step, and the final
             iterations without ``final_cells``; :func:`matching.knn.nearest_neighbors`). The
             returned point map is always searched in double precision. "single" makes the
-            searches ~1.9× faster (``scripts/bench_knn.py``) and changes only near-ties;
-            measured with step 1 in the module docstring; not the default (the measured
-            defaults were run in double precision).
+            searches ~1.9× faster (``scripts/bench_knn.py``) and changes only near-ties; on the
+            134 TOSCA-5K test pairs it left the mean error within 0.07 ×10⁻³ (module
+            docstring). "double" for bit-for-bit double-precision ZoomOut.
         full_steps: run the last ``full_steps`` steps at full resolution (every vertex) after
             the sampled ones (``subsample`` only; 0 = all steps on the samples).
         adjoint: nearest neighbours of rows of Φ2 C among rows of Φ1 (see ``fmap_to_p2p``).

@@ -4,9 +4,8 @@ Prints, for spectral embeddings in d = 30, 60, 100 dimensions, the time of
 ``matching.knn.nearest_neighbors`` (double precision, and ``precision="single"`` with the share
 of queries whose neighbour it finds exactly), scipy's cKDTree and scikit-learn's
 NearestNeighbors (brute and kd-tree), best of ``--repeat`` runs in the same process, with ratios
-to ours. The
-embeddings are the eigenvectors of two different shapes (TOSCA-5K cat0 and cat1 from
-``../shared/data`` when present, else two random 5,000-point sets), as in ZoomOut's steps.
+to ours. The embeddings are the eigenvectors of two different shapes (TOSCA-5K cat0 and cat1
+from ``../shared/data`` when present, else two random 5,000-point sets), as in ZoomOut's steps.
 
     python scripts/bench_knn.py [--repeat 3]
 """

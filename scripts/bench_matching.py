@@ -29,7 +29,9 @@ comparable to the 5K rows. Its time includes the dense proxy geodesics BCICP com
 ZoomOut runs twice: ``zoomout`` is ``match_meshes``'s default (the accelerated variant on
 ``zoomout_samples`` farthest-point samples with step ``zoomout_step``; ``--zoomout-samples`` and
 ``--zoomout-step`` override them) and ``zoomout-full`` every step at full resolution with step 1
-(``zoomout_samples=None, zoomout_step=1``), the algorithm pyFM's ``zoomout_refine`` implements.
+(``zoomout_samples=None, zoomout_step=1``), the algorithm pyFM's ``zoomout_refine`` implements
+(``--zoomout-precision double`` for bit-for-bit double-precision steps, as pyFM computes them;
+both rows use it, and ``--zoomout-final-iterations`` applies to the ``zoomout`` row only).
 ``--stride S --offset O`` runs every S-th pair from the O-th, a subset spread over all classes
 (``--stride 2`` with offsets 0 and 1 splits the 134 pairs into two runs of 67).
 
@@ -389,6 +391,8 @@ class Bench:
         args = self.args
         if method != "bcicp":
             kw = {}
+            if method in ZOOMOUT_METHODS:
+                kw["zoomout_search_precision"] = args.zoomout_precision
             if method == "zoomout-full":
                 kw["zoomout_samples"] = None
                 kw["zoomout_step"] = 1  # the algorithm pyFM's zoomout_refine implements
@@ -538,6 +542,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--zoomout-final-iterations", type=int, default=None, metavar="N",
                     help="full-resolution iterations at size k after the last step, 'zoomout' "
                          "row (default: match_meshes's default)")
+    ap.add_argument("--zoomout-precision", choices=("single", "double"), default="single",
+                    help="arithmetic of the ZoomOut step searches, both ZoomOut rows "
+                         "(default: %(default)s, match_meshes's default)")
     ap.add_argument("--stride", type=int, default=1,
                     help="run every STRIDE-th available pair, starting at --offset (applied "
                          "before --pairs), for a subset spread over all shape classes")
@@ -620,7 +627,8 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
         zoomout_final = defaults["zoomout_final_iterations"].default
     if "zoomout" in args.methods:
         print(f"zoomout: zoomout_samples = {zoomout_samples}, zoomout_step = {zoomout_step}, "
-              f"zoomout_final_iterations = {zoomout_final} "
+              f"zoomout_final_iterations = {zoomout_final}, step searches in "
+              f"{args.zoomout_precision} precision "
               f"(match_meshes's accelerated variant; full resolution on meshes not larger than "
               f"the sample count); zoomout-full: every step at full resolution, step 1")
     if zoomout_refine is not None:
@@ -642,6 +650,7 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
                 "k_init": args.k_init, "bcicp_vertices": args.bcicp_vertices,
                 "zoomout_samples": zoomout_samples, "zoomout_step": zoomout_step,
                 "zoomout_final_iterations": zoomout_final,
+                "zoomout_precision": args.zoomout_precision,
                 "stride": args.stride, "offset": args.offset, "threads": args.threads,
                 "pyfm": pyfm_version if zoomout_refine is not None else None}
     done = load_records(args.records, settings) if args.resume else {}

@@ -57,11 +57,12 @@ def test_partitioned_search_rejects_bad_input():
 
 
 def test_single_precision_search_agrees_with_double():
-    # Spectral-embedding-like data: a common offset (cancellation in ‖y‖² − 2 x·y) and a
-    # decaying spread over 60 dimensions.
+    # Spectral-embedding-like data, with a common offset large enough that float32 without the
+    # centring gets most neighbours wrong (cancellation in ‖y‖² − 2 x·y), and a decaying spread
+    # over 60 dimensions.
     rng = np.random.default_rng(3)
     scale = 1.0 / (1.0 + np.arange(60))
-    R = 3.0 + rng.normal(size=(2000, 60)) * scale
+    R = 300.0 + rng.normal(size=(2000, 60)) * scale
     Q = R[rng.choice(2000, 700)] + rng.normal(size=(700, 60)) * scale * 0.05
     exact, d_exact = nearest_neighbors(Q, R, return_distances=True)
     single, d_single = nearest_neighbors(Q, R, return_distances=True, precision="single")
@@ -70,14 +71,27 @@ def test_single_precision_search_agrees_with_double():
     assert np.mean(single == exact) > 0.995
     d_chosen = np.linalg.norm(Q - R[single], axis=1)
     np.testing.assert_allclose(d_chosen, d_exact, rtol=1e-3, atol=1e-6)
-    np.testing.assert_allclose(d_single, d_exact, rtol=1e-3, atol=1e-3)
+    # the returned distances are those of the chosen neighbours, in double precision
+    np.testing.assert_allclose(d_single, d_chosen, rtol=1e-12)
+    _, d_self = nearest_neighbors(R[:5], R, return_distances=True, precision="single")
+    np.testing.assert_array_equal(d_self, 0.0)
 
 
-def test_single_precision_search_handles_huge_coordinates_and_rejects_bad_precision():
+@pytest.mark.parametrize("magnitude", [1e-30, 1e30])
+def test_single_precision_search_is_scale_free(magnitude):
+    # float32 would underflow (1e-30² is below its range) or overflow (1e30²) without the
+    # power-of-two scaling; with it the search is the one at unit scale.
     rng = np.random.default_rng(4)
-    Q, R = rng.normal(size=(50, 4)) * 1e30, rng.normal(size=(80, 4)) * 1e30
-    # float32 would overflow: the search falls back to double precision and stays exact
-    np.testing.assert_array_equal(nearest_neighbors(Q, R, precision="single"),
-                                  nearest_neighbors(Q, R))
+    Q, R = rng.normal(size=(50, 4)), rng.normal(size=(80, 4))
+    np.testing.assert_array_equal(
+        nearest_neighbors(Q * magnitude, R * magnitude, precision="single"), _brute(Q, R))
+
+
+def test_single_precision_search_edge_cases_and_bad_precision():
+    R = np.random.default_rng(5).normal(size=(6, 3))
+    assert nearest_neighbors(np.zeros((0, 3)), R, precision="single").shape == (0,)
+    np.testing.assert_array_equal(nearest_neighbors(np.zeros((3, 3)), np.zeros((4, 3)),
+                                                    precision="single"), 0)  # ties → lowest
+    Q = R
     with pytest.raises(MatchingError, match="precision"):
         nearest_neighbors(Q, R, precision="half")

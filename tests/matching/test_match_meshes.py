@@ -104,6 +104,8 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
         fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=1)
     with pytest.raises(MatchingError, match="zoomout_final_iterations"):
         match_meshes(V1, F1, V2, F2, refine="icp", zoomout_final_iterations=-1, **kw)
+    with pytest.raises(MatchingError, match="zoomout_search_precision"):
+        match_meshes(V1, F1, V2, F2, zoomout_search_precision="half", **kw)
     with pytest.raises(MatchingError, match="fmap_init must have shape"):
         match_meshes(V1, F1, V2, F2, fmap_init=C0[:10, :10], **kw)
     with pytest.raises(MatchingError, match="NaN"):
@@ -137,3 +139,24 @@ def test_bad_spectrum_is_refused(spot_pair):
     bad = Spectrum(s1.evals, np.full_like(s1.evecs, np.nan), s1.mass)
     with pytest.raises(MatchingError, match="NaN"):
         match_meshes(V1, F1, V2, F2, k=10, k_init=5, spectrum1=bad)
+
+
+def test_zoomout_search_precision_reaches_zoomout(spot_pair, monkeypatch):
+    import importlib
+
+    zoomout_module = importlib.import_module("matching.zoomout")
+    api = importlib.import_module("matching.api")
+    seen = []
+
+    def spy(*args, **kw):
+        seen.append(kw["search_precision"])
+        return zoomout_module.zoomout(*args, **kw)
+
+    monkeypatch.setattr(api, "zoomout", spy)
+    V1, F1, V2, F2, _ = spot_pair
+    kw = {"k": 30, "k_init": 10, "spectrum1": mesh_spectrum(V1, F1, 30)[1],
+          "spectrum2": mesh_spectrum(V2, F2, 30)[1]}
+    single = match_meshes(V1, F1, V2, F2, **kw)
+    double = match_meshes(V1, F1, V2, F2, zoomout_search_precision="double", **kw)
+    assert seen == ["single", "double"]
+    assert np.mean(single.p2p_21 == double.p2p_21) > 0.99

@@ -210,13 +210,42 @@ def test_zoomout_single_precision_searches_give_the_double_precision_result(pair
     P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
     C0 = noisy_init(pair, 4, 0.2, seed=6)
     kw = dict(k_final=20, step=2, subsample=150, final_iterations=1)
-    single = zoomout(C0, P1, P2, m2, search_precision="single", **kw)
-    double = zoomout(C0, P1, P2, m2, **kw)
+    single = zoomout(C0, P1, P2, m2, **kw)  # the default
+    double = zoomout(C0, P1, P2, m2, search_precision="double", **kw)
     assert np.mean(single.p2p_21 == double.p2p_21) > 0.99
     assert mean_error(pair, single.p2p_21) <= mean_error(pair, double.p2p_21) + 1e-3
     np.testing.assert_array_equal(single.p2p_21, fmap_to_p2p(single.fmap_12, P1, P2))
     with pytest.raises(MatchingError, match="search_precision"):
         zoomout(C0, P1, P2, m2, k_final=20, search_precision="float16")
+
+
+@pytest.mark.parametrize("subsample", [None, 150])
+def test_zoomout_searches_steps_in_single_and_the_returned_map_in_double(pair, monkeypatch,
+                                                                         subsample):
+    import importlib
+
+    zoomout_module = importlib.import_module("matching.zoomout")  # the package exports the function
+    calls = []
+
+    def spy(*args, precision="double", **kw):
+        calls.append(precision)
+        return fmap_to_p2p(*args, precision=precision, **kw)
+
+    monkeypatch.setattr(zoomout_module, "fmap_to_p2p", spy)
+    P1, P2, m2 = pair["P1"], pair["P2"], pair["m2"]
+    C0 = noisy_init(pair, 4, 0.2, seed=7)
+    res = zoomout(C0, P1, P2, m2, k_final=12, step=2, subsample=subsample, final_iterations=2)
+    assert calls == ["single"] * 6 + ["double"]  # 4 steps, 2 final iterations, the result
+    calls.clear()
+    cells = np.arange(P1.shape[0]) % 9
+    zoomout(C0, P1, P2, m2, k_final=12, step=2, subsample=subsample, final_iterations=1,
+            final_cells=cells, n_probe=9)
+    assert calls == ["single"] * 4 + ["double"] * 2  # the partitioned search is double only
+    calls.clear()
+    double = zoomout(C0, P1, P2, m2, k_final=12, step=2, subsample=subsample,
+                     final_iterations=2, search_precision="double")
+    assert calls == ["double"] * 7
+    assert np.mean(res.p2p_21 == double.p2p_21) > 0.99
 
 
 def test_farthest_point_sampling_is_deterministic_and_greedy():
