@@ -10,6 +10,8 @@ descriptors)::
     /fine/eigenvalues       (K,)    float64  unit area
     /fine/eigenvectors      (n, K)  float64  M-orthonormal
     /fine/mass              (n,)    float64  lumped mass at unit area
+    /fine/zoomout_samples   (s,)    int64    ZoomOut's farthest-point samples (only for
+                                             meshes larger than s; PreparedShape.fine_samples)
     /simplification/...     the layout of :mod:`fmap_hier.storage` (only with a proxy)
     /coarse/mass            (m,)    float64  proxy lumped mass (only with a proxy)
     /descriptors            (m or n, d) float64
@@ -129,6 +131,9 @@ def save_shape(folder: Path, shape) -> Path:
         fh.create_dataset("fine/eigenvalues", data=shape.fine.evals)
         fh.create_dataset("fine/eigenvectors", data=shape.fine.evecs)
         fh.create_dataset("fine/mass", data=shape.fine.mass)
+        if shape.fine_samples is not None:
+            fh.create_dataset("fine/zoomout_samples",
+                              data=np.asarray(shape.fine_samples, dtype=np.int64))
         if shape.simplification is not None:
             write_simplification(fh.create_group("simplification"), shape.simplification)
             fh.create_dataset("coarse/mass", data=shape.coarse.mass)
@@ -187,12 +192,20 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
                                   fh["coarse/mass"][()])
             timings = {k[len(TIMING_PREFIX):]: float(v) for k, v in attrs.items()
                        if k.startswith(TIMING_PREFIX)}
+            samples = None
+            if "fine/zoomout_samples" in fh:
+                samples = np.asarray(fh["fine/zoomout_samples"][()], dtype=np.int64)
+                n = fine.evecs.shape[0]
+                if (samples.ndim != 1 or np.unique(samples).size != samples.size
+                        or samples.min() < 0 or samples.max() >= n):
+                    raise StorageError(f"fine/zoomout_samples is not a set of distinct vertex "
+                                       f"indices below {n}")
             return PreparedShape(
                 name=name or attr_text(attrs["name"]), vertices=fh["mesh/vertices"][()],
                 faces=fh["mesh/faces"][()], mesh_hash=attr_text(attrs["mesh_hash"]),
                 options=options, key=key, scale=float(attrs["scale"]), fine=fine,
                 simplification=simp, coarse=coarse, descriptors=fh["descriptors"][()],
-                timings=timings, from_cache=True)
+                timings=timings, from_cache=True, fine_samples=samples)
     except (OSError, KeyError, ValueError, TypeError, StorageError) as exc:
         warnings.warn(f"ignoring unreadable cache file {str(path)!r}: {exc}; recomputing",
                       CacheWarning, stacklevel=2)

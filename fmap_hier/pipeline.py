@@ -70,8 +70,10 @@ class PairOptions:
             all vertices) and the size increase per step (matching's defaults: measured on
             134 TOSCA-5K pairs, see the README). ``zoomout_samples="proxy"``: the fine polish
             iterates on one fine vertex per proxy vertex (the one nearest to it) instead of
-            farthest-point samples — on cat0 → cat3 1.7 s instead of 4.0 s, error 19.9 instead
-            of 19.4 ×10⁻³ (README); direct matching then uses the default samples.
+            farthest-point samples — on cat0 → cat3 error 20.3 instead of 19.4 ×10⁻³, and no
+            faster since the default samples are precomputed per shape
+            (``PreparedShape.fine_samples``; fine polish 1.3 s against 1.4 s, README); direct
+            matching then uses the default samples.
         zoomout_final_iterations: full-resolution iterations at the final size after the last
             ZoomOut step (``matching.zoomout``'s ``final_iterations``), wherever ZoomOut runs:
             the fine polish (``fine_refine="zoomout"``; searching the ``n_probe`` nearest
@@ -176,6 +178,11 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
         match_samples = PairOptions.zoomout_samples
+    if direct and refine == "zoomout" and match_samples is not None \
+            and min(x.n_vertices, y.n_vertices) > match_samples:
+        # the samples match_meshes would draw, read from the shapes when precomputed
+        match_samples = (x.zoomout_samples(options.k_init, match_samples),
+                         y.zoomout_samples(options.k_init, match_samples))
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = (k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
@@ -275,6 +282,9 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
                 samples = (x.proxy_representatives(), y.proxy_representatives())
             elif samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
                 samples = None
+            elif samples is not None:
+                # what zoomout(subsample=samples) would draw from the kl × kl start
+                samples = (x.zoomout_samples(kl, samples), y.zoomout_samples(kl, samples))
             r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
                         subsample=samples, final_cells=cells, n_probe=options.n_probe,
                         final_iterations=options.zoomout_final_iterations)

@@ -28,6 +28,7 @@ import numpy as np
 
 from matching.api import Spectrum, mesh_spectrum
 from matching.descriptors import KINDS, descriptors
+from matching.zoomout import farthest_point_sampling
 from simplify.errors import MeshError, SimplificationError
 from simplify.mesh_io import read_mesh
 from simplify.operators import normalize_area, vertex_masses
@@ -38,7 +39,14 @@ __all__ = ["PreparedShape", "ShapeOptions", "mesh_hash", "prepare_shape"]
 
 #: Bumped whenever a change of the code changes what a cached shape holds or means: old cache
 #: files are then recomputed, never trusted.
-PIPELINE_VERSION = 1
+PIPELINE_VERSION = 2
+
+#: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
+#: stage's defaults (``PairOptions``: a k_lift = k_init = 20 start, 2,500 samples, seed 0):
+#: in the spectral embedding Φ[:, :FINE_SAMPLES_DIM]. They depend on the shape alone, and at
+#: 28K vertices drawing them took half of the fine polish (1.3 of 2.6 s per pair).
+FINE_SAMPLES_DIM = 20
+FINE_SAMPLES_COUNT = 2500
 
 
 @dataclass(frozen=True)
@@ -106,8 +114,11 @@ class PreparedShape:
         coarse: :class:`matching.Spectrum` of the proxy (None without a proxy).
         descriptors: (m, d) descriptors of the proxy, or (n, d) of the fine mesh without one.
         timings: seconds of each stage when it was computed ("read", "eigensolve",
-            "simplify", "coarse_eigensolve", "descriptors", "total").
+            "simplify", "coarse_eigensolve", "descriptors", "zoomout_samples", "total").
         from_cache: whether this object was read from the cache.
+        fine_samples: (FINE_SAMPLES_COUNT,) farthest-point samples of the fine vertices in
+            Φ[:, :FINE_SAMPLES_DIM] (seed 0), or None when the mesh is not larger than that
+            (ZoomOut then runs at full resolution); see :meth:`zoomout_samples`.
     """
 
     name: str
@@ -123,10 +134,20 @@ class PreparedShape:
     descriptors: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     from_cache: bool = False
+    fine_samples: np.ndarray | None = None
 
     @property
     def n_vertices(self) -> int:
         return int(self.vertices.shape[0])
+
+    def zoomout_samples(self, k0: int, count: int) -> np.ndarray:
+        """(count,) farthest-point samples of the fine vertices in Φ[:, :k0], seed 0: exactly
+        what ``matching.zoomout(..., subsample=count)`` draws from a k0 × k0 start, read from
+        :attr:`fine_samples` when (k0, count) are the precomputed ones."""
+        if (self.fine_samples is not None and k0 == FINE_SAMPLES_DIM
+                and count == self.fine_samples.size):
+            return self.fine_samples
+        return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=0)
 
     @property
     def unit_vertices(self) -> np.ndarray:
@@ -238,11 +259,17 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
     descr = descriptors(matched.evals, matched.evecs, matched.mass, kind=options.descriptor,
                         n_descr=options.n_descr, subsample=options.descr_subsample)
     timings["descriptors"] = time.perf_counter() - t0
+    samples = None
+    if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
+        t0 = time.perf_counter()
+        samples = farthest_point_sampling(fine.evecs[:, :FINE_SAMPLES_DIM], FINE_SAMPLES_COUNT,
+                                          seed=0)
+        timings["zoomout_samples"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,
                          key=shape_key(digest, options), scale=scale, fine=fine,
                          simplification=simp, coarse=coarse, descriptors=descr,
-                         timings=timings, from_cache=False)
+                         timings=timings, from_cache=False, fine_samples=samples)
 
 
 def _without_fine_basis(s: Simplification) -> Simplification:

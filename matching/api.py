@@ -163,7 +163,7 @@ def match_meshes(
     n_descr: int = 100,
     subsample: int = 5,
     orientation: bool = True,
-    zoomout_samples: int | None = 2500,
+    zoomout_samples: int | tuple[np.ndarray, np.ndarray] | None = 2500,
     zoomout_step: int = 2,
     zoomout_final_iterations: int = 0,
     zoomout_search_precision: str = "single",
@@ -195,7 +195,8 @@ def match_meshes(
         zoomout_samples: ZoomOut's accelerated variant (Melzi et al. 2019): the iterations run on
             this many farthest-point samples of each shape's spectral embedding, the final point
             map at full resolution. ``None`` (or meshes not larger than this) runs every step
-            at full resolution.
+            at full resolution. A pair ``(s1, s2)`` of vertex index arrays gives the samples
+            explicitly (e.g. precomputed per shape; ``matching.zoomout``'s ``subsample``).
         zoomout_final_iterations: extra full-resolution iterations at size k after the last
             step (``matching.zoomout``'s ``final_iterations``; each one more n2 × n1 search).
         zoomout_search_precision: "single" (default) or "double": arithmetic of ZoomOut's
@@ -304,7 +305,7 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "zoomout":
         samples = zoomout_samples
-        if samples is not None and min(n1, n2) <= samples:
+        if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
             samples = None
         res = zoomout(C0, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples,
                       final_iterations=zoomout_final_iterations,

@@ -123,3 +123,18 @@ def test_unwritable_cache_dir_is_a_clear_error(tmp_path, mesh):
     blocker.write_text("x")
     with pytest.raises(StorageError, match="cache folder"):
         prepare_shape(mesh, cache_dir=blocker / "sub", **OPTS)
+
+
+def test_zoomout_samples_are_cached(tmp_path, mesh, monkeypatch):
+    import fmap_hier.shape as shape_module
+    from matching.zoomout import farthest_point_sampling
+
+    monkeypatch.setattr(shape_module, "FINE_SAMPLES_COUNT", 50)
+    first = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    np.testing.assert_array_equal(first.fine_samples,
+                                  farthest_point_sampling(first.fine.evecs[:, :20], 50, seed=0))
+    again = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    assert again.from_cache
+    np.testing.assert_array_equal(again.fine_samples, first.fine_samples)
+    # too few eigenpairs for the sample embedding, or too few vertices: none precomputed
+    assert prepare_shape(mesh, cache=False, k=12, coarse=60).fine_samples is None

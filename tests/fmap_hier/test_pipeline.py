@@ -200,3 +200,40 @@ def test_bend_is_nearly_isometric():
     assert not np.allclose(B, V)
     ratio = face_areas(B, F).sum() / face_areas(V, F).sum()
     assert abs(ratio - 1) < 0.05
+
+
+@pytest.mark.parametrize("coarse", [0, 200])
+def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coarse):
+    # The per-shape farthest-point samples are exactly those ZoomOut would draw: the same
+    # correspondence, and no sampling in the pair stage.
+    import dataclasses
+    import importlib
+
+    import fmap_hier.shape as shape_module
+
+    monkeypatch.setattr(shape_module, "FINE_SAMPLES_COUNT", 1000)  # both demo meshes are larger
+    opts = {"k": 30, "coarse": coarse, "cache": False}
+    x = prepare_shape((demo.V1, demo.F1), **opts)
+    y = prepare_shape((demo.V2, demo.F2), **opts)
+    assert x.fine_samples.shape == y.fine_samples.shape == (1000,)
+    zoomout_module = importlib.import_module("matching.zoomout")
+    calls = []
+    fps = zoomout_module.farthest_point_sampling
+
+    def counting(*args, **kw):
+        calls.append(args[1])
+        return fps(*args, **kw)
+
+    pair = PairOptions(zoomout_samples=1000)
+    monkeypatch.setattr(zoomout_module, "farthest_point_sampling", counting)
+    cached = match_shapes(x, y, pair)
+    assert calls == []
+    monkeypatch.setattr(shape_module, "farthest_point_sampling", counting)
+    fresh = match_shapes(dataclasses.replace(x, fine_samples=None),
+                         dataclasses.replace(y, fine_samples=None), pair)
+    assert len(calls) == 2  # drawn on the fly for both shapes
+    np.testing.assert_array_equal(cached.p2p, fresh.p2p)
+    np.testing.assert_array_equal(cached.fmap, fresh.fmap)
+    # other sample counts are drawn on the fly, not read from the shape
+    assert np.array_equal(x.zoomout_samples(20, 1000), x.fine_samples)
+    assert x.zoomout_samples(20, 900).shape == (900,)
