@@ -11,7 +11,9 @@ descriptors)::
     /fine/eigenvectors      (n, K)  float64  M-orthonormal
     /fine/mass              (n,)    float64  lumped mass at unit area
     /fine/zoomout_samples   (s,)    int64    ZoomOut's farthest-point samples (only for
-                                             meshes larger than s; PreparedShape.fine_samples)
+                                             meshes larger than s with K ≥ their dimension;
+                                             attributes ``dim``, ``seed``;
+                                             PreparedShape.fine_samples)
     /simplification/...     the layout of :mod:`fmap_hier.storage` (only with a proxy)
     /coarse/mass            (m,)    float64  proxy lumped mass (only with a proxy)
     /descriptors            (m or n, d) float64
@@ -132,8 +134,12 @@ def save_shape(folder: Path, shape) -> Path:
         fh.create_dataset("fine/eigenvectors", data=shape.fine.evecs)
         fh.create_dataset("fine/mass", data=shape.fine.mass)
         if shape.fine_samples is not None:
-            fh.create_dataset("fine/zoomout_samples",
-                              data=np.asarray(shape.fine_samples, dtype=np.int64))
+            from fmap_hier.shape import FINE_SAMPLES_DIM, FINE_SAMPLES_SEED
+
+            ds = fh.create_dataset("fine/zoomout_samples",
+                                   data=np.asarray(shape.fine_samples, dtype=np.int64))
+            ds.attrs["dim"] = np.int64(FINE_SAMPLES_DIM)
+            ds.attrs["seed"] = np.int64(FINE_SAMPLES_SEED)
         if shape.simplification is not None:
             write_simplification(fh.create_group("simplification"), shape.simplification)
             fh.create_dataset("coarse/mass", data=shape.coarse.mass)
@@ -159,7 +165,13 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
     A file that is unreadable, of another format or version, of another key, or whose checksum
     does not match is a miss (with a :class:`CacheWarning` saying why), so it gets rebuilt.
     """
-    from fmap_hier.shape import PIPELINE_VERSION, PreparedShape, ShapeOptions
+    from fmap_hier.shape import (
+        FINE_SAMPLES_DIM,
+        FINE_SAMPLES_SEED,
+        PIPELINE_VERSION,
+        PreparedShape,
+        ShapeOptions,
+    )
 
     path = shape_path(folder, key)
     if not path.exists():
@@ -193,8 +205,11 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
             timings = {k[len(TIMING_PREFIX):]: float(v) for k, v in attrs.items()
                        if k.startswith(TIMING_PREFIX)}
             samples = None
-            if "fine/zoomout_samples" in fh:
-                samples = np.asarray(fh["fine/zoomout_samples"][()], dtype=np.int64)
+            ds = fh.get("fine/zoomout_samples")
+            if ds is not None and (int(ds.attrs.get("dim", -1)) == FINE_SAMPLES_DIM
+                                   and int(ds.attrs.get("seed", -1)) == FINE_SAMPLES_SEED):
+                # samples drawn with other settings are not used (the pair stage redraws)
+                samples = np.asarray(ds[()], dtype=np.int64)
                 n = fine.evecs.shape[0]
                 if (samples.ndim != 1 or np.unique(samples).size != samples.size
                         or samples.min() < 0 or samples.max() >= n):

@@ -178,11 +178,15 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
         match_samples = PairOptions.zoomout_samples
-    if direct and refine == "zoomout" and match_samples is not None \
-            and min(x.n_vertices, y.n_vertices) > match_samples:
-        # the samples match_meshes would draw, read from the shapes when precomputed
-        match_samples = (x.zoomout_samples(options.k_init, match_samples),
-                         y.zoomout_samples(options.k_init, match_samples))
+    if (direct and refine == "zoomout" and match_samples is not None
+            and min(x.n_vertices, y.n_vertices) > match_samples and options.k_init <= K):
+        # the samples match_meshes would draw, read from the shapes when precomputed (a bad
+        # k_init is left to match_meshes's check, before any sampling)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=options.threads, user_api="blas"):
+            match_samples = (x.zoomout_samples(options.k_init, match_samples),
+                             y.zoomout_samples(options.k_init, match_samples))
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = (k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,

@@ -44,9 +44,11 @@ PIPELINE_VERSION = 2
 #: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
 #: stage's defaults (``PairOptions``: a k_lift = k_init = 20 start, 2,500 samples, seed 0):
 #: in the spectral embedding Φ[:, :FINE_SAMPLES_DIM]. They depend on the shape alone, and at
-#: 28K vertices drawing them took half of the fine polish (1.3 of 2.6 s per pair).
+#: 28K vertices drawing them took half of the fine polish (1.3 of 2.6 s per pair). The cache
+#: records the dimension and seed with the samples and ignores samples drawn otherwise.
 FINE_SAMPLES_DIM = 20
 FINE_SAMPLES_COUNT = 2500
+FINE_SAMPLES_SEED = 0
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,8 @@ class PreparedShape:
         from_cache: whether this object was read from the cache.
         fine_samples: (FINE_SAMPLES_COUNT,) farthest-point samples of the fine vertices in
             Φ[:, :FINE_SAMPLES_DIM] (seed 0), or None when the mesh is not larger than that
-            (ZoomOut then runs at full resolution); see :meth:`zoomout_samples`.
+            (ZoomOut then runs at full resolution) or has fewer than FINE_SAMPLES_DIM
+            eigenpairs; see :meth:`zoomout_samples`.
     """
 
     name: str
@@ -145,7 +148,7 @@ class PreparedShape:
         what ``matching.zoomout(..., subsample=count)`` draws from a k0 × k0 start, read from
         :attr:`fine_samples` when (k0, count) are the precomputed ones."""
         if (self.fine_samples is not None and k0 == FINE_SAMPLES_DIM
-                and count == self.fine_samples.size):
+                and count == self.fine_samples.size and FINE_SAMPLES_SEED == 0):
             return self.fine_samples
         return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=0)
 
@@ -263,7 +266,7 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
     if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
         t0 = time.perf_counter()
         samples = farthest_point_sampling(fine.evecs[:, :FINE_SAMPLES_DIM], FINE_SAMPLES_COUNT,
-                                          seed=0)
+                                          seed=FINE_SAMPLES_SEED)
         timings["zoomout_samples"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,

@@ -136,5 +136,10 @@ def test_zoomout_samples_are_cached(tmp_path, mesh, monkeypatch):
     again = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
     assert again.from_cache
     np.testing.assert_array_equal(again.fine_samples, first.fine_samples)
+    # samples recorded with another embedding dimension are not used (and not an error)
+    with h5py.File(_only_file(tmp_path), "r+") as fh:
+        fh["fine/zoomout_samples"].attrs["dim"] = 30
+    other = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    assert other.from_cache and other.fine_samples is None
     # too few eigenpairs for the sample embedding, or too few vertices: none precomputed
     assert prepare_shape(mesh, cache=False, k=12, coarse=60).fine_samples is None

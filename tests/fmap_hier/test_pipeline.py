@@ -237,3 +237,21 @@ def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coar
     # other sample counts are drawn on the fly, not read from the shape
     assert np.array_equal(x.zoomout_samples(20, 1000), x.fine_samples)
     assert x.zoomout_samples(20, 900).shape == (900,)
+    # and the precomputed samples are exactly what zoomout draws itself from a 20 × 20 start
+    from matching import zoomout
+    from matching.api import match_meshes
+
+    C0 = cached.fmap[:20, :20]
+    phi_x, phi_y, m_y = x.fine.evecs, y.fine.evecs, y.fine.mass
+    own = zoomout(C0, phi_x, phi_y, m_y, k_final=30, step=2, subsample=1000)
+    given = zoomout(C0, phi_x, phi_y, m_y, k_final=30, step=2,
+                    subsample=(x.fine_samples, y.fine_samples))
+    np.testing.assert_array_equal(own.fmap_12, given.fmap_12)
+    np.testing.assert_array_equal(own.p2p_21, given.p2p_21)
+    if coarse == 0:
+        kw = {"k": 30, "spectrum1": x.fine, "spectrum2": y.fine}
+        a = match_meshes(x.vertices, x.faces, y.vertices, y.faces, zoomout_samples=1000, **kw)
+        b = match_meshes(x.vertices, x.faces, y.vertices, y.faces,
+                         zoomout_samples=(x.fine_samples, y.fine_samples), **kw)
+        np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
+        np.testing.assert_array_equal(a.p2p_21, cached.p2p)
