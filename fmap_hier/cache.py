@@ -49,6 +49,7 @@ from fmap_hier.storage import (
     write_hdf5_atomic,
     write_simplification,
 )
+from matching._checks import check_indices
 from matching.api import Spectrum
 from simplify.errors import StorageError
 
@@ -209,12 +210,9 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
             if ds is not None and (int(ds.attrs.get("dim", -1)) == FINE_SAMPLES_DIM
                                    and int(ds.attrs.get("seed", -1)) == FINE_SAMPLES_SEED):
                 # samples drawn with other settings are not used (the pair stage redraws)
-                samples = np.asarray(ds[()], dtype=np.int64)
-                n = fine.evecs.shape[0]
-                if (samples.ndim != 1 or np.unique(samples).size != samples.size
-                        or samples.min() < 0 or samples.max() >= n):
-                    raise StorageError(f"fine/zoomout_samples is not a set of distinct vertex "
-                                       f"indices below {n}")
+                # (a MatchingError is a ValueError: a bad array makes the file a miss)
+                samples = check_indices("fine/zoomout_samples", ds[()], fine.evecs.shape[0],
+                                        unique=True)
             return PreparedShape(
                 name=name or attr_text(attrs["name"]), vertices=fh["mesh/vertices"][()],
                 faces=fh["mesh/faces"][()], mesh_hash=attr_text(attrs["mesh_hash"]),

@@ -178,15 +178,12 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
         match_samples = PairOptions.zoomout_samples
-    if (direct and refine == "zoomout" and match_samples is not None
-            and min(x.n_vertices, y.n_vertices) > match_samples and options.k_init <= K):
-        # the samples match_meshes would draw, read from the shapes when precomputed (a bad
-        # k_init is left to match_meshes's check, before any sampling)
+    if direct and refine == "zoomout" and match_samples is not None and options.k_init <= K:
+        # (a bad k_init is left to match_meshes's check, before any sampling)
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=options.threads, user_api="blas"):
-            match_samples = (x.zoomout_samples(options.k_init, match_samples),
-                             y.zoomout_samples(options.k_init, match_samples))
+            match_samples = _fine_zoomout_samples(x, y, options.k_init, match_samples)
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = (k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
@@ -254,6 +251,16 @@ def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
     return C
 
 
+def _fine_zoomout_samples(x: PreparedShape, y: PreparedShape, k0: int, count: int
+                          ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The samples ``zoomout(subsample=count)`` would draw on the two fine meshes from a
+    k0 × k0 start, read from the shapes when precomputed; None (every vertex, as ZoomOut does
+    then) when a mesh is not larger than ``count``."""
+    if min(x.n_vertices, y.n_vertices) <= count:
+        return None
+    return x.zoomout_samples(k0, count), y.zoomout_samples(k0, count)
+
+
 def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
                      options: PairOptions, timings: dict[str, float]):
     from threadpoolctl import threadpool_limits
@@ -284,11 +291,8 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
             samples = options.zoomout_samples
             if samples == "proxy":
                 samples = (x.proxy_representatives(), y.proxy_representatives())
-            elif samples is not None and min(x.n_vertices, y.n_vertices) <= samples:
-                samples = None
             elif samples is not None:
-                # what zoomout(subsample=samples) would draw from the kl × kl start
-                samples = (x.zoomout_samples(kl, samples), y.zoomout_samples(kl, samples))
+                samples = _fine_zoomout_samples(x, y, kl, samples)
             r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
                         subsample=samples, final_cells=cells, n_probe=options.n_probe,
                         final_iterations=options.zoomout_final_iterations)

@@ -48,7 +48,7 @@ PIPELINE_VERSION = 2
 #: records the dimension and seed with the samples and ignores samples drawn otherwise.
 FINE_SAMPLES_DIM = 20
 FINE_SAMPLES_COUNT = 2500
-FINE_SAMPLES_SEED = 0
+FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage draws with
 
 
 @dataclass(frozen=True)
@@ -148,9 +148,9 @@ class PreparedShape:
         what ``matching.zoomout(..., subsample=count)`` draws from a k0 × k0 start, read from
         :attr:`fine_samples` when (k0, count) are the precomputed ones."""
         if (self.fine_samples is not None and k0 == FINE_SAMPLES_DIM
-                and count == self.fine_samples.size and FINE_SAMPLES_SEED == 0):
+                and count == self.fine_samples.size):
             return self.fine_samples
-        return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=0)
+        return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=FINE_SAMPLES_SEED)
 
     @property
     def unit_vertices(self) -> np.ndarray:

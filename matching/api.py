@@ -8,6 +8,7 @@ M-orthonormal eigenbases; p2p_21 gives, for each vertex of shape 2, a vertex of 
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from numbers import Integral
 
@@ -20,7 +21,7 @@ from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
 from matching.fmap_solve import fit_fmap
 from matching.icp import icp_refine
-from matching.knn import MatchingError
+from matching.knn import MatchingError, check_precision
 from matching.pmf import pmf
 from matching.zoomout import zoomout
 from simplify.eigen import laplacian_eigenpairs
@@ -225,18 +226,12 @@ def match_meshes(
     Returns:
         :class:`MatchResult`.
     """
-    if threads is None:
-        return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
-                      spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
-                      subsample=subsample, orientation=orientation,
-                      zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
-                      zoomout_final_iterations=zoomout_final_iterations,
-                      zoomout_search_precision=zoomout_search_precision,
-                      given=(descriptors1, descriptors2), fmap_init=fmap_init,
-                      progress=progress)
-    if isinstance(threads, bool) or not isinstance(threads, Integral) or threads < 1:
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, Integral)
+                                or threads < 1):
         raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
-    with threadpool_limits(limits=int(threads), user_api="blas"):
+    limits = (nullcontext() if threads is None
+              else threadpool_limits(limits=int(threads), user_api="blas"))
+    with limits:
         return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,
@@ -260,9 +255,7 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     if k_init > k:
         raise MatchingError(f"k_init = {k_init} exceeds k = {k}")
     check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
-    if zoomout_search_precision not in ("single", "double"):
-        raise MatchingError(f"zoomout_search_precision must be 'single' or 'double', got "
-                            f"{zoomout_search_precision!r}")
+    check_precision("zoomout_search_precision", zoomout_search_precision)
     V1, F1 = validate_mesh(V1, F1)
     V2, F2 = validate_mesh(V2, F2)
     n1, n2 = V1.shape[0], V2.shape[0]

@@ -11,7 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from matching._checks import check_basis, check_fmap, check_point_map, check_weights
-from matching.knn import MatchingError, nearest_neighbors, partitioned_nearest_neighbors
+from matching.knn import (
+    MatchingError,
+    check_precision,
+    nearest_neighbors,
+    partitioned_nearest_neighbors,
+)
 
 # check_point_map lives in matching._checks with the other validators; it is also imported
 # from here, where the point-map conventions are defined.
@@ -51,8 +56,7 @@ def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
     ``precision``: "double" or "single", the arithmetic of the search
     (:func:`matching.knn.nearest_neighbors`); "single" not with ``cells1``.
     """
-    if precision not in ("double", "single"):
-        raise MatchingError(f"precision must be 'double' or 'single', got {precision!r}")
+    check_precision("precision", precision)
     fmap_12 = check_fmap(fmap_12)
     k2, k1 = fmap_12.shape
     basis1 = check_basis("basis1", basis1, k1)

@@ -17,6 +17,16 @@ class MatchingError(FmapHierError, ValueError):
 
 
 _BLOCK_BYTES = 32 * 2**20
+#: The arithmetics :func:`nearest_neighbors` offers.
+PRECISIONS = ("double", "single")
+
+
+def check_precision(name: str, value: str) -> str:
+    """One of :data:`PRECISIONS`, else MatchingError naming the argument (here rather than in
+    ``matching._checks``, which imports this module)."""
+    if value not in PRECISIONS:
+        raise MatchingError(f"{name} must be 'double' or 'single', got {value!r}")
+    return value
 
 
 def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
@@ -52,8 +62,7 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
         raise MatchingError("nearest_neighbors: the reference set is empty")
     if not (np.isfinite(query).all() and np.isfinite(reference).all()):
         raise MatchingError("nearest_neighbors: the embeddings contain NaN or inf")
-    if precision not in ("double", "single"):
-        raise MatchingError(f"precision must be 'double' or 'single', got {precision!r}")
+    check_precision("precision", precision)
     q, r = query.shape[0], reference.shape[0]
     exact = (query, reference)  # float64, for the distances of single-precision results
     if precision == "single" and q and query.shape[1]:

@@ -88,7 +88,7 @@ from scipy.linalg import solve_triangular
 from matching._checks import check_basis, check_count, check_fmap, check_indices, check_weights
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.icp import RefineResult
-from matching.knn import MatchingError, nearest_neighbors
+from matching.knn import MatchingError, check_precision, nearest_neighbors
 
 
 def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarray:
@@ -209,9 +209,7 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     mass2 = check_weights("mass2", mass2, evecs2.shape[0])
     full_steps = check_count("full_steps", full_steps, 0)
     final_iterations = check_count("final_iterations", final_iterations, 0)
-    if search_precision not in ("single", "double"):
-        raise MatchingError(f"search_precision must be 'single' or 'double', got "
-                            f"{search_precision!r}")
+    check_precision("search_precision", search_precision)
     cells2 = evecs2[:, :k0]  # the embedding of shape 2's Voronoi cells
     if positions is not None:
         if subsample is None or len(positions) != 2:
