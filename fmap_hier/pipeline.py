@@ -40,12 +40,13 @@ from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
 from matching._checks import check_count
 from matching.api import fit_initial_map, match_meshes
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
-from matching.evaluation import evaluate_map, read_vts
+from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.knn import MatchingError
 from matching.zoomout import zoomout
 
-__all__ = ["PairOptions", "evaluate_correspondence", "match", "match_shapes", "pair_parameters"]
+__all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "match", "match_shapes",
+           "pair_parameters"]
 
 REFINES = ("bcicp", "icp", "zoomout", "pmf", "none")
 FINE_REFINES = ("zoomout", "icp", "none")
@@ -352,6 +353,22 @@ def ground_truth(gt: Any, n_source: int, n_target: int
     return arrays[0], arrays[1], arrays[2] if len(arrays) == 3 else None
 
 
+def evaluate_point_map(p2p: np.ndarray, V_source: np.ndarray, F_source: np.ndarray, gt: Any,
+                       n_target: int, *, method: str = "heat",
+                       max_evaluated: int = MAX_EVALUATED) -> MatchEvaluation:
+    """Evaluate a fine point map p2p (n_target,) (target vertex → source vertex) against
+    ``gt`` (see :func:`ground_truth`) on the source mesh, as :func:`evaluate_correspondence`
+    does: at most ``max_evaluated`` ground-truth pairs (a fixed subset, seed 0)."""
+    g_x, g_y, g_sym = ground_truth(gt, np.shape(V_source)[0], n_target)
+    if g_x.size == 0:
+        raise MatchingError("the ground truth is empty")
+    if g_x.size > max_evaluated:
+        keep = np.sort(np.random.default_rng(0).choice(g_x.size, max_evaluated, replace=False))
+        g_x, g_y = g_x[keep], g_y[keep]
+        g_sym = None if g_sym is None else g_sym[keep]
+    return evaluate_map(V_source, F_source, p2p, g_x, g_y, gt_1_sym=g_sym, method=method)
+
+
 def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source: np.ndarray,
                             gt: Any, *, method: str = "heat",
                             max_evaluated: int = MAX_EVALUATED) -> Correspondence:
@@ -364,14 +381,8 @@ def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source
     if np.shape(V_source)[0] != corr.n_source:
         raise MatchingError(f"the source mesh has {np.shape(V_source)[0]} vertices, the "
                             f"correspondence {corr.n_source}")
-    g_x, g_y, g_sym = ground_truth(gt, corr.n_source, corr.n_target)
-    if g_x.size == 0:
-        raise MatchingError("the ground truth is empty")
-    if g_x.size > max_evaluated:
-        keep = np.sort(np.random.default_rng(0).choice(g_x.size, max_evaluated, replace=False))
-        g_x, g_y = g_x[keep], g_y[keep]
-        g_sym = None if g_sym is None else g_sym[keep]
-    ev = evaluate_map(V_source, F_source, corr.p2p, g_x, g_y, gt_1_sym=g_sym, method=method)
+    ev = evaluate_point_map(corr.p2p, V_source, F_source, gt, corr.n_target, method=method,
+                            max_evaluated=max_evaluated)
     return replace(corr, evaluation=Evaluation(
         mean_geodesic_error=ev.mean_error, errors=ev.errors,
         mean_symmetric_geodesic_error=ev.mean_symmetric_error,

@@ -37,6 +37,10 @@ embedding). Result (``lift``): fine vertex y gets d̃(assignment[y]) or Σ_j T[y
 
 The query-time work is O(s·m·K̃ + n·s): independent of the fine eigenvectors, which are not
 needed at all. The fine spectrum is only needed to compare (see ``scripts/bench_spectral.py``).
+
+Local extrema (:func:`local_extrema`, :func:`spurious_extrema`): the paper judges proxies by
+the spurious local optima of these fields (its Figure 13). A field computed on the proxy is
+compared with the fine field restricted by P on the same proxy, so both live on one graph.
 """
 
 from __future__ import annotations
@@ -62,9 +66,11 @@ __all__ = [
     "ProxySpectrum",
     "barycentric_transfer",
     "lift_to_fine",
+    "local_extrema",
     "proxy_distances",
     "proxy_hks",
     "proxy_spectrum",
+    "spurious_extrema",
 ]
 
 #: Ways to move queries to the proxy and values back to the fine mesh.
@@ -319,3 +325,95 @@ def proxy_hks(proxy: ProxySpectrum | Simplification, *, times=None, n_times: int
     if lift == "assignment":
         return hks_c[p.assignment[idx]]
     return p.transfer(lift)[idx] @ hks_c
+
+
+# ---------------------------------------------------------------------------------------------
+# local extrema (the paper's "spurious local optima", Figure 13)
+# ---------------------------------------------------------------------------------------------
+
+
+def _ring_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) 0/1 CSR adjacency of the mesh's edges, sorted indices, no diagonal."""
+    F = np.asarray(faces)
+    if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
+        raise FmapHierError(f"faces must be an (f, 3) integer array, got {F.dtype} {F.shape}")
+    if F.size and (F.min() < 0 or F.max() >= n):
+        raise FmapHierError(f"faces index vertices outside [0, {n})")
+    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
+    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
+    A = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    A.sum_duplicates()
+    A.setdiag(0)
+    A.eliminate_zeros()
+    A.sort_indices()
+    A.data[:] = 1.0
+    return A
+
+
+def _fields(name: str, values, n: int) -> tuple[np.ndarray, bool]:
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim not in (1, 2) or v.shape[-1] != n:
+        raise FmapHierError(f"{name} must have shape (n,) or (s, n) with n = {n} (one value per "
+                            f"vertex), got {v.shape}")
+    if not np.isfinite(v).all():
+        raise FmapHierError(f"{name} contains NaN or infinite values")
+    return np.atleast_2d(v), v.ndim == 1
+
+
+def local_extrema(faces: np.ndarray, values) -> tuple[np.ndarray, np.ndarray]:
+    """Strict local minima and maxima of vertex fields over the mesh's 1-rings.
+
+    Vertex v is a local minimum of f when f(v) < f(u) for every vertex u sharing an edge with v
+    (maximum: >); a vertex without edges is neither.
+
+    Args:
+        faces: (f, 3) triangles of a mesh with n vertices, n = ``values.shape[-1]``.
+        values: (n,) one field or (s, n) fields (rows).
+
+    Returns:
+        ``(minima, maxima)``: boolean arrays of the shape of ``values``.
+    """
+    n = np.shape(values)[-1] if np.ndim(values) else 0
+    f, scalar = _fields("values", values, n)
+    A = _ring_adjacency(faces, n)
+    has = np.diff(A.indptr) > 0
+    starts = A.indptr[:-1][has]
+    nb = f[:, A.indices]                                   # (s, nnz): neighbour values by row
+    minima = np.zeros(f.shape, dtype=bool)
+    maxima = np.zeros(f.shape, dtype=bool)
+    if starts.size:
+        minima[:, has] = f[:, has] < np.minimum.reduceat(nb, starts, axis=1)
+        maxima[:, has] = f[:, has] > np.maximum.reduceat(nb, starts, axis=1)
+    return (minima[0], maxima[0]) if scalar else (minima, maxima)
+
+
+def spurious_extrema(faces: np.ndarray, values, reference) -> np.ndarray | int:
+    """Per field, the local extrema of ``values`` that ``reference`` does not have nearby.
+
+    Counts the strict local minima and maxima of each field of ``values``
+    (:func:`local_extrema`) with no local extremum of the same kind of the matching
+    ``reference`` field in their closed 1-ring (so an extremum displaced by one edge is not
+    counted). Swap the arguments to count the reference's extrema that ``values`` misses.
+    On a proxy, ``reference`` is typically the fine field restricted by P (P @ d, P's rows
+    sum to 1) and ``values`` the field computed from the proxy's own eigenpairs.
+
+    Args:
+        faces: (f, 3) triangles over n vertices.
+        values, reference: (n,) or (s, n), the same shape.
+
+    Returns:
+        (s,) int64 counts, or an int for (n,) fields.
+    """
+    n = np.shape(values)[-1] if np.ndim(values) else 0
+    f, scalar = _fields("values", values, n)
+    r, _ = _fields("reference", reference, n)
+    if r.shape != f.shape:
+        raise FmapHierError(f"values and reference must have the same shape, got "
+                            f"{np.shape(values)} and {np.shape(reference)}")
+    A = _ring_adjacency(faces, n)
+    closed = (A + sp.identity(n, format="csr")).tocsr()
+    counts = np.zeros(f.shape[0], dtype=np.int64)
+    for mine, theirs in zip(local_extrema(faces, f), local_extrema(faces, r), strict=True):
+        near = (closed @ theirs.T.astype(np.float64)).T > 0   # (s, n): a reference extremum
+        counts += (mine & ~near).sum(axis=1)                   # in the closed 1-ring
+    return int(counts[0]) if scalar else counts

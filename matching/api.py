@@ -206,7 +206,7 @@ def match_meshes(
         zoomout_step: ZoomOut's size increase per iteration (k_init → k).
             The defaults (2,500 samples, step 2, single-precision step searches) were chosen on
             TOSCA-5K against pyFM's full-resolution step-1 ZoomOut from the same init: on all
-            134 test pairs 8.8× faster at +1.2 % mean error (50.35 against 49.77 ×10⁻³;
+            134 test pairs 9.8× faster at +1.5 % mean error (50.39 against 49.65 ×10⁻³;
             2,000 samples at step 1 lost 2.5–5 % on smaller sets; step 1 with 3 final
             iterations 50.50 at 4.9×). ``zoomout_samples=None, zoomout_step=1`` is
             pyFM's algorithm, up to single-precision near-ties in the step searches

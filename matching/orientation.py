@@ -99,7 +99,7 @@ def rotated_gradients(V: np.ndarray, F: np.ndarray, values: np.ndarray) -> np.nd
     grads = face_gradients(V, F, values)
     if grads.ndim == 2:
         return np.cross(normals, grads)
-    return np.cross(normals[:, :, None], grads, axisa=1, axisb=1, axisc=1)
+    return _cross_fields(normals, grads)
 
 
 def _vertex_average_weights(F: np.ndarray, areas: np.ndarray, n: int) -> np.ndarray:
@@ -133,6 +133,21 @@ def orientation_operator(V: np.ndarray, F: np.ndarray, field: np.ndarray) -> sp.
     return (average @ per_face).tocsr()
 
 
+#: Faces per block of :func:`orientation_operators` are chosen so that its (faces, k, p)
+#: temporary holds at most this many doubles (32 MB).
+_BLOCK_ELEMENTS = 1 << 22
+
+
+def _cross_fields(normals: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """n_t × v_t[:, j] for (f, 3) normals and (f, 3, m) vectors: (f, 3, m)."""
+    n0, n1, n2 = (normals[:, i, None] for i in range(3))
+    out = np.empty_like(vectors)
+    out[:, 0] = n1 * vectors[:, 2] - n2 * vectors[:, 1]
+    out[:, 1] = n2 * vectors[:, 0] - n0 * vectors[:, 2]
+    out[:, 2] = n0 * vectors[:, 1] - n1 * vectors[:, 0]
+    return out
+
+
 def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs: np.ndarray,
                           mass: np.ndarray, *, k: int | None = None) -> np.ndarray:
     """Projected orientation operators G_j = Φᵀ M 𝒪_{d_j} Φ, shape (p, k, k).
@@ -147,8 +162,9 @@ def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs
     Returns:
         (p, k, k) float64; G_j[a, b] = Σ_i M_ii φ_a(i) (𝒪_{d_j} φ_b)(i).
 
-    Cost: O(f k² p) dense arithmetic (one (k × f)(f × k) product per descriptor) and O(f k)
-    memory; the (n, n) operators are never formed.
+    Cost: O(f k² p) dense arithmetic (one (k × f)(f × k·p) GEMM over blocks of faces) and
+    O(f k) memory plus a (block, k, p) temporary of at most 32 MB; the (n, n) operators are
+    never formed.
     """
     V, F = check_mesh(V, F)
     n = V.shape[0]
@@ -159,17 +175,21 @@ def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs
     mass = check_weights("mass", mass, n, allow_zero=True)
 
     normals, areas = face_normals_and_areas(V, F)
-    H = hat_gradients(V, F)
-    grad_basis = np.einsum("tcx,tck->txk", H, basis[F])  # (f, 3, k): ∇φ_b per face
+    H_t = np.ascontiguousarray(hat_gradients(V, F).transpose(0, 2, 1))  # (f, 3 xyz, 3 corners)
     # Φᵀ M (average) collapses to one weighted sum of basis rows per face:
     # left[t, a] = Σ_c M_{F[t,c]} w[t, c] φ_a(F[t, c]).
     w = _vertex_average_weights(F, areas, n) * mass[F]
     left = np.einsum("tc,tck->tk", w, basis[F])
-    rot = np.cross(normals[:, :, None], np.einsum("tcx,tcp->txp", H, descr[F]),
-                   axisa=1, axisb=1, axisc=1)  # (f, 3, p): n × ∇d_j
-    ops = np.empty((descr.shape[1], k, k))
-    for j in range(descr.shape[1]):
-        # (𝒪_j φ_b)|_t = ⟨J∇d_j, ∇φ_b⟩_t for all b at once: (f, k).
-        face_vals = np.einsum("tx,txk->tk", rot[:, :, j], grad_basis)
-        ops[j] = left.T @ face_vals
-    return ops
+    p = descr.shape[1]
+    # G_j[a, b] = Σ_t left[t, a] ⟨n_t × ∇d_j, ∇φ_b⟩_t for all (b, j) at once: per face a
+    # (k × 3)(3 × p) product, then one (k × f)(f × k·p) GEMM; blocks of faces bound the
+    # (faces, k, p) temporary to _BLOCK_ELEMENTS doubles.
+    acc = np.zeros((k, k * p))
+    block = max(1, _BLOCK_ELEMENTS // (k * p))
+    for start in range(0, F.shape[0], block):
+        t = slice(start, start + block)
+        grad_basis = np.matmul(H_t[t], basis[F[t]])                        # (b, 3, k): ∇φ
+        rot = _cross_fields(normals[t], np.matmul(H_t[t], descr[F[t]]))    # (b, 3, p): n × ∇d
+        face_vals = np.matmul(grad_basis.transpose(0, 2, 1), rot)          # (b, k, p)
+        acc += left[t].T @ face_vals.reshape(-1, k * p)
+    return np.ascontiguousarray(acc.reshape(k, k, p).transpose(2, 0, 1))

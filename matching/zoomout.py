@@ -27,8 +27,10 @@ The variant ``matching.match_meshes`` uses by default — 2,500 spectral farthes
 step 2, every step on the samples with single-precision searches, no final iterations, final
 map at full resolution in double precision — was chosen by measurement on TOSCA-5K (k 20 → 100
 from the same descriptor init; one BLAS thread; README, "Matching", has the benchmark against
-pyFM in the same process): on all 134 test pairs 50.35 ×10⁻³ against pyFM's 49.77, 8.8×
-faster; with double-precision searches 50.28 at 5.7× (81 % of the pairs' errors identical).
+pyFM in the same process): on all 134 test pairs 50.39 ×10⁻³ against pyFM's 49.65, 9.8×
+faster (50.35 against 49.77 at 8.8× before the orientation operators were vectorised, which
+moved a few initial maps by rounding); with double-precision searches 50.28 at 5.7× (81 % of
+the pairs' errors identical).
 
 Tried on 2026-12-15 to close that gap (mean direct error ×10⁻³ on the first 46 of the 134 test
 pairs; pyFM's full-resolution step-1 ``zoomout_refine`` on the same pairs: 43.15; rows with

@@ -13,7 +13,13 @@ each, ``../shared/data/tosca_fullres``), in one process:
 * **hierarchy (cached)**: the same call again, both shapes read from the cache;
 * the same hierarchy with ``qem`` proxies (the paper's claim: spectral proxies match better),
   and pair-stage variants on the cached shapes (``--variants``): lift by point map, no fine
-  polish, ICP polish.
+  polish, ICP polish;
+* with ``--oracle`` (identity truth only), bounds for the fine polish on the cached spectral
+  shapes: the true map projected on the K fine eigenvectors and read back by nearest neighbours
+  (no refinement), and the pipeline's own fine ZoomOut polish (its default step, samples,
+  proxy-cell search) started from the *true* k0 × k0 map instead of the lifted one (k0 = the
+  lift size and 50; without and with 3 final iterations) — what any proxy matching followed by
+  that polish could at best reach.
 
 Errors: mean geodesic error on the source normalised by sqrt(area), heat-method geodesics, on
 a fixed seeded subset of ``fmap_hier.pipeline.MAX_EVALUATED`` ground-truth vertices (the same
@@ -61,6 +67,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="comma-separated pair-stage variants on cached shapes, or 'none' "
                         f"(available: {', '.join(VARIANTS)})")
     p.add_argument("--no-qem", action="store_true", help="skip the QEM-proxy hierarchy")
+    p.add_argument("--oracle", action="store_true",
+                   help="add the polish-from-the-truth bounds (identity truth)")
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     return p.parse_args(argv)
 
@@ -112,6 +120,8 @@ def main(argv=None) -> int:
         for name in names:
             run(f"spectral cached, {name}", coarse=args.coarse, cache_dir=cache,
                 **VARIANTS[name])
+        if args.oracle:
+            oracle_rows(src, tgt, args, cache, rows)
 
     base_err, base_t = rows[0][1], rows[0][2]
     header = ("method", "error ×1e-3", "error ratio", "seconds", "speed-up", "largest stage")
@@ -128,6 +138,49 @@ def main(argv=None) -> int:
         for r in table:
             print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
     return 0
+
+
+def oracle_rows(src: Path, tgt: Path, args: argparse.Namespace, cache: Path,
+                rows: list) -> None:
+    """Append the --oracle rows (see the module docstring) for an identity-truth pair."""
+    import numpy as np
+
+    from fmap_hier.pipeline import PairOptions, evaluate_point_map
+    from fmap_hier.shape import prepare_shape
+    from matching.conversions import fmap_to_p2p, p2p_to_fmap
+    from matching.zoomout import zoomout
+
+    x = prepare_shape(src, k=args.k, coarse=args.coarse, cache_dir=cache)
+    y = prepare_shape(tgt, k=args.k, coarse=args.coarse, cache_dir=cache)
+    if x.n_vertices != y.n_vertices:
+        print("  --oracle needs an identity truth (equal vertex counts); skipped")
+        return
+    opts = PairOptions()
+    truth = np.arange(y.n_vertices)  # p2p_21 of the identity truth
+    phx, phy, my, K = x.fine.evecs, y.fine.evecs, y.fine.mass, x.options.k
+
+    def add(label: str, p2p: np.ndarray, seconds: float) -> None:
+        err = evaluate_point_map(p2p, x.vertices, x.faces, "identity", y.n_vertices).mean_error
+        rows.append((label, err, seconds, "–"))
+        print(f"  {label}: error {err * 1e3:.1f}e-3, {seconds:.1f} s", flush=True)
+
+    t0 = time.perf_counter()
+    p2p = fmap_to_p2p(p2p_to_fmap(truth, phx, phy, my), phx, phy)
+    add(f"oracle: true map on {K} eigenvectors, read back", p2p, time.perf_counter() - t0)
+    count = opts.zoomout_samples
+    for k0 in (opts.k_lift, 50):
+        samples = None
+        if count is not None and min(x.n_vertices, y.n_vertices) > count:
+            samples = (x.zoomout_samples(k0, count), y.zoomout_samples(k0, count))
+        C0 = p2p_to_fmap(truth, phx[:, :k0], phy[:, :k0], my)
+        for final in (0, 3):
+            t0 = time.perf_counter()
+            r = zoomout(C0, phx, phy, my, k_final=K, step=opts.zoomout_step, subsample=samples,
+                        final_cells=x.simplification.assignment, n_probe=opts.n_probe,
+                        final_iterations=final)
+            extra = f", {final} final iterations" if final else ""
+            add(f"oracle: fine polish from the true {k0} × {k0} map{extra}", r.p2p_21,
+                time.perf_counter() - t0)
 
 
 if __name__ == "__main__":

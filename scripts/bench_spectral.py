@@ -29,6 +29,15 @@ Accuracy, over ``--sources`` random source vertices (seed 0): relative L2 error
 ‖d̃ − d‖₂ / ‖d‖₂ over all fine vertices (unweighted), and Spearman's rank correlation of d̃ with
 d, averaged over sources (per time for HKS).
 
+Spurious local extrema (the paper's criterion, its Figure 13: "distances on meshes reduced
+using [QEM] exhibit a lot more spurious local optima"), on the proxy itself: the field computed
+from the proxy's eigenpairs on its m vertices (source = the query's coarse vertex) against the
+fine field restricted by P (P d, rows of P sum to 1) on the same proxy; an extremum (strict
+local minimum or maximum over the 1-ring) of the proxy field counts as spurious when the
+restricted fine field has no extremum of the same kind in its closed 1-ring
+(:func:`fmap_hier.proxy_distances.spurious_extrema`); "missed" swaps the two. Mean per field
+over the sources (per time for HKS).
+
 Examples::
 
     python scripts/bench_spectral.py                       # cat0 full-res and armadillo
@@ -49,9 +58,11 @@ from threadpoolctl import threadpool_limits
 from fmap_hier.proxy_distances import (
     LIFTS,
     lift_to_fine,
+    local_extrema,
     proxy_distances,
     proxy_hks,
     proxy_spectrum,
+    spurious_extrema,
 )
 from simplify import read_mesh, simplify_mesh
 from simplify.eigen import laplacian_eigenpairs
@@ -153,8 +164,22 @@ def run_mesh(V: np.ndarray, F: np.ndarray, args: argparse.Namespace) -> None:
             H = proxy_hks(proxy, times=fine["times"], lift=lift)
             acc["hks", lift] = (np.mean([rel_l2(H[:, j], ref["hks"][:, j]) for j in range(3)]),
                                 np.mean([spearman(H[:, j], ref["hks"][:, j]) for j in range(3)]))
+        extrema = {}
+        coarse_src = proxy.assignment[sources]
+        for kind in (*DISTANCE_KINDS, "hks"):
+            if kind == "hks":
+                mine = heat_kernel_signature(proxy.evals, proxy.evecs, times=fine["times"]).T
+                fine_field = ref["hks"].T
+            else:
+                mine = spectral_distances(proxy.evals, proxy.evecs, coarse_src, kind=kind,
+                                          t=fine["t"] if kind == "diffusion" else None)
+                fine_field = ref[kind]
+            restricted = (s.restriction @ fine_field.T).T
+            n_ref = sum(e.sum(axis=1) for e in local_extrema(s.faces, restricted))
+            extrema[kind] = (spurious_extrema(s.faces, mine, restricted).mean(),
+                             spurious_extrema(s.faces, restricted, mine).mean(), n_ref.mean())
         results[cost] = dict(simp=s, proxy=proxy, t_simp=t_simp, t_bary=t_bary,
-                             t_eig_coarse=t_eig_coarse, acc=acc)
+                             t_eig_coarse=t_eig_coarse, acc=acc, extrema=extrema)
 
     # ---- speed -----------------------------------------------------------------------------
     ev, Phi, t, times = fine["ev"], fine["Phi"], fine["t"], fine["times"]
@@ -225,6 +250,18 @@ def run_mesh(V: np.ndarray, F: np.ndarray, args: argparse.Namespace) -> None:
             cells = " | ".join(f"{r['acc'][kind, lift][0]:.4f} | {r['acc'][kind, lift][1]:.4f}"
                                for r in results.values())
             print(f"| {kind} | {lift} | {cells} |")
+
+    print("\nLocal extrema on the proxy (mean per field over "
+          f"{args.sources} sources; HKS: 3 times): spurious = extrema of the proxy's own field "
+          "with none of the same kind in their closed 1-ring in the P-restricted fine field; "
+          "missed = the converse; reference = extrema of the restricted fine field:\n")
+    print("| quantity | " + " | ".join(f"{c}: spurious | {c}: missed | {c}: reference"
+                                       for c in results) + " |")
+    print("|---|" + "---:|---:|---:|" * len(results))
+    for kind in (*DISTANCE_KINDS, "hks"):
+        cells = " | ".join("{:.2f} | {:.2f} | {:.2f}".format(*r["extrema"][kind])
+                           for r in results.values())
+        print(f"| {kind} | {cells} |")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ import pytest
 import fmap_hier
 from fmap_hier.correspondence import Correspondence, read_parameters
 from fmap_hier.demo import bend, demo_pair
-from fmap_hier.pipeline import PairOptions, ground_truth, match_shapes
+from fmap_hier.pipeline import PairOptions, evaluate_point_map, ground_truth, match_shapes
 from fmap_hier.shape import prepare_shape
 from matching.knn import MatchingError
 from simplify.errors import MeshError, SimplificationError, StorageError
@@ -53,6 +53,21 @@ def test_second_match_reads_both_shapes_from_the_cache(demo_result, demo):
     again = match_shapes(x, y)
     np.testing.assert_array_equal(again.p2p, corr.p2p)  # deterministic
     np.testing.assert_array_equal(again.fmap, corr.fmap)
+
+
+def test_evaluate_point_map_is_the_evaluation_of_match(demo_result, demo):
+    corr, _ = demo_result
+    gt = (demo.gt_source, demo.gt_target)
+    ev = evaluate_point_map(corr.p2p, demo.V1, demo.F1, gt, demo.V2.shape[0])
+    assert ev.mean_error == corr.mean_geodesic_error
+    np.testing.assert_array_equal(ev.errors, corr.evaluation.errors)
+    # The truth itself scores 0 (each truth row maps the target vertex to its source vertex).
+    perfect = corr.p2p.copy()
+    perfect[demo.gt_target] = demo.gt_source
+    assert evaluate_point_map(perfect, demo.V1, demo.F1, gt, demo.V2.shape[0]).mean_error == 0
+    with pytest.raises(MatchingError, match="empty"):
+        evaluate_point_map(corr.p2p, demo.V1, demo.F1, (demo.gt_source[:0], demo.gt_target[:0]),
+                           demo.V2.shape[0])
 
 
 @pytest.mark.parametrize("options", [

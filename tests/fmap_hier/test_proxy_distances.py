@@ -16,9 +16,11 @@ from fmap_hier.proxy_distances import (
     ProxySpectrum,
     barycentric_transfer,
     lift_to_fine,
+    local_extrema,
     proxy_distances,
     proxy_hks,
     proxy_spectrum,
+    spurious_extrema,
 )
 from simplify import simplify_mesh
 from simplify.eigen import laplacian_eigenpairs
@@ -183,3 +185,56 @@ def test_errors(bumpy, proxy):
         proxy_spectrum(simp, fine_vertices=np.zeros((3, 3)))
     with pytest.raises(FmapHierError, match="k = 1"):
         proxy_spectrum(simp, k=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# local extrema
+# ---------------------------------------------------------------------------------------------
+
+
+def _bowl_with_dimple(m: int, dimple: tuple[int, int] | None):
+    """A grid field with one minimum at the centre and optionally a dip at ``dimple``."""
+    from meshes import grid
+
+    V, F = grid(m)
+    c = (m - 1) / 2
+    f = (V[:, 0] - c) ** 2 + (V[:, 1] - c) ** 2 + 0.01 * V[:, 0]   # unique minimum near c
+    if dimple is not None:
+        f[dimple[0] * m + dimple[1]] -= 5.0
+    return V, F, f
+
+
+def test_local_extrema_on_a_bowl():
+    _, F, f = _bowl_with_dimple(9, None)
+    minima, maxima = local_extrema(F, f)
+    assert np.flatnonzero(minima).tolist() == [int(np.argmin(f))]
+    # The rim's maxima are the four corners (every other boundary vertex has a higher
+    # neighbour towards a corner); none inside.
+    assert sorted(np.flatnonzero(maxima).tolist()) == [0, 8, 72, 80]
+    # Rows are independent fields; a constant field has no strict extremum.
+    mins2, maxs2 = local_extrema(F, np.stack([f, -f, np.ones_like(f)]))
+    np.testing.assert_array_equal(mins2[0], minima)
+    np.testing.assert_array_equal(mins2[1], maxima)
+    assert not mins2[2].any() and not maxs2[2].any()
+
+
+def test_spurious_extrema_count_only_extrema_the_reference_lacks_nearby():
+    _, F, ref = _bowl_with_dimple(9, None)
+    _, _, dimpled = _bowl_with_dimple(9, (2, 6))
+    assert spurious_extrema(F, ref, ref) == 0
+    assert spurious_extrema(F, dimpled, ref) == 1      # the dimple is a new minimum
+    assert spurious_extrema(F, ref, dimpled) == 0      # nothing of ref is missing there
+    # A minimum displaced by one edge is not spurious; by two edges it is (and the old
+    # one is missed).
+    m, c = 9, 4
+    shifted = [ref.copy() for _ in range(2)]
+    for s, d in zip(shifted, (1, 2), strict=True):
+        s[(c + d) * m + c] = ref.min() - 1.0
+    counts = spurious_extrema(F, np.stack(shifted), np.stack([ref, ref]))
+    assert counts.tolist() == [0, 1]
+    with pytest.raises(FmapHierError, match="same shape"):
+        spurious_extrema(F, ref, np.stack([ref, ref]))
+    with pytest.raises(FmapHierError, match="NaN"):
+        local_extrema(F, np.full_like(ref, np.nan))
+    with pytest.raises(FmapHierError, match="outside"):
+        local_extrema(F + 1, ref)

@@ -189,6 +189,21 @@ def test_orientation_operators_match_sparse_projection():
                                ops[:, :5, :5], atol=1e-14 * scale)
 
 
+def test_orientation_operators_do_not_depend_on_the_face_blocks(monkeypatch):
+    import matching.orientation as orientation
+
+    V, F = mirror_symmetric_shape(level=2)
+    _, evecs, mass = spectrum(V, F, 12)
+    descr = np.stack([V[:, 0] ** 2 + V[:, 1], np.sin(3 * V[:, 2]) + V[:, 0],
+                      V[:, 1] * V[:, 2]], axis=1)
+    whole = orientation_operators(V, F, descr, evecs, mass)
+    # 12 · 3 elements per face: blocks of 1, 7 and 10 faces (the last block shorter).
+    for faces_per_block in (1, 7, 10):
+        monkeypatch.setattr(orientation, "_BLOCK_ELEMENTS", faces_per_block * 12 * 3)
+        np.testing.assert_allclose(orientation_operators(V, F, descr, evecs, mass), whole,
+                                   atol=1e-13 * np.abs(whole).max())
+
+
 def test_orientation_operators_flip_sign_under_reflection_and_not_rotation():
     V, F = mirror_symmetric_shape(level=2)
     evals, evecs, mass = spectrum(V, F, 8)
