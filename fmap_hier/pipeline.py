@@ -11,7 +11,7 @@ Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
    fits it on the proxies. On 600-vertex proxies of left/right-symmetric shapes the
    orientation term is much less reliable than on the fine meshes: on the 134 TOSCA-5K test
    pairs ``"proxy"`` gave a mean error of 0.0517 with 24 pairs counted as mirrored, ``"fine"``
-   0.0415 with 20 (direct ZoomOut 0.0501, 17; README).
+   0.0416 with 20 (direct ZoomOut 0.0502, 17; README).
 2. **Lift** — ``lift="fmap"``: C_{X,Y} = argmin ‖C_{Y,Ỹ} C − C_{X̃,Ỹ} C_{X,X̃}‖²
    (:func:`fmap_hier.lift.lift_fmap`, optional Laplacian-commutativity regulariser);
    ``lift="p2p"``: the proxy point map carried through the assignments
@@ -33,6 +33,7 @@ from numbers import Integral
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
@@ -181,8 +182,6 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         match_samples = PairOptions.zoomout_samples
     if direct and refine == "zoomout" and match_samples is not None and options.k_init <= K:
         # (a bad k_init is left to match_meshes's check, before any sampling)
-        from threadpoolctl import threadpool_limits
-
         with threadpool_limits(limits=options.threads, user_api="blas"):
             match_samples = _fine_zoomout_samples(x, y, options.k_init, match_samples)
     # the cached descriptors were computed from each shape's whole matched spectrum
@@ -238,8 +237,6 @@ def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
 def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
                       timings: dict[str, float]) -> np.ndarray:
     """The k_init × k_init initial map fitted on the fine meshes, restricted to the proxies."""
-    from threadpoolctl import threadpool_limits
-
     t0 = time.perf_counter()
     k = options.k_init
     with threadpool_limits(limits=options.threads, user_api="blas"):
@@ -264,8 +261,6 @@ def _fine_zoomout_samples(x: PreparedShape, y: PreparedShape, k0: int, count: in
 
 def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
                      options: PairOptions, timings: dict[str, float]):
-    from threadpoolctl import threadpool_limits
-
     K = x.options.k
     kl = min(options.k_lift, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1], K)
     phi_x, phi_y, m_y = x.fine.evecs, y.fine.evecs, y.fine.mass
@@ -359,6 +354,9 @@ def evaluate_point_map(p2p: np.ndarray, V_source: np.ndarray, F_source: np.ndarr
     """Evaluate a fine point map p2p (n_target,) (target vertex → source vertex) against
     ``gt`` (see :func:`ground_truth`) on the source mesh, as :func:`evaluate_correspondence`
     does: at most ``max_evaluated`` ground-truth pairs (a fixed subset, seed 0)."""
+    if np.shape(p2p) != (n_target,):
+        raise MatchingError(f"the point map must have shape ({n_target},) (one source vertex "
+                            f"per target vertex), got {np.shape(p2p)}")
     g_x, g_y, g_sym = ground_truth(gt, np.shape(V_source)[0], n_target)
     if g_x.size == 0:
         raise MatchingError("the ground truth is empty")

@@ -337,8 +337,11 @@ def _ring_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
     F = np.asarray(faces)
     if F.ndim != 2 or F.shape[1] != 3 or not np.issubdtype(F.dtype, np.integer):
         raise FmapHierError(f"faces must be an (f, 3) integer array, got {F.dtype} {F.shape}")
-    if F.size and (F.min() < 0 or F.max() >= n):
-        raise FmapHierError(f"faces index vertices outside [0, {n})")
+    if F.size and F.min() < 0:
+        raise FmapHierError(f"faces hold a negative vertex index ({F.min()})")
+    if F.size and F.max() >= n:
+        raise FmapHierError(f"faces index vertex {F.max()} but the fields have {n} values each "
+                            "(their last axis); pass one field per row, shape (s, n)")
     i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
     j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
     A = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
@@ -350,10 +353,17 @@ def _ring_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
     return A
 
 
-def _fields(name: str, values, n: int) -> tuple[np.ndarray, bool]:
-    v = np.asarray(values, dtype=np.float64)
+def _fields(name: str, values, n: int | None = None) -> tuple[np.ndarray, bool]:
+    """(s, n) float64 fields and whether ``values`` was one (n,) field; n defaults to the
+    last axis of ``values``."""
+    try:
+        v = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise FmapHierError(f"{name} must be a numeric (n,) or (s, n) array: {e}") from None
+    n = v.shape[-1] if n is None and v.ndim else n
     if v.ndim not in (1, 2) or v.shape[-1] != n:
-        raise FmapHierError(f"{name} must have shape (n,) or (s, n) with n = {n} (one value per "
+        with_n = "" if n is None else f" with n = {n}"
+        raise FmapHierError(f"{name} must have shape (n,) or (s, n){with_n} (one value per "
                             f"vertex), got {v.shape}")
     if not np.isfinite(v).all():
         raise FmapHierError(f"{name} contains NaN or infinite values")
@@ -373,8 +383,8 @@ def local_extrema(faces: np.ndarray, values) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         ``(minima, maxima)``: boolean arrays of the shape of ``values``.
     """
-    n = np.shape(values)[-1] if np.ndim(values) else 0
-    f, scalar = _fields("values", values, n)
+    f, scalar = _fields("values", values)
+    n = f.shape[1]
     A = _ring_adjacency(faces, n)
     has = np.diff(A.indptr) > 0
     starts = A.indptr[:-1][has]
@@ -404,12 +414,12 @@ def spurious_extrema(faces: np.ndarray, values, reference) -> np.ndarray | int:
     Returns:
         (s,) int64 counts, or an int for (n,) fields.
     """
-    n = np.shape(values)[-1] if np.ndim(values) else 0
-    f, scalar = _fields("values", values, n)
-    r, _ = _fields("reference", reference, n)
-    if r.shape != f.shape:
+    f, scalar = _fields("values", values)
+    r, _ = _fields("reference", reference)
+    if r.shape != f.shape or np.ndim(reference) != np.ndim(values):
         raise FmapHierError(f"values and reference must have the same shape, got "
                             f"{np.shape(values)} and {np.shape(reference)}")
+    n = f.shape[1]
     A = _ring_adjacency(faces, n)
     closed = (A + sp.identity(n, format="csr")).tocsr()
     counts = np.zeros(f.shape[0], dtype=np.int64)

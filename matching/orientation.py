@@ -133,8 +133,8 @@ def orientation_operator(V: np.ndarray, F: np.ndarray, field: np.ndarray) -> sp.
     return (average @ per_face).tocsr()
 
 
-#: Faces per block of :func:`orientation_operators` are chosen so that its (faces, k, p)
-#: temporary holds at most this many doubles (32 MB).
+#: Faces per block of :func:`orientation_operators` are chosen so that each of its
+#: (faces, k, p) and (faces, 3, k) temporaries holds at most this many doubles (32 MB).
 _BLOCK_ELEMENTS = 1 << 22
 
 
@@ -163,7 +163,7 @@ def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs
         (p, k, k) float64; G_j[a, b] = Σ_i M_ii φ_a(i) (𝒪_{d_j} φ_b)(i).
 
     Cost: O(f k² p) dense arithmetic (one (k × f)(f × k·p) GEMM over blocks of faces) and
-    O(f k) memory plus a (block, k, p) temporary of at most 32 MB; the (n, n) operators are
+    O(f k) memory plus per-block temporaries of at most 32 MB each; the (n, n) operators are
     never formed.
     """
     V, F = check_mesh(V, F)
@@ -183,9 +183,9 @@ def orientation_operators(V: np.ndarray, F: np.ndarray, descr: np.ndarray, evecs
     p = descr.shape[1]
     # G_j[a, b] = Σ_t left[t, a] ⟨n_t × ∇d_j, ∇φ_b⟩_t for all (b, j) at once: per face a
     # (k × 3)(3 × p) product, then one (k × f)(f × k·p) GEMM; blocks of faces bound the
-    # (faces, k, p) temporary to _BLOCK_ELEMENTS doubles.
+    # (faces, k, p) and (faces, 3, k) temporaries to _BLOCK_ELEMENTS doubles each.
     acc = np.zeros((k, k * p))
-    block = max(1, _BLOCK_ELEMENTS // (k * p))
+    block = max(1, _BLOCK_ELEMENTS // (k * max(p, 3)))  # (b, 3, k) temporaries too
     for start in range(0, F.shape[0], block):
         t = slice(start, start + block)
         grad_basis = np.matmul(H_t[t], basis[F[t]])                        # (b, 3, k): ∇φ

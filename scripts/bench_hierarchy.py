@@ -14,12 +14,13 @@ each, ``../shared/data/tosca_fullres``), in one process:
 * the same hierarchy with ``qem`` proxies (the paper's claim: spectral proxies match better),
   and pair-stage variants on the cached shapes (``--variants``): lift by point map, no fine
   polish, ICP polish;
-* with ``--oracle`` (identity truth only), bounds for the fine polish on the cached spectral
-  shapes: the true map projected on the K fine eigenvectors and read back by nearest neighbours
-  (no refinement), and the pipeline's own fine ZoomOut polish (its default step, samples,
-  proxy-cell search) started from the *true* k0 × k0 map instead of the lifted one (k0 = the
-  lift size and 50; without and with 3 final iterations) — what any proxy matching followed by
-  that polish could at best reach.
+* with ``--oracle`` (identity truth only), reference runs from the truth on the cached
+  spectral shapes: the true map projected on the K fine eigenvectors and read back by nearest
+  neighbours (no refinement), and the pipeline's own fine ZoomOut polish (its default step,
+  samples, proxy-cell search) started from the *true* k0 × k0 map instead of the lifted one
+  (k0 = the lift size and 50; without and with 3 final iterations): where that polish ends
+  when the proxy matching and the lift are perfect. (Not a strict bound: ZoomOut is no descent
+  method, and a lifted start can end slightly lower.)
 
 Errors: mean geodesic error on the source normalised by sqrt(area), heat-method geodesics, on
 a fixed seeded subset of ``fmap_hier.pipeline.MAX_EVALUATED`` ground-truth vertices (the same
@@ -176,7 +177,8 @@ def oracle_rows(src: Path, tgt: Path, args: argparse.Namespace, cache: Path,
         for final in (0, 3):
             t0 = time.perf_counter()
             r = zoomout(C0, phx, phy, my, k_final=K, step=opts.zoomout_step, subsample=samples,
-                        final_cells=x.simplification.assignment, n_probe=opts.n_probe,
+                        final_cells=x.simplification.assignment if opts.n_probe else None,
+                        n_probe=opts.n_probe,
                         final_iterations=final)
             extra = f", {final} final iterations" if final else ""
             add(f"oracle: fine polish from the true {k0} × {k0} map{extra}", r.p2p_21,

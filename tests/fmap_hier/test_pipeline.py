@@ -65,6 +65,8 @@ def test_evaluate_point_map_is_the_evaluation_of_match(demo_result, demo):
     perfect = corr.p2p.copy()
     perfect[demo.gt_target] = demo.gt_source
     assert evaluate_point_map(perfect, demo.V1, demo.F1, gt, demo.V2.shape[0]).mean_error == 0
+    with pytest.raises(MatchingError, match="point map must have shape"):
+        evaluate_point_map(corr.p2p[:-1], demo.V1, demo.F1, gt, demo.V2.shape[0])
     with pytest.raises(MatchingError, match="empty"):
         evaluate_point_map(corr.p2p, demo.V1, demo.F1, (demo.gt_source[:0], demo.gt_target[:0]),
                            demo.V2.shape[0])

@@ -224,17 +224,50 @@ def test_spurious_extrema_count_only_extrema_the_reference_lacks_nearby():
     assert spurious_extrema(F, ref, ref) == 0
     assert spurious_extrema(F, dimpled, ref) == 1      # the dimple is a new minimum
     assert spurious_extrema(F, ref, dimpled) == 0      # nothing of ref is missing there
-    # A minimum displaced by one edge is not spurious; by two edges it is (and the old
-    # one is missed).
+    # A minimum displaced by one edge is not spurious; by two edges it is (the old minimum
+    # stays a minimum of the shifted field, so nothing of the reference is missed).
     m, c = 9, 4
     shifted = [ref.copy() for _ in range(2)]
     for s, d in zip(shifted, (1, 2), strict=True):
         s[(c + d) * m + c] = ref.min() - 1.0
-    counts = spurious_extrema(F, np.stack(shifted), np.stack([ref, ref]))
-    assert counts.tolist() == [0, 1]
+    assert spurious_extrema(F, np.stack(shifted), np.stack([ref, ref])).tolist() == [0, 1]
+    assert spurious_extrema(F, np.stack([ref, ref]), np.stack(shifted)).tolist() == [0, 0]
     with pytest.raises(FmapHierError, match="same shape"):
         spurious_extrema(F, ref, np.stack([ref, ref]))
+    with pytest.raises(FmapHierError, match="same shape"):
+        spurious_extrema(F, ref[None], ref)
+    with pytest.raises(FmapHierError, match="one field per row"):
+        local_extrema(F, np.stack([ref, ref], axis=1))   # fields as columns
+    with pytest.raises(FmapHierError, match="numeric"):
+        local_extrema(F, [[1.0, 2.0], [3.0]])
     with pytest.raises(FmapHierError, match="NaN"):
         local_extrema(F, np.full_like(ref, np.nan))
-    with pytest.raises(FmapHierError, match="outside"):
+    with pytest.raises(FmapHierError, match="faces index vertex 81 but the fields have 81"):
         local_extrema(F + 1, ref)
+    with pytest.raises(FmapHierError, match="negative"):
+        local_extrema(F - 1, ref)
+
+
+def test_local_extrema_with_vertices_outside_every_face():
+    # Random fields on a grid whose vertex numbering leaves isolated vertices first, in the
+    # middle and last; brute force over the 1-rings is the reference.
+    from meshes import grid
+
+    _, F = grid(6)
+    n_grid = 36
+    new = np.concatenate([np.arange(1, 18), np.arange(19, 38)])   # skip 0, 18 and 38
+    F = new[F]
+    n = n_grid + 3
+    rings = [set() for _ in range(n)]
+    for a, b, c in F:
+        rings[a] |= {b, c}
+        rings[b] |= {a, c}
+        rings[c] |= {a, b}
+    values = np.random.default_rng(1).normal(size=(50, n))
+    minima, maxima = local_extrema(F, values)
+    for f, mins, maxs in zip(values, minima, maxima, strict=True):
+        for v in range(n):
+            nb = list(rings[v])
+            assert mins[v] == (bool(nb) and bool(np.all(f[v] < f[nb])))
+            assert maxs[v] == (bool(nb) and bool(np.all(f[v] > f[nb])))
+    assert not minima[:, [0, 18, 38]].any() and not maxima[:, [0, 18, 38]].any()

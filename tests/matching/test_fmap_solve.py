@@ -197,7 +197,8 @@ def test_orientation_operators_do_not_depend_on_the_face_blocks(monkeypatch):
     descr = np.stack([V[:, 0] ** 2 + V[:, 1], np.sin(3 * V[:, 2]) + V[:, 0],
                       V[:, 1] * V[:, 2]], axis=1)
     whole = orientation_operators(V, F, descr, evecs, mass)
-    # 12 · 3 elements per face: blocks of 1, 7 and 10 faces (the last block shorter).
+    # 12 · 3 elements per face: blocks of 1, 7 and 10 faces (with 7, the last block is
+    # shorter).
     for faces_per_block in (1, 7, 10):
         monkeypatch.setattr(orientation, "_BLOCK_ELEMENTS", faces_per_block * 12 * 3)
         np.testing.assert_allclose(orientation_operators(V, F, descr, evecs, mass), whole,
