@@ -14,6 +14,9 @@ descriptors)::
                                              meshes larger than s with K ≥ their dimension;
                                              attributes ``dim``, ``seed``;
                                              PreparedShape.fine_samples)
+    /fine/init_terms/coefficients   (k, p)     float64  the fine init's per-shape terms
+    /fine/init_terms/multiplicative (p, k, k)  float64  (PreparedShape.init_terms; only with
+    /fine/init_terms/orientation    (p, k, k)  float64  a proxy; files without them stay valid)
     /simplification/...     the layout of :mod:`fmap_hier.storage` (only with a proxy)
     /coarse/mass            (m,)    float64  proxy lumped mass (only with a proxy)
     /descriptors            (m or n, d) float64
@@ -51,6 +54,7 @@ from fmap_hier.storage import (
 )
 from matching._checks import check_indices
 from matching.api import Spectrum
+from matching.fmap_solve import DescriptorTerms
 from simplify.errors import StorageError
 
 FORMAT = "fmap-hier/shape"
@@ -141,6 +145,11 @@ def save_shape(folder: Path, shape) -> Path:
                                    data=np.asarray(shape.fine_samples, dtype=np.int64))
             ds.attrs["dim"] = np.int64(FINE_SAMPLES_DIM)
             ds.attrs["seed"] = np.int64(FINE_SAMPLES_SEED)
+        if shape.init_terms is not None:
+            t = shape.init_terms
+            fh.create_dataset("fine/init_terms/coefficients", data=t.coefficients)
+            fh.create_dataset("fine/init_terms/multiplicative", data=t.multiplicative)
+            fh.create_dataset("fine/init_terms/orientation", data=t.orientation)
         if shape.simplification is not None:
             write_simplification(fh.create_group("simplification"), shape.simplification)
             fh.create_dataset("coarse/mass", data=shape.coarse.mass)
@@ -158,6 +167,26 @@ def save_shape(folder: Path, shape) -> Path:
         fh.attrs["checksum"] = checksum(fh)
 
     return write_hdf5_atomic(shape_path(folder, shape.key), fill)
+
+
+def _read_init_terms(fh: h5py.File, K: int) -> DescriptorTerms | None:
+    """The stored fine-init terms, or None when absent; arrays of the wrong shape or with
+    non-finite values make the file a miss (ValueError)."""
+    g = fh.get("fine/init_terms")
+    if g is None:
+        return None
+    A = np.asarray(g["coefficients"][()], dtype=np.float64)
+    O = np.asarray(g["multiplicative"][()], dtype=np.float64)
+    G = np.asarray(g["orientation"][()], dtype=np.float64)
+    if A.ndim != 2 or not 2 <= A.shape[0] <= K:
+        raise ValueError(f"fine/init_terms/coefficients has shape {A.shape}")
+    k, p = A.shape
+    for nm, arr in (("multiplicative", O), ("orientation", G)):
+        if arr.shape != (p, k, k):
+            raise ValueError(f"fine/init_terms/{nm} has shape {arr.shape}, expected {(p, k, k)}")
+    if not (np.isfinite(A).all() and np.isfinite(O).all() and np.isfinite(G).all()):
+        raise ValueError("fine/init_terms holds NaN or infinite values")
+    return DescriptorTerms(coefficients=A, multiplicative=O, orientation=G)
 
 
 def load_shape(folder: Path, key: str, *, name: str | None = None):
@@ -218,7 +247,8 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
                 faces=fh["mesh/faces"][()], mesh_hash=attr_text(attrs["mesh_hash"]),
                 options=options, key=key, scale=float(attrs["scale"]), fine=fine,
                 simplification=simp, coarse=coarse, descriptors=fh["descriptors"][()],
-                timings=timings, from_cache=True, fine_samples=samples)
+                timings=timings, from_cache=True, fine_samples=samples,
+                init_terms=_read_init_terms(fh, fine.evecs.shape[1]))
     except (OSError, KeyError, ValueError, TypeError, StorageError) as exc:
         warnings.warn(f"ignoring unreadable cache file {str(path)!r}: {exc}; recomputing",
                       CacheWarning, stacklevel=2)

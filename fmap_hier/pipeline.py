@@ -239,11 +239,15 @@ def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
     """The k_init × k_init initial map fitted on the fine meshes, restricted to the proxies."""
     t0 = time.perf_counter()
     k = options.k_init
+    # The per-shape part of the energy, when both shapes hold it for these options (the
+    # same fit, bit for bit: PreparedShape.init_terms).
+    terms = (x.fine_init_terms(k, options.orientation), y.fine_init_terms(k, options.orientation))
     with threadpool_limits(limits=options.threads, user_api="blas"):
         C_fine, _ = fit_initial_map(
             x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine, k_init=k,
             descriptor=x.options.descriptor, n_descr=x.options.n_descr,
-            subsample=x.options.descr_subsample, orientation=options.orientation)
+            subsample=x.options.descr_subsample, orientation=options.orientation,
+            terms=terms if all(t is not None for t in terms) else None)
     C = restrict_fmap(C_fine, x.simplification.fmap, y.simplification.fmap, size=(k, k))
     timings["fine_init"] = time.perf_counter() - t0
     return C

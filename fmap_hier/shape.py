@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from matching.api import Spectrum, mesh_spectrum
+from matching.api import Spectrum, initial_map_terms, mesh_spectrum
 from matching.descriptors import KINDS, descriptors
+from matching.fmap_solve import DescriptorTerms
 from matching.zoomout import farthest_point_sampling
 from simplify.errors import MeshError, SimplificationError
 from simplify.mesh_io import read_mesh
@@ -49,6 +50,13 @@ PIPELINE_VERSION = 2
 FINE_SAMPLES_DIM = 20
 FINE_SAMPLES_COUNT = 2500
 FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage draws with
+
+#: The fine init's per-shape terms (descriptor coefficients, multiplicative and orientation
+#: operators: :func:`matching.initial_map_terms`) are computed once per shape with a proxy, for
+#: the pair stage's default ``k_init`` (``PairOptions.k_init``) with the orientation term. At
+#: 28K vertices they were 0.5 of the fine init's 0.56 s per pair. Cache files without them
+#: (written before) stay valid: the pair stage then computes the terms itself.
+FINE_INIT_K = 20
 
 
 @dataclass(frozen=True)
@@ -116,12 +124,16 @@ class PreparedShape:
         coarse: :class:`matching.Spectrum` of the proxy (None without a proxy).
         descriptors: (m, d) descriptors of the proxy, or (n, d) of the fine mesh without one.
         timings: seconds of each stage when it was computed ("read", "eigensolve",
-            "simplify", "coarse_eigensolve", "descriptors", "zoomout_samples", "total").
+            "simplify", "coarse_eigensolve", "descriptors", "zoomout_samples", "init_terms",
+            "total").
         from_cache: whether this object was read from the cache.
         fine_samples: (FINE_SAMPLES_COUNT,) farthest-point samples of the fine vertices in
             Φ[:, :FINE_SAMPLES_DIM] (seed 0), or None when the mesh is not larger than that
             (ZoomOut then runs at full resolution) or has fewer than FINE_SAMPLES_DIM
             eigenpairs; see :meth:`zoomout_samples`.
+        init_terms: the fine init's :class:`matching.DescriptorTerms` at k = FINE_INIT_K with
+            orientation operators (shapes with a proxy and ≥ FINE_INIT_K eigenpairs), or None;
+            see :meth:`fine_init_terms`.
     """
 
     name: str
@@ -138,6 +150,7 @@ class PreparedShape:
     timings: dict[str, float] = field(default_factory=dict)
     from_cache: bool = False
     fine_samples: np.ndarray | None = None
+    init_terms: DescriptorTerms | None = None
 
     @property
     def n_vertices(self) -> int:
@@ -151,6 +164,15 @@ class PreparedShape:
                 and count == self.fine_samples.size):
             return self.fine_samples
         return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=FINE_SAMPLES_SEED)
+
+    def fine_init_terms(self, k_init: int, orientation: bool) -> DescriptorTerms | None:
+        """The precomputed terms of ``matching.fit_initial_map(..., k_init=k_init,
+        orientation=orientation)`` on the fine mesh with this shape's descriptor options, or
+        None when they were not precomputed for these arguments."""
+        t = self.init_terms
+        if t is None or t.k != k_init or (t.orientation is not None) != bool(orientation):
+            return None
+        return t
 
     @property
     def unit_vertices(self) -> np.ndarray:
@@ -268,11 +290,18 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
         samples = farthest_point_sampling(fine.evecs[:, :FINE_SAMPLES_DIM], FINE_SAMPLES_COUNT,
                                           seed=FINE_SAMPLES_SEED)
         timings["zoomout_samples"] = time.perf_counter() - t0
+    terms = None
+    if simp is not None and fine.evecs.shape[1] >= FINE_INIT_K:
+        t0 = time.perf_counter()
+        terms = initial_map_terms(V, F, fine, k_init=FINE_INIT_K, descriptor=options.descriptor,
+                                  n_descr=options.n_descr, subsample=options.descr_subsample)
+        timings["init_terms"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,
                          key=shape_key(digest, options), scale=scale, fine=fine,
                          simplification=simp, coarse=coarse, descriptors=descr,
-                         timings=timings, from_cache=False, fine_samples=samples)
+                         timings=timings, from_cache=False, fine_samples=samples,
+                         init_terms=terms)
 
 
 def _without_fine_basis(s: Simplification) -> Simplification:

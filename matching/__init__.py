@@ -14,6 +14,7 @@ from matching.api import (
     MatchResult,
     Spectrum,
     fit_initial_map,
+    initial_map_terms,
     match_meshes,
     mesh_spectrum,
 )
@@ -30,7 +31,7 @@ from matching.evaluation import (
     read_vts,
     symmetric_geodesic_errors,
 )
-from matching.fmap_solve import FmapFit, fit_fmap
+from matching.fmap_solve import DescriptorTerms, FmapFit, fit_fmap
 from matching.geodesics import geodesic_distances, geodesic_matrix
 from matching.icp import RefineResult, icp_refine
 from matching.knn import MatchingError, nearest_neighbors
@@ -40,6 +41,7 @@ from matching.zoomout import zoomout
 __all__ = [
     "REFINEMENTS",
     "BCICPResult",
+    "DescriptorTerms",
     "FmapFit",
     "MatchEvaluation",
     "MatchResult",
@@ -61,6 +63,7 @@ __all__ = [
     "geodesic_matrix",
     "hks",
     "icp_refine",
+    "initial_map_terms",
     "match_meshes",
     "mesh_spectrum",
     "nearest_neighbors",

@@ -19,7 +19,7 @@ from matching._checks import check_count, check_fmap, check_matrix, check_mesh
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
-from matching.fmap_solve import fit_fmap
+from matching.fmap_solve import DescriptorTerms, descriptor_terms, fit_fmap, fit_fmap_from_terms
 from matching.icp import icp_refine
 from matching.knn import MatchingError, check_precision
 from matching.pmf import pmf
@@ -90,13 +90,16 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
                     F2: np.ndarray, spectrum2: Spectrum, *, k_init: int = 20,
                     descriptor: str = "wks", n_descr: int = 100, subsample: int = 5,
                     orientation: bool = True, descriptors1: np.ndarray | None = None,
-                    descriptors2: np.ndarray | None = None
+                    descriptors2: np.ndarray | None = None,
+                    terms: tuple[DescriptorTerms, DescriptorTerms] | None = None
                     ) -> tuple[np.ndarray, dict[str, float]]:
     """The descriptor-based initial map of :func:`match_meshes`, on its own.
 
     Descriptors (unless given) → C_12 of size ``k_init`` × ``k_init`` by L-BFGS-B over
     descriptor preservation, Laplacian and descriptor commutativity and, with ``orientation``,
-    the orientation-preserving term (:func:`matching.fmap_solve.fit_fmap`).
+    the orientation-preserving term (:func:`matching.fmap_solve.fit_fmap`). With ``terms``
+    the per-shape part of that energy is taken as given (:func:`initial_map_terms`, e.g.
+    computed once per shape) and the fit is the same, bit for bit.
 
     Args:
         V1, F1, V2, F2: validated meshes (:func:`simplify.validate_mesh`; only array-level
@@ -105,6 +108,9 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
         spectrum1, spectrum2: their unit-area :class:`Spectrum` (≥ k_init pairs).
         k_init, descriptor, n_descr, subsample, orientation, descriptors1, descriptors2: as in
             :func:`match_meshes`.
+        terms: ``(initial_map_terms(V1, F1, spectrum1, ...), initial_map_terms(V2, ...))``
+            with the same k_init, descriptor options and orientation (checked); the
+            descriptors are then not recomputed (timing "descriptors" is 0).
 
     Returns:
         ``(C_12 (k_init, k_init), timings)`` with timings "descriptors" and "init" (seconds).
@@ -114,10 +120,50 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     k_init = check_count("k_init", k_init, 2)
     spectrum1 = _check_spectrum("spectrum1", spectrum1, V1.shape[0], k_init)
     spectrum2 = _check_spectrum("spectrum2", spectrum2, V2.shape[0], k_init)
+    if terms is not None:
+        if descriptors1 is not None or descriptors2 is not None:
+            raise MatchingError("pass descriptors or terms, not both")
+        for name, t in zip(("terms[0]", "terms[1]"), terms, strict=True):
+            if not isinstance(t, DescriptorTerms) or t.k != k_init:
+                raise MatchingError(f"{name} must be the DescriptorTerms of k_init = {k_init} "
+                                    "(initial_map_terms)")
+            if (t.orientation is not None) != bool(orientation):
+                raise MatchingError(f"{name} was computed with orientation="
+                                    f"{t.orientation is not None}, the fit asks for "
+                                    f"{bool(orientation)}")
+        t0 = time.perf_counter()
+        fit = fit_fmap_from_terms(terms[0], terms[1], spectrum1.evals, spectrum1.evecs,
+                                  spectrum1.mass, spectrum2.evals, spectrum2.evecs,
+                                  spectrum2.mass, w_orient=None if orientation else 0.0)
+        return fit.fmap_12, {"descriptors": 0.0, "init": time.perf_counter() - t0}
     return _initial_map(normalize_area(V1, F1)[0], F1, spectrum1, normalize_area(V2, F2)[0],
                         F2, spectrum2, k_init=k_init, descriptor=descriptor, n_descr=n_descr,
                         subsample=subsample, orientation=orientation,
                         given=(descriptors1, descriptors2))
+
+
+def initial_map_terms(V: np.ndarray, F: np.ndarray, spectrum: Spectrum, *, k_init: int = 20,
+                      descriptor: str = "wks", n_descr: int = 100, subsample: int = 5,
+                      orientation: bool = True, threads: int | None = 1) -> DescriptorTerms:
+    """The per-shape part of :func:`fit_initial_map`'s energy for one shape: its descriptors
+    (as :func:`fit_initial_map` computes them) turned into :class:`DescriptorTerms` at size
+    ``k_init`` (coefficients, multiplicative and, with ``orientation``, orientation operators
+    on the unit-area mesh). Compute it once per shape and pass pairs of it as
+    ``fit_initial_map(..., terms=)``: the fit is then the one without terms bit for bit when
+    both run with the same number of BLAS threads (``threads``, 1 by default as in
+    :func:`matching.fmap_solve.fit_fmap`; None leaves the caller's limit).
+    """
+    V, F = check_mesh(V, F, "shape")
+    k_init = check_count("k_init", k_init, 2)
+    spectrum = _check_spectrum("spectrum", spectrum, V.shape[0], k_init)
+    limits = (nullcontext() if threads is None
+              else threadpool_limits(check_count("threads", threads, 1), "blas"))
+    with limits:
+        d = descriptors(spectrum.evals, spectrum.evecs, spectrum.mass, kind=descriptor,
+                        n_descr=n_descr, subsample=subsample)
+        mesh = (normalize_area(V, F)[0], F) if orientation else (None, None)
+        return descriptor_terms(d, spectrum.evecs, spectrum.mass, k=k_init, V=mesh[0],
+                                F=mesh[1])
 
 
 def _initial_map(V1, F1, spectrum1, V2, F2, spectrum2, *, k_init, descriptor, n_descr,

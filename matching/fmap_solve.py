@@ -87,11 +87,14 @@ from matching.orientation import orientation_operators
 
 __all__ = [
     "AUTO_ORIENT_RATIO",
+    "DescriptorTerms",
     "FmapEnergy",
     "FmapFit",
     "automatic_orient_weight",
     "descriptor_coefficients",
+    "descriptor_terms",
     "fit_fmap",
+    "fit_fmap_from_terms",
     "fmap_from_descriptors",
     "initial_fmap",
     "multiplicative_operators",
@@ -166,6 +169,63 @@ def multiplicative_operators(descr: np.ndarray, evecs: np.ndarray, mass: np.ndar
     for j in range(descr.shape[1]):
         ops[j] = basis.T @ (weighted[:, j, None] * basis)
     return ops
+
+
+@dataclass(frozen=True)
+class DescriptorTerms:
+    """The per-shape part of the energy: everything :func:`fit_fmap` derives from one shape's
+    descriptors and basis, computed once and reusable for every pair the shape is in
+    (:func:`fit_fmap_from_terms`).
+
+    Attributes:
+        coefficients: (k, p) Φᵀ M D of the descriptors (M-normalised first by default).
+        multiplicative: (p, k, k) Φᵀ M diag(d_j) Φ (:func:`multiplicative_operators`), or None.
+        orientation: (p, k, k) G_j = Φᵀ M 𝒪_{d_j} Φ (:func:`orientation_operators`), or None.
+    """
+
+    coefficients: np.ndarray
+    multiplicative: np.ndarray | None = None
+    orientation: np.ndarray | None = None
+
+    @property
+    def k(self) -> int:
+        return int(self.coefficients.shape[0])
+
+
+def descriptor_terms(descr: np.ndarray, evecs: np.ndarray, mass: np.ndarray, *, k: int,
+                     V: np.ndarray | None = None, F: np.ndarray | None = None,
+                     multiplicative: bool = True, normalize: bool = True) -> DescriptorTerms:
+    """One shape's :class:`DescriptorTerms` at basis size k.
+
+    Args:
+        descr: (n, p) descriptors; evecs: (n, ≥k) M-orthonormal basis; mass: (n,) lumped mass.
+        k: basis size.
+        V, F: the mesh (faces consistently oriented), for the orientation operators; without
+            them ``orientation`` is None.
+        multiplicative: compute the multiplicative operators (needed when w_dcomm > 0).
+        normalize: scale descriptor columns to unit M-norm first (as :func:`fit_fmap` does).
+    """
+    return _descriptor_terms("", descr, evecs, mass, k, V, F, multiplicative, normalize)
+
+
+def _descriptor_terms(suffix, descr, evecs, mass, k, V, F, multiplicative, normalize
+                      ) -> DescriptorTerms:
+    evecs, mass, k = _check_basis(f"evecs{suffix}", evecs, mass, k)
+    descr = check_matrix(f"descr{suffix}", descr, evecs.shape[0])
+    if (V is None) != (F is None):
+        raise MatchingError(f"the orientation operators need both V{suffix} and F{suffix}")
+    if normalize:
+        descr = _unit_m_norm(descr, mass)
+    orientation = None
+    if V is not None:
+        if np.shape(V)[0] != evecs.shape[0]:
+            raise MatchingError(f"V{suffix} has {np.shape(V)[0]} vertices, the basis "
+                                f"{evecs.shape[0]}")
+        orientation = orientation_operators(V, F, descr, evecs, mass)
+    return DescriptorTerms(
+        coefficients=descriptor_coefficients(descr, evecs, mass),
+        multiplicative=multiplicative_operators(descr, evecs, mass) if multiplicative else None,
+        orientation=orientation)
 
 
 def initial_fmap(evecs1: np.ndarray, mass1: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray,
@@ -439,6 +499,74 @@ def fit_fmap(descr1: np.ndarray, descr2: np.ndarray, evals1: np.ndarray, evecs1:
                          maxiter=maxiter, gtol=gtol)
 
 
+def _start(x0, evecs1, mass1, evecs2, mass2, k1, k2) -> np.ndarray:
+    """The fit's starting map: ``x0`` checked, or :func:`initial_fmap`."""
+    if x0 is None:
+        return initial_fmap(evecs1, mass1, evecs2, mass2, k1=k1, k2=k2)
+    return check_fmap(x0, name="x0", shape=(k2, k1))
+
+
+def _check_fit_options(maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient):
+    """The scalar options of :func:`fit_fmap`, checked (w_orient may be None)."""
+    return (check_count("maxiter", maxiter, 1), check_nonnegative("gtol", gtol),
+            check_nonnegative("w_descr", w_descr), check_nonnegative("w_lap", w_lap),
+            check_nonnegative("w_dcomm", w_dcomm), check_nonnegative("orient_ratio", orient_ratio),
+            None if w_orient is None else check_nonnegative("w_orient", w_orient))
+
+
+def fit_fmap_from_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, evals1: np.ndarray,
+                        evecs1: np.ndarray, mass1: np.ndarray, evals2: np.ndarray,
+                        evecs2: np.ndarray, mass2: np.ndarray, *, w_descr: float = 1e-1,
+                        w_lap: float = 1e-3, w_dcomm: float = 1.0,
+                        w_orient: float | None = None,
+                        orient_ratio: float = AUTO_ORIENT_RATIO,
+                        orient_reversing: bool = False, x0: np.ndarray | None = None,
+                        maxiter: int = 2000, gtol: float = 1e-6,
+                        threads: int | None = 1) -> FmapFit:
+    """:func:`fit_fmap` from precomputed :class:`DescriptorTerms` (:func:`descriptor_terms`):
+    the same fit, bit for bit, without recomputing the per-shape operators. The map's size is
+    (terms2.k × terms1.k); the orientation term is used when both terms carry orientation
+    operators (and ``w_orient`` is not 0), the descriptor-commutativity term needs both
+    multiplicative operators when ``w_dcomm`` > 0.
+
+    Args:
+        terms1, terms2: the two shapes' terms (the same p descriptors).
+        evals1, evecs1, mass1, evals2, evecs2, mass2: as in :func:`fit_fmap` (the bases the
+            terms were computed in; their first k columns are used).
+        w_descr, w_lap, w_dcomm, w_orient, orient_ratio, orient_reversing, x0, maxiter, gtol,
+            threads: as in :func:`fit_fmap`.
+    """
+    limits = (nullcontext() if threads is None
+              else threadpool_limits(check_count("threads", threads, 1), "blas"))
+    with limits:
+        t0 = time.perf_counter()
+        for name, t in (("terms1", terms1), ("terms2", terms2)):
+            if not isinstance(t, DescriptorTerms):
+                raise MatchingError(f"{name} must be a DescriptorTerms (see descriptor_terms), "
+                                    f"got {type(t).__name__}")
+        k1, k2 = terms1.k, terms2.k
+        evecs1, mass1, k1 = _check_basis("evecs1", evecs1, mass1, k1)
+        evecs2, mass2, k2 = _check_basis("evecs2", evecs2, mass2, k2)
+        ev = [check_evals("evals1", evals1, k1), check_evals("evals2", evals2, k2)]
+        if terms1.coefficients.shape[1] != terms2.coefficients.shape[1]:
+            raise MatchingError(f"terms1 and terms2 hold {terms1.coefficients.shape[1]} and "
+                                f"{terms2.coefficients.shape[1]} descriptors; they must match")
+        maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient = _check_fit_options(
+            maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient)
+        has_orient = terms1.orientation is not None and terms2.orientation is not None
+        if w_orient is not None and w_orient > 0 and not has_orient:
+            raise MatchingError("w_orient > 0 needs orientation operators in both terms "
+                                "(descriptor_terms(..., V=, F=))")
+        if w_dcomm > 0 and (terms1.multiplicative is None or terms2.multiplicative is None):
+            raise MatchingError("w_dcomm > 0 needs multiplicative operators in both terms")
+        use_orient = has_orient and (w_orient is None or w_orient > 0)
+        x0 = _start(x0, evecs1, mass1, evecs2, mass2, k1, k2)
+        return _fit_terms(terms1, terms2, ev, w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
+                          w_orient=w_orient, use_orient=use_orient, orient_ratio=orient_ratio,
+                          orient_reversing=orient_reversing, x0=x0, maxiter=maxiter,
+                          gtol=gtol, t0=t0)
+
+
 def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k1, k2, w_descr,
               w_lap, w_dcomm, w_orient, orient_ratio, orient_reversing, V1, F1, V2, F2, x0,
               normalize_descriptors, maxiter, gtol) -> FmapFit:
@@ -451,39 +579,35 @@ def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k
     if descr1.shape[1] != descr2.shape[1]:
         raise MatchingError(f"descr1 and descr2 must have the same number of columns, got "
                             f"{descr1.shape[1]} and {descr2.shape[1]}")
-    maxiter = check_count("maxiter", maxiter, 1)
-    gtol = check_nonnegative("gtol", gtol)
-    w_descr = check_nonnegative("w_descr", w_descr)
-    w_lap = check_nonnegative("w_lap", w_lap)
-    w_dcomm = check_nonnegative("w_dcomm", w_dcomm)
-    orient_ratio = check_nonnegative("orient_ratio", orient_ratio)
+    maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient = _check_fit_options(
+        maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient)
     has_meshes = _meshes_given(V1, F1, V2, F2)
-    if w_orient is not None:
-        w_orient = check_nonnegative("w_orient", w_orient)
-        if w_orient > 0 and not has_meshes:
-            raise MatchingError("w_orient > 0 needs the meshes V1, F1, V2, F2")
+    if w_orient is not None and w_orient > 0 and not has_meshes:
+        raise MatchingError("w_orient > 0 needs the meshes V1, F1, V2, F2")
     use_orient = has_meshes and (w_orient is None or w_orient > 0)
-    if x0 is None:
-        x0 = initial_fmap(evecs1, mass1, evecs2, mass2, k1=k1, k2=k2)
-    else:
-        x0 = check_fmap(x0, name="x0", shape=(k2, k1))
+    x0 = _start(x0, evecs1, mass1, evecs2, mass2, k1, k2)
 
-    if normalize_descriptors:
-        descr1 = _unit_m_norm(descr1, mass1)
-        descr2 = _unit_m_norm(descr2, mass2)
-    A = descriptor_coefficients(descr1, evecs1, mass1)
-    B = descriptor_coefficients(descr2, evecs2, mass2)
+    orient = (V1, F1, V2, F2) if use_orient else (None,) * 4
+    terms1 = _descriptor_terms("1", descr1, evecs1, mass1, k1, orient[0], orient[1],
+                               w_dcomm > 0, normalize_descriptors)
+    terms2 = _descriptor_terms("2", descr2, evecs2, mass2, k2, orient[2], orient[3],
+                               w_dcomm > 0, normalize_descriptors)
+    return _fit_terms(terms1, terms2, ev, w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
+                      w_orient=w_orient, use_orient=use_orient, orient_ratio=orient_ratio,
+                      orient_reversing=orient_reversing, x0=x0, maxiter=maxiter, gtol=gtol,
+                      t0=t0)
+
+
+def _fit_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, ev, *, w_descr, w_lap, w_dcomm,
+               w_orient, use_orient, orient_ratio, orient_reversing, x0, maxiter, gtol, t0
+               ) -> FmapFit:
+    """L-BFGS-B on the energy of checked terms (ev: the two eigenvalue arrays of sizes k)."""
+    k1, k2 = terms1.k, terms2.k
+    A, B = terms1.coefficients, terms2.coefficients
     dcomm_ops = None
     if w_dcomm > 0:
-        dcomm_ops = (multiplicative_operators(descr1, evecs1, mass1),
-                     multiplicative_operators(descr2, evecs2, mass2))
-    orient_ops = None
-    if use_orient:
-        for name, V, n in (("V1", V1, evecs1.shape[0]), ("V2", V2, evecs2.shape[0])):
-            if np.shape(V)[0] != n:
-                raise MatchingError(f"{name} has {np.shape(V)[0]} vertices, the basis {n}")
-        orient_ops = (orientation_operators(V1, F1, descr1, evecs1, mass1),
-                      orientation_operators(V2, F2, descr2, evecs2, mass2))
+        dcomm_ops = (terms1.multiplicative, terms2.multiplicative)
+    orient_ops = (terms1.orientation, terms2.orientation) if use_orient else None
     energy = FmapEnergy(A, B, ev[0], ev[1], dcomm_ops=dcomm_ops, orient_ops=orient_ops,
                         orient_reversing=orient_reversing, w_descr=w_descr, w_lap=w_lap,
                         w_dcomm=w_dcomm, w_orient=0.0)

@@ -143,3 +143,38 @@ def test_zoomout_samples_are_cached(tmp_path, mesh, monkeypatch):
     assert other.from_cache and other.fine_samples is None
     # too few eigenpairs for the sample embedding, or too few vertices: none precomputed
     assert prepare_shape(mesh, cache=False, k=12, coarse=60).fine_samples is None
+
+
+def test_fine_init_terms_are_cached(tmp_path, mesh):
+    from matching.api import initial_map_terms
+
+    fields = ("coefficients", "multiplicative", "orientation")
+    first = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    expected = initial_map_terms(first.vertices, first.faces, first.fine, k_init=20)
+    for f in fields:
+        np.testing.assert_array_equal(getattr(first.init_terms, f), getattr(expected, f))
+    again = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    assert again.from_cache
+    for f in fields:
+        np.testing.assert_array_equal(getattr(again.init_terms, f), getattr(first.init_terms, f))
+    assert again.fine_init_terms(20, True) is again.init_terms
+    assert again.fine_init_terms(10, True) is None and again.fine_init_terms(20, False) is None
+    path = _only_file(tmp_path)
+    # Terms of an inconsistent shape (behind a valid checksum) make the file a miss.
+    with h5py.File(path, "r+") as fh:
+        G = fh["fine/init_terms/orientation"][()]
+        del fh["fine/init_terms/orientation"]
+        fh.create_dataset("fine/init_terms/orientation", data=G[:, :5, :5])
+        fh.attrs["checksum"] = shape_cache.checksum(fh)
+    with pytest.warns(shape_cache.CacheWarning, match="init_terms/orientation has shape"):
+        rebuilt = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    assert not rebuilt.from_cache and rebuilt.init_terms is not None
+    # A file written before the terms existed stays a hit, without them.
+    with h5py.File(_only_file(tmp_path), "r+") as fh:
+        del fh["fine/init_terms"]
+        fh.attrs["checksum"] = shape_cache.checksum(fh)
+    old = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
+    assert old.from_cache and old.init_terms is None
+    # Direct-matching shapes and shapes with fewer than 20 eigenpairs hold none.
+    assert prepare_shape(mesh, cache=False, k=24, coarse=0).init_terms is None
+    assert prepare_shape(mesh, cache=False, k=12, coarse=60).init_terms is None

@@ -219,6 +219,38 @@ def test_bend_is_nearly_isometric():
     assert abs(ratio - 1) < 0.05
 
 
+def test_precomputed_init_terms_give_the_same_match(demo, monkeypatch):
+    # The shapes' fine-init terms are exactly what the pair stage computes without them.
+    import dataclasses
+
+    import fmap_hier.pipeline as pipeline
+
+    opts = {"k": 30, "coarse": 200, "cache": False}
+    x = prepare_shape((demo.V1, demo.F1), **opts)
+    y = prepare_shape((demo.V2, demo.F2), **opts)
+    assert x.init_terms is not None and y.init_terms is not None
+    given = []
+    fit = pipeline.fit_initial_map
+
+    def spy(*args, **kw):
+        given.append(kw.get("terms") is not None)
+        return fit(*args, **kw)
+
+    monkeypatch.setattr(pipeline, "fit_initial_map", spy)
+    with_terms = match_shapes(x, y)
+    without = match_shapes(dataclasses.replace(x, init_terms=None),
+                           dataclasses.replace(y, init_terms=None))
+    other_k = match_shapes(x, y, PairOptions(k_init=16))     # terms are for k_init = 20
+    assert given == [True, False, False]
+    np.testing.assert_array_equal(with_terms.fmap, without.fmap)
+    np.testing.assert_array_equal(with_terms.p2p, without.p2p)
+    np.testing.assert_array_equal(with_terms.coarse_p2p, without.coarse_p2p)
+    assert other_k.p2p.shape == with_terms.p2p.shape
+    import fmap_hier.shape as shape_module
+
+    assert shape_module.FINE_INIT_K == PairOptions().k_init
+
+
 @pytest.mark.parametrize("coarse", [0, 200])
 def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coarse):
     # The per-shape farthest-point samples are exactly those ZoomOut would draw: the same

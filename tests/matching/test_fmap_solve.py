@@ -10,9 +10,12 @@ from meshes import icosphere
 
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.fmap_solve import (
+    DescriptorTerms,
     FmapEnergy,
     descriptor_coefficients,
+    descriptor_terms,
     fit_fmap,
+    fit_fmap_from_terms,
     fmap_from_descriptors,
     initial_fmap,
     multiplicative_operators,
@@ -342,6 +345,49 @@ def test_orientation_term_picks_the_direct_map_on_a_symmetric_shape(symmetric_pa
     _, p2p_rev, errors_rev = _fit(symmetric_pair, orient_reversing=True)
     assert np.mean(p2p_rev == symmetric_pair["mirrored"]) > 0.95
     assert errors_rev["mirrored"] < 0.01 < 0.1 < errors_rev["direct"]
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"w_orient": 0}, {"w_dcomm": 0, "w_orient": 0.5}])
+def test_fit_from_precomputed_terms_is_the_same_fit(symmetric_pair, kwargs):
+    pair = symmetric_pair
+    ev1, ph1, m1, ev2, ph2, m2 = pair["spectra"]
+    k = 20
+    fit, _, _ = _fit(pair, k=k, **kwargs)
+    use_orient = kwargs.get("w_orient", None) != 0
+    terms = [descriptor_terms(d, ph, m, k=k, V=V if use_orient else None,
+                              F=F if use_orient else None,
+                              multiplicative=kwargs.get("w_dcomm", 1) > 0)
+             for d, ph, m, V, F in zip(pair["descr"], (ph1, ph2), (m1, m2),
+                                       (pair["V1"], pair["V2"]), (pair["F1"], pair["F2"]),
+                                       strict=True)]
+    again = fit_fmap_from_terms(*terms, ev1, ph1, m1, ev2, ph2, m2, **kwargs)
+    np.testing.assert_array_equal(again.fmap_12, fit.fmap_12)   # bit for bit
+    assert again.w_orient == fit.w_orient and again.energy == fit.energy
+    assert terms[0].k == k and terms[0].coefficients.shape == (k, pair["descr"][0].shape[1])
+
+
+def test_fit_from_terms_rejects_inconsistent_terms(symmetric_pair):
+    pair = symmetric_pair
+    ev1, ph1, m1, ev2, ph2, m2 = pair["spectra"]
+    d1, d2 = pair["descr"]
+    t1 = descriptor_terms(d1, ph1, m1, k=10)
+    t2 = descriptor_terms(d2, ph2, m2, k=10)
+    with pytest.raises(MatchingError, match="orientation operators in both"):
+        fit_fmap_from_terms(t1, t2, ev1, ph1, m1, ev2, ph2, m2, w_orient=1.0)
+    with pytest.raises(MatchingError, match="multiplicative operators in both"):
+        fit_fmap_from_terms(DescriptorTerms(t1.coefficients), t2, ev1, ph1, m1, ev2, ph2, m2)
+    with pytest.raises(MatchingError, match="descriptors; they must match"):
+        fit_fmap_from_terms(t1, descriptor_terms(d2[:, :5], ph2, m2, k=10), ev1, ph1, m1,
+                            ev2, ph2, m2, w_dcomm=0)
+    with pytest.raises(MatchingError, match="must be a DescriptorTerms"):
+        fit_fmap_from_terms(t1.coefficients, t2, ev1, ph1, m1, ev2, ph2, m2)
+    with pytest.raises(MatchingError, match="k for evecs1"):
+        fit_fmap_from_terms(descriptor_terms(d1, ph1, m1, k=30), t2, ev1, ph1[:, :20], m1,
+                            ev2, ph2, m2)
+    with pytest.raises(MatchingError, match="both V and F"):
+        descriptor_terms(d1, ph1, m1, k=10, V=pair["V1"])
+    with pytest.raises(MatchingError, match="vertices, the basis"):
+        descriptor_terms(d1, ph1, m1, k=10, V=pair["V1"][:-1], F=pair["F1"])
 
 
 def test_without_orientation_the_symmetric_shape_is_ambiguous(symmetric_pair):

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from matching.api import Spectrum, fit_initial_map, match_meshes, mesh_spectrum
+from matching.api import Spectrum, fit_initial_map, initial_map_terms, match_meshes, mesh_spectrum
 from matching.knn import MatchingError
 from simplify import read_mesh, simplify_mesh
 
@@ -96,6 +96,30 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
     other = match_meshes(V1, F1, V2, F2, refine="none", fmap_init=-C0, **kw)
     np.testing.assert_array_equal(other.fmap_init, -C0)
     assert (other.p2p_21 == plain.p2p_21).mean() < 0.5
+    # Per-shape terms computed once give the same init, bit for bit (with the same number of
+    # BLAS threads everywhere: the fit itself runs with one).
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, "blas"):
+        C1 = fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20)[0]
+        C1_plain = fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, orientation=False)[0]
+    terms = (initial_map_terms(V1, F1, s1, k_init=20), initial_map_terms(V2, F2, s2, k_init=20))
+    C_terms, t_terms = fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, terms=terms)
+    np.testing.assert_array_equal(C_terms, C1)
+    assert t_terms["descriptors"] == 0.0
+    plain_terms = (initial_map_terms(V1, F1, s1, k_init=20, orientation=False),
+                   initial_map_terms(V2, F2, s2, k_init=20, orientation=False))
+    np.testing.assert_array_equal(
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, orientation=False,
+                        terms=plain_terms)[0], C1_plain)
+    with pytest.raises(MatchingError, match="k_init = 10"):
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=10, terms=terms)
+    with pytest.raises(MatchingError, match="orientation=True, the fit asks for False"):
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, orientation=False, terms=terms)
+    with pytest.raises(MatchingError, match="descriptors or terms"):
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, terms=terms,
+                        descriptors1=np.ones((V1.shape[0], 3)),
+                        descriptors2=np.ones((V2.shape[0], 3)))
     with pytest.raises(MatchingError, match="F indices"):
         fit_initial_map(V1, F1 + V1.shape[0], s1, V2, F2, s2)
     with pytest.raises(MatchingError, match="eigenpairs given"):
