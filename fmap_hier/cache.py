@@ -54,7 +54,7 @@ from fmap_hier.storage import (
 )
 from matching._checks import check_indices
 from matching.api import Spectrum
-from matching.fmap_solve import DescriptorTerms
+from matching.fmap_solve import DescriptorTerms, check_terms
 from simplify.errors import StorageError
 
 FORMAT = "fmap-hier/shape"
@@ -145,8 +145,8 @@ def save_shape(folder: Path, shape) -> Path:
                                    data=np.asarray(shape.fine_samples, dtype=np.int64))
             ds.attrs["dim"] = np.int64(FINE_SAMPLES_DIM)
             ds.attrs["seed"] = np.int64(FINE_SAMPLES_SEED)
-        if shape.init_terms is not None:
-            t = shape.init_terms
+        t = shape.init_terms
+        if t is not None and t.multiplicative is not None and t.orientation is not None:
             fh.create_dataset("fine/init_terms/coefficients", data=t.coefficients)
             fh.create_dataset("fine/init_terms/multiplicative", data=t.multiplicative)
             fh.create_dataset("fine/init_terms/orientation", data=t.orientation)
@@ -175,18 +175,14 @@ def _read_init_terms(fh: h5py.File, K: int) -> DescriptorTerms | None:
     g = fh.get("fine/init_terms")
     if g is None:
         return None
-    A = np.asarray(g["coefficients"][()], dtype=np.float64)
-    O = np.asarray(g["multiplicative"][()], dtype=np.float64)
-    G = np.asarray(g["orientation"][()], dtype=np.float64)
-    if A.ndim != 2 or not 2 <= A.shape[0] <= K:
-        raise ValueError(f"fine/init_terms/coefficients has shape {A.shape}")
-    k, p = A.shape
-    for nm, arr in (("multiplicative", O), ("orientation", G)):
-        if arr.shape != (p, k, k):
-            raise ValueError(f"fine/init_terms/{nm} has shape {arr.shape}, expected {(p, k, k)}")
-    if not (np.isfinite(A).all() and np.isfinite(O).all() and np.isfinite(G).all()):
-        raise ValueError("fine/init_terms holds NaN or infinite values")
-    return DescriptorTerms(coefficients=A, multiplicative=O, orientation=G)
+    terms = DescriptorTerms(coefficients=g["coefficients"][()],
+                            multiplicative=g["multiplicative"][()],
+                            orientation=g["orientation"][()])
+    # (a MatchingError is a ValueError: inconsistent arrays make the file a miss)
+    check_terms("fine/init_terms", terms)
+    if not 2 <= terms.k <= K:
+        raise ValueError(f"fine/init_terms has k = {terms.k}, the shape {K} eigenpairs")
+    return terms
 
 
 def load_shape(folder: Path, key: str, *, name: str | None = None):

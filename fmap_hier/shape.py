@@ -39,7 +39,9 @@ from simplify.validation import validate_mesh
 __all__ = ["PreparedShape", "ShapeOptions", "mesh_hash", "prepare_shape"]
 
 #: Bumped whenever a change of the code changes what a cached shape holds or means: old cache
-#: files are then recomputed, never trusted.
+#: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
+#: the descriptors, ``orientation_operators``, ``multiplicative_operators`` or the descriptor
+#: normalisation of ``matching`` must bump it.)
 PIPELINE_VERSION = 2
 
 #: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
@@ -55,7 +57,9 @@ FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage
 #: operators: :func:`matching.initial_map_terms`) are computed once per shape with a proxy, for
 #: the pair stage's default ``k_init`` (``PairOptions.k_init``) with the orientation term. At
 #: 28K vertices they were 0.5 of the fine init's 0.56 s per pair. Cache files without them
-#: (written before) stay valid: the pair stage then computes the terms itself.
+#: (written before) stay valid: the pair stage then computes the terms itself. They are
+#: computed with one BLAS thread and used only by pair stages that run with one
+#: (``PairOptions.threads``, the default), so that both paths give the same bits.
 FINE_INIT_K = 20
 
 

@@ -109,8 +109,10 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
         k_init, descriptor, n_descr, subsample, orientation, descriptors1, descriptors2: as in
             :func:`match_meshes`.
         terms: ``(initial_map_terms(V1, F1, spectrum1, ...), initial_map_terms(V2, ...))``
-            with the same k_init, descriptor options and orientation (checked); the
-            descriptors are then not recomputed (timing "descriptors" is 0).
+            with the same k_init and orientation (both checked); the descriptors are then not
+            recomputed (timing "descriptors" is 0) and ``descriptor``, ``n_descr`` and
+            ``subsample`` are not used — the terms hold the descriptors they were computed
+            with, which is the caller's responsibility.
 
     Returns:
         ``(C_12 (k_init, k_init), timings)`` with timings "descriptors" and "init" (seconds).
@@ -123,6 +125,8 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     if terms is not None:
         if descriptors1 is not None or descriptors2 is not None:
             raise MatchingError("pass descriptors or terms, not both")
+        if not isinstance(terms, (tuple, list)) or len(terms) != 2:
+            raise MatchingError("terms must be a pair (terms of shape 1, terms of shape 2)")
         for name, t in zip(("terms[0]", "terms[1]"), terms, strict=True):
             if not isinstance(t, DescriptorTerms) or t.k != k_init:
                 raise MatchingError(f"{name} must be the DescriptorTerms of k_init = {k_init} "

@@ -92,6 +92,7 @@ __all__ = [
     "FmapFit",
     "automatic_orient_weight",
     "descriptor_coefficients",
+    "check_terms",
     "descriptor_terms",
     "fit_fmap",
     "fit_fmap_from_terms",
@@ -206,6 +207,31 @@ def descriptor_terms(descr: np.ndarray, evecs: np.ndarray, mass: np.ndarray, *, 
         normalize: scale descriptor columns to unit M-norm first (as :func:`fit_fmap` does).
     """
     return _descriptor_terms("", descr, evecs, mass, k, V, F, multiplicative, normalize)
+
+
+def check_terms(name: str, terms: DescriptorTerms) -> DescriptorTerms:
+    """``terms`` with float64 arrays, checked for consistency: (k, p) finite coefficients,
+    k ≥ 1, and operators (when present) of shape (p, k, k) and finite."""
+    if not isinstance(terms, DescriptorTerms):
+        raise MatchingError(f"{name} must be a DescriptorTerms (see descriptor_terms), got "
+                            f"{type(terms).__name__}")
+    A = np.asarray(terms.coefficients, dtype=np.float64)
+    if A.ndim != 2 or A.shape[0] < 1 or not np.isfinite(A).all():
+        raise MatchingError(f"{name}.coefficients must be a finite (k, p) array, got shape "
+                            f"{A.shape}")
+    k, p = A.shape
+    ops = {}
+    for field in ("multiplicative", "orientation"):
+        value = getattr(terms, field)
+        if value is None:
+            ops[field] = None
+            continue
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != (p, k, k) or not np.isfinite(arr).all():
+            raise MatchingError(f"{name}.{field} must be a finite ({p}, {k}, {k}) array for "
+                                f"coefficients of shape {A.shape}, got shape {arr.shape}")
+        ops[field] = arr
+    return DescriptorTerms(coefficients=A, **ops)
 
 
 def _descriptor_terms(suffix, descr, evecs, mass, k, V, F, multiplicative, normalize
@@ -506,12 +532,11 @@ def _start(x0, evecs1, mass1, evecs2, mass2, k1, k2) -> np.ndarray:
     return check_fmap(x0, name="x0", shape=(k2, k1))
 
 
-def _check_fit_options(maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient):
-    """The scalar options of :func:`fit_fmap`, checked (w_orient may be None)."""
+def _check_fit_options(maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio):
+    """The scalar options of :func:`fit_fmap` but w_orient, checked."""
     return (check_count("maxiter", maxiter, 1), check_nonnegative("gtol", gtol),
             check_nonnegative("w_descr", w_descr), check_nonnegative("w_lap", w_lap),
-            check_nonnegative("w_dcomm", w_dcomm), check_nonnegative("orient_ratio", orient_ratio),
-            None if w_orient is None else check_nonnegative("w_orient", w_orient))
+            check_nonnegative("w_dcomm", w_dcomm), check_nonnegative("orient_ratio", orient_ratio))
 
 
 def fit_fmap_from_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, evals1: np.ndarray,
@@ -540,10 +565,7 @@ def fit_fmap_from_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, evals1
               else threadpool_limits(check_count("threads", threads, 1), "blas"))
     with limits:
         t0 = time.perf_counter()
-        for name, t in (("terms1", terms1), ("terms2", terms2)):
-            if not isinstance(t, DescriptorTerms):
-                raise MatchingError(f"{name} must be a DescriptorTerms (see descriptor_terms), "
-                                    f"got {type(t).__name__}")
+        terms1, terms2 = check_terms("terms1", terms1), check_terms("terms2", terms2)
         k1, k2 = terms1.k, terms2.k
         evecs1, mass1, k1 = _check_basis("evecs1", evecs1, mass1, k1)
         evecs2, mass2, k2 = _check_basis("evecs2", evecs2, mass2, k2)
@@ -551,9 +573,14 @@ def fit_fmap_from_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, evals1
         if terms1.coefficients.shape[1] != terms2.coefficients.shape[1]:
             raise MatchingError(f"terms1 and terms2 hold {terms1.coefficients.shape[1]} and "
                                 f"{terms2.coefficients.shape[1]} descriptors; they must match")
-        maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient = _check_fit_options(
-            maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient)
-        has_orient = terms1.orientation is not None and terms2.orientation is not None
+        maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio = _check_fit_options(
+            maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio)
+        present = [t.orientation is not None for t in (terms1, terms2)]
+        has_orient = all(present)
+        w_orient = None if w_orient is None else check_nonnegative("w_orient", w_orient)
+        if any(present) and not has_orient and w_orient != 0:
+            raise MatchingError("only one of the terms has orientation operators: compute "
+                                "both with the meshes, or pass w_orient=0")
         if w_orient is not None and w_orient > 0 and not has_orient:
             raise MatchingError("w_orient > 0 needs orientation operators in both terms "
                                 "(descriptor_terms(..., V=, F=))")
@@ -579,13 +606,19 @@ def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k
     if descr1.shape[1] != descr2.shape[1]:
         raise MatchingError(f"descr1 and descr2 must have the same number of columns, got "
                             f"{descr1.shape[1]} and {descr2.shape[1]}")
-    maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient = _check_fit_options(
-        maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio, w_orient)
+    maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio = _check_fit_options(
+        maxiter, gtol, w_descr, w_lap, w_dcomm, orient_ratio)
     has_meshes = _meshes_given(V1, F1, V2, F2)
-    if w_orient is not None and w_orient > 0 and not has_meshes:
-        raise MatchingError("w_orient > 0 needs the meshes V1, F1, V2, F2")
+    if w_orient is not None:
+        w_orient = check_nonnegative("w_orient", w_orient)
+        if w_orient > 0 and not has_meshes:
+            raise MatchingError("w_orient > 0 needs the meshes V1, F1, V2, F2")
     use_orient = has_meshes and (w_orient is None or w_orient > 0)
     x0 = _start(x0, evecs1, mass1, evecs2, mass2, k1, k2)
+    if use_orient:
+        for name, V, n in (("V1", V1, evecs1.shape[0]), ("V2", V2, evecs2.shape[0])):
+            if np.shape(V)[0] != n:
+                raise MatchingError(f"{name} has {np.shape(V)[0]} vertices, the basis {n}")
 
     orient = (V1, F1, V2, F2) if use_orient else (None,) * 4
     terms1 = _descriptor_terms("1", descr1, evecs1, mass1, k1, orient[0], orient[1],

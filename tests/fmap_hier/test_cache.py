@@ -166,7 +166,7 @@ def test_fine_init_terms_are_cached(tmp_path, mesh):
         del fh["fine/init_terms/orientation"]
         fh.create_dataset("fine/init_terms/orientation", data=G[:, :5, :5])
         fh.attrs["checksum"] = shape_cache.checksum(fh)
-    with pytest.warns(shape_cache.CacheWarning, match="init_terms/orientation has shape"):
+    with pytest.warns(shape_cache.CacheWarning, match="init_terms.orientation must be"):
         rebuilt = prepare_shape(mesh, cache_dir=tmp_path, k=24, coarse=80)
     assert not rebuilt.from_cache and rebuilt.init_terms is not None
     # A file written before the terms existed stays a hit, without them.

@@ -205,6 +205,11 @@ def test_bad_inputs_are_clear_errors(tmp_path, demo):
     y = prepare_shape((demo.V2, demo.F2), k=30, coarse=100, cache=False)
     with pytest.raises(MatchingError, match="different k"):
         match_shapes(x, y)
+    # Descriptors of different kinds cannot be compared: a clear error, not a wrong map.
+    hks = prepare_shape((demo.V2, demo.F2), k=30, coarse=0, descriptor="hks", cache=False)
+    wks = prepare_shape((demo.V1, demo.F1), k=30, coarse=0, cache=False)
+    with pytest.raises(MatchingError, match="different descriptor options"):
+        match_shapes(wks, hks)
 
 
 def test_bend_is_nearly_isometric():
@@ -241,7 +246,9 @@ def test_precomputed_init_terms_give_the_same_match(demo, monkeypatch):
     without = match_shapes(dataclasses.replace(x, init_terms=None),
                            dataclasses.replace(y, init_terms=None))
     other_k = match_shapes(x, y, PairOptions(k_init=16))     # terms are for k_init = 20
-    assert given == [True, False, False]
+    threaded = match_shapes(x, y, PairOptions(threads=2))    # terms were made with 1 thread
+    assert given == [True, False, False, False]
+    assert threaded.p2p.shape == with_terms.p2p.shape
     np.testing.assert_array_equal(with_terms.fmap, without.fmap)
     np.testing.assert_array_equal(with_terms.p2p, without.p2p)
     np.testing.assert_array_equal(with_terms.coarse_p2p, without.coarse_p2p)

@@ -384,6 +384,18 @@ def test_fit_from_terms_rejects_inconsistent_terms(symmetric_pair):
     with pytest.raises(MatchingError, match="k for evecs1"):
         fit_fmap_from_terms(descriptor_terms(d1, ph1, m1, k=30), t2, ev1, ph1[:, :20], m1,
                             ev2, ph2, m2)
+    with pytest.raises(MatchingError, match="multiplicative must be a finite"):
+        fit_fmap_from_terms(DescriptorTerms(t1.coefficients, t1.multiplicative[:3]), t2, ev1,
+                            ph1, m1, ev2, ph2, m2)
+    with pytest.raises(MatchingError, match="coefficients must be a finite"):
+        fit_fmap_from_terms(DescriptorTerms(t1.coefficients[0]), t2, ev1, ph1, m1, ev2, ph2, m2)
+    oriented = descriptor_terms(d1, ph1, m1, k=10, V=pair["V1"], F=pair["F1"])
+    with pytest.raises(MatchingError, match="only one of the terms has orientation"):
+        fit_fmap_from_terms(oriented, t2, ev1, ph1, m1, ev2, ph2, m2)
+    unoriented = fit_fmap_from_terms(t1, t2, ev1, ph1, m1, ev2, ph2, m2)
+    np.testing.assert_array_equal(
+        fit_fmap_from_terms(oriented, t2, ev1, ph1, m1, ev2, ph2, m2, w_orient=0).fmap_12,
+        unoriented.fmap_12)
     with pytest.raises(MatchingError, match="both V and F"):
         descriptor_terms(d1, ph1, m1, k=10, V=pair["V1"])
     with pytest.raises(MatchingError, match="vertices, the basis"):

@@ -116,6 +116,8 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
         fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=10, terms=terms)
     with pytest.raises(MatchingError, match="orientation=True, the fit asks for False"):
         fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, orientation=False, terms=terms)
+    with pytest.raises(MatchingError, match="must be a pair"):
+        fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, terms=terms[:1])
     with pytest.raises(MatchingError, match="descriptors or terms"):
         fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20, terms=terms,
                         descriptors1=np.ones((V1.shape[0], 3)),
