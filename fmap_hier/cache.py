@@ -175,11 +175,10 @@ def _read_init_terms(fh: h5py.File, K: int) -> DescriptorTerms | None:
     g = fh.get("fine/init_terms")
     if g is None:
         return None
-    terms = DescriptorTerms(coefficients=g["coefficients"][()],
-                            multiplicative=g["multiplicative"][()],
-                            orientation=g["orientation"][()])
     # (a MatchingError is a ValueError: inconsistent arrays make the file a miss)
-    check_terms("fine/init_terms", terms)
+    terms = check_terms("fine/init_terms", DescriptorTerms(
+        coefficients=g["coefficients"][()], multiplicative=g["multiplicative"][()],
+        orientation=g["orientation"][()]))
     if not 2 <= terms.k <= K:
         raise ValueError(f"fine/init_terms has k = {terms.k}, the shape {K} eigenpairs")
     return terms

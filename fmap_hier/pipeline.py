@@ -147,7 +147,7 @@ def _check_pair(x: PreparedShape, y: PreparedShape) -> None:
                             f"sizes ({x.options.k}/{x.options.coarse} and "
                             f"{y.options.k}/{y.options.coarse})")
     # Descriptors of different kinds or sizes cannot be compared with each other.
-    dx, dy = (tuple(s.options.as_dict()[f] for f in ("descriptor", "n_descr", "descr_subsample"))
+    dx, dy = ((s.options.descriptor, s.options.n_descr, s.options.descr_subsample)
               for s in (x, y))
     if dx != dy:
         raise MatchingError("source and target were prepared with different descriptor "
@@ -246,12 +246,10 @@ def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
     """The k_init × k_init initial map fitted on the fine meshes, restricted to the proxies."""
     t0 = time.perf_counter()
     k = options.k_init
-    # The per-shape part of the energy, when both shapes hold it for these options: the same
-    # fit, bit for bit, because the terms were computed with one BLAS thread, as this stage
-    # runs by default (with more threads the descriptors' reductions round differently).
-    terms = (x.fine_init_terms(k, options.orientation), y.fine_init_terms(k, options.orientation))
-    if options.threads != 1:
-        terms = (None, None)
+    # The per-shape part of the energy, when both shapes hold it for these options (the same
+    # fit, bit for bit: PreparedShape.fine_init_terms).
+    terms = tuple(s.fine_init_terms(k, options.orientation, threads=options.threads)
+                  for s in (x, y))
     with threadpool_limits(limits=options.threads, user_api="blas"):
         C_fine, _ = fit_initial_map(
             x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine, k_init=k,

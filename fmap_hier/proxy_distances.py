@@ -384,8 +384,12 @@ def local_extrema(faces: np.ndarray, values) -> tuple[np.ndarray, np.ndarray]:
         ``(minima, maxima)``: boolean arrays of the shape of ``values``.
     """
     f, scalar = _fields("values", values)
-    n = f.shape[1]
-    A = _ring_adjacency(faces, n)
+    minima, maxima = _extrema(_ring_adjacency(faces, f.shape[1]), f)
+    return (minima[0], maxima[0]) if scalar else (minima, maxima)
+
+
+def _extrema(A: sp.csr_matrix, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(minima, maxima) masks (s, n) of checked fields f (s, n) over the adjacency A."""
     has = np.diff(A.indptr) > 0
     starts = A.indptr[:-1][has]
     nb = f[:, A.indices]                                   # (s, nnz): neighbour values by row
@@ -394,7 +398,7 @@ def local_extrema(faces: np.ndarray, values) -> tuple[np.ndarray, np.ndarray]:
     if starts.size:
         minima[:, has] = f[:, has] < np.minimum.reduceat(nb, starts, axis=1)
         maxima[:, has] = f[:, has] > np.maximum.reduceat(nb, starts, axis=1)
-    return (minima[0], maxima[0]) if scalar else (minima, maxima)
+    return minima, maxima
 
 
 def spurious_extrema(faces: np.ndarray, values, reference) -> np.ndarray | int:
@@ -423,7 +427,7 @@ def spurious_extrema(faces: np.ndarray, values, reference) -> np.ndarray | int:
     A = _ring_adjacency(faces, n)
     closed = (A + sp.identity(n, format="csr")).tocsr()
     counts = np.zeros(f.shape[0], dtype=np.int64)
-    for mine, theirs in zip(local_extrema(faces, f), local_extrema(faces, r), strict=True):
+    for mine, theirs in zip(_extrema(A, f), _extrema(A, r), strict=True):
         near = (closed @ theirs.T.astype(np.float64)).T > 0   # (s, n): a reference extremum
         counts += (mine & ~near).sum(axis=1)                   # in the closed 1-ring
     return int(counts[0]) if scalar else counts

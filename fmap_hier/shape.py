@@ -58,9 +58,11 @@ FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage
 #: the pair stage's default ``k_init`` (``PairOptions.k_init``) with the orientation term. At
 #: 28K vertices they were 0.5 of the fine init's 0.56 s per pair. Cache files without them
 #: (written before) stay valid: the pair stage then computes the terms itself. They are
-#: computed with one BLAS thread and used only by pair stages that run with one
-#: (``PairOptions.threads``, the default), so that both paths give the same bits.
+#: computed with FINE_INIT_THREADS BLAS threads and used only by pair stages that run with as
+#: many (``PairOptions.threads``, 1 by default): with another thread count the descriptors'
+#: reductions round differently, and the two paths would not give the same bits.
 FINE_INIT_K = 20
+FINE_INIT_THREADS = 1
 
 
 @dataclass(frozen=True)
@@ -169,12 +171,15 @@ class PreparedShape:
             return self.fine_samples
         return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=FINE_SAMPLES_SEED)
 
-    def fine_init_terms(self, k_init: int, orientation: bool) -> DescriptorTerms | None:
+    def fine_init_terms(self, k_init: int, orientation: bool, *,
+                        threads: int | None = FINE_INIT_THREADS) -> DescriptorTerms | None:
         """The precomputed terms of ``matching.fit_initial_map(..., k_init=k_init,
-        orientation=orientation)`` on the fine mesh with this shape's descriptor options, or
-        None when they were not precomputed for these arguments."""
+        orientation=orientation)`` on the fine mesh with this shape's descriptor options, for
+        a fit run with ``threads`` BLAS threads, or None when they were not precomputed for
+        these arguments."""
         t = self.init_terms
-        if t is None or t.k != k_init or (t.orientation is not None) != bool(orientation):
+        if (t is None or t.k != k_init or (t.orientation is not None) != bool(orientation)
+                or threads != FINE_INIT_THREADS):
             return None
         return t
 
@@ -298,7 +303,8 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
     if simp is not None and fine.evecs.shape[1] >= FINE_INIT_K:
         t0 = time.perf_counter()
         terms = initial_map_terms(V, F, fine, k_init=FINE_INIT_K, descriptor=options.descriptor,
-                                  n_descr=options.n_descr, subsample=options.descr_subsample)
+                                  n_descr=options.n_descr, subsample=options.descr_subsample,
+                                  threads=FINE_INIT_THREADS)
         timings["init_terms"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,

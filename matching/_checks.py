@@ -8,7 +8,10 @@ stay in that function; what an argument must be on its own is decided here, once
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager, nullcontext
+
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from matching.knn import MatchingError
 
@@ -39,6 +42,14 @@ def check_count(name: str, value: int, minimum: int = 1, maximum: int | None = N
         bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
         raise MatchingError(f"{name} must be an integer {bound}, got {value!r}")
     return int(value)
+
+
+def blas_threads(threads: int | None) -> AbstractContextManager:
+    """A context that limits BLAS to ``threads`` threads (threadpoolctl), or leaves the
+    current setting for None; ``threads`` is checked like :func:`check_count` (≥ 1)."""
+    if threads is None:
+        return nullcontext()
+    return threadpool_limits(check_count("threads", threads, 1), "blas")
 
 
 def check_nonnegative(name: str, value: float) -> float:

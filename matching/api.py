@@ -8,18 +8,22 @@ M-orthonormal eigenbases; p2p_21 gives, for each vertex of shape 2, a vertex of 
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from numbers import Integral
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
-from matching._checks import check_count, check_fmap, check_matrix, check_mesh
+from matching._checks import blas_threads, check_count, check_fmap, check_matrix, check_mesh
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p
 from matching.descriptors import descriptors
-from matching.fmap_solve import DescriptorTerms, descriptor_terms, fit_fmap, fit_fmap_from_terms
+from matching.fmap_solve import (
+    DescriptorTerms,
+    check_terms,
+    descriptor_terms,
+    fit_fmap,
+    fit_fmap_from_terms,
+)
 from matching.icp import icp_refine
 from matching.knn import MatchingError, check_precision
 from matching.pmf import pmf
@@ -128,7 +132,7 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
         if not isinstance(terms, (tuple, list)) or len(terms) != 2:
             raise MatchingError("terms must be a pair (terms of shape 1, terms of shape 2)")
         for name, t in zip(("terms[0]", "terms[1]"), terms, strict=True):
-            if not isinstance(t, DescriptorTerms) or t.k != k_init:
+            if check_terms(name, t).k != k_init:
                 raise MatchingError(f"{name} must be the DescriptorTerms of k_init = {k_init} "
                                     "(initial_map_terms)")
             if (t.orientation is not None) != bool(orientation):
@@ -160,9 +164,7 @@ def initial_map_terms(V: np.ndarray, F: np.ndarray, spectrum: Spectrum, *, k_ini
     V, F = check_mesh(V, F, "shape")
     k_init = check_count("k_init", k_init, 2)
     spectrum = _check_spectrum("spectrum", spectrum, V.shape[0], k_init)
-    limits = (nullcontext() if threads is None
-              else threadpool_limits(check_count("threads", threads, 1), "blas"))
-    with limits:
+    with blas_threads(threads):
         d = descriptors(spectrum.evals, spectrum.evecs, spectrum.mass, kind=descriptor,
                         n_descr=n_descr, subsample=subsample)
         mesh = (normalize_area(V, F)[0], F) if orientation else (None, None)
@@ -279,9 +281,7 @@ def match_meshes(
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, Integral)
                                 or threads < 1):
         raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
-    limits = (nullcontext() if threads is None
-              else threadpool_limits(limits=int(threads), user_api="blas"))
-    with limits:
+    with blas_threads(threads):
         return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,

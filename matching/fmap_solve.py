@@ -65,14 +65,13 @@ Optimisation
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
-from threadpoolctl import threadpool_limits
 
 from matching._checks import (
+    blas_threads,
     check_count,
     check_evals,
     check_fmap,
@@ -234,6 +233,11 @@ def check_terms(name: str, terms: DescriptorTerms) -> DescriptorTerms:
     return DescriptorTerms(coefficients=A, **ops)
 
 
+def _check_vertex_count(name: str, V, n: int) -> None:
+    if np.shape(V)[0] != n:
+        raise MatchingError(f"{name} has {np.shape(V)[0]} vertices, the basis {n}")
+
+
 def _descriptor_terms(suffix, descr, evecs, mass, k, V, F, multiplicative, normalize
                       ) -> DescriptorTerms:
     evecs, mass, k = _check_basis(f"evecs{suffix}", evecs, mass, k)
@@ -244,9 +248,7 @@ def _descriptor_terms(suffix, descr, evecs, mass, k, V, F, multiplicative, norma
         descr = _unit_m_norm(descr, mass)
     orientation = None
     if V is not None:
-        if np.shape(V)[0] != evecs.shape[0]:
-            raise MatchingError(f"V{suffix} has {np.shape(V)[0]} vertices, the basis "
-                                f"{evecs.shape[0]}")
+        _check_vertex_count(f"V{suffix}", V, evecs.shape[0])
         orientation = orientation_operators(V, F, descr, evecs, mass)
     return DescriptorTerms(
         coefficients=descriptor_coefficients(descr, evecs, mass),
@@ -514,9 +516,7 @@ def fit_fmap(descr1: np.ndarray, descr2: np.ndarray, evals1: np.ndarray, evecs1:
     Returns:
         :class:`FmapFit`.
     """
-    limits = (nullcontext() if threads is None
-              else threadpool_limits(check_count("threads", threads, 1), "blas"))
-    with limits:
+    with blas_threads(threads):
         return _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, k1=k1,
                          k2=k2, w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
                          w_orient=w_orient, orient_ratio=orient_ratio,
@@ -561,9 +561,7 @@ def fit_fmap_from_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, evals1
         w_descr, w_lap, w_dcomm, w_orient, orient_ratio, orient_reversing, x0, maxiter, gtol,
             threads: as in :func:`fit_fmap`.
     """
-    limits = (nullcontext() if threads is None
-              else threadpool_limits(check_count("threads", threads, 1), "blas"))
-    with limits:
+    with blas_threads(threads):
         t0 = time.perf_counter()
         terms1, terms2 = check_terms("terms1", terms1), check_terms("terms2", terms2)
         k1, k2 = terms1.k, terms2.k
@@ -615,10 +613,9 @@ def _fit_fmap(descr1, descr2, evals1, evecs1, mass1, evals2, evecs2, mass2, *, k
             raise MatchingError("w_orient > 0 needs the meshes V1, F1, V2, F2")
     use_orient = has_meshes and (w_orient is None or w_orient > 0)
     x0 = _start(x0, evecs1, mass1, evecs2, mass2, k1, k2)
-    if use_orient:
-        for name, V, n in (("V1", V1, evecs1.shape[0]), ("V2", V2, evecs2.shape[0])):
-            if np.shape(V)[0] != n:
-                raise MatchingError(f"{name} has {np.shape(V)[0]} vertices, the basis {n}")
+    if use_orient:  # both meshes before any operator is built
+        _check_vertex_count("V1", V1, evecs1.shape[0])
+        _check_vertex_count("V2", V2, evecs2.shape[0])
 
     orient = (V1, F1, V2, F2) if use_orient else (None,) * 4
     terms1 = _descriptor_terms("1", descr1, evecs1, mass1, k1, orient[0], orient[1],

@@ -159,6 +159,7 @@ def test_fine_init_terms_are_cached(tmp_path, mesh):
         np.testing.assert_array_equal(getattr(again.init_terms, f), getattr(first.init_terms, f))
     assert again.fine_init_terms(20, True) is again.init_terms
     assert again.fine_init_terms(10, True) is None and again.fine_init_terms(20, False) is None
+    assert again.fine_init_terms(20, True, threads=2) is None  # made with one BLAS thread
     path = _only_file(tmp_path)
     # Terms of an inconsistent shape (behind a valid checksum) make the file a miss.
     with h5py.File(path, "r+") as fh:
