@@ -32,7 +32,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fmap_hier.storage import _package_version, attr_text, write_hdf5_atomic
+from fmap_hier.storage import _package_version, attr_text, read_hdf5, write_hdf5_atomic
 from simplify.errors import StorageError
 
 FORMAT = "fmap-hier/correspondence"
@@ -142,17 +142,7 @@ class Correspondence:
         Raises:
             StorageError: missing file, not HDF5, another format or version, missing data.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise StorageError(f"no such result file: {str(path)!r}")
-        try:
-            with h5py.File(path, "r") as fh:
-                return _load(fh)
-        except StorageError as exc:
-            raise StorageError(f"{str(path)!r}: {exc}") from exc
-        except (OSError, KeyError, ValueError, TypeError) as exc:
-            raise StorageError(f"cannot read {str(path)!r} as a correspondence file: {exc}") \
-                from exc
+        return read_hdf5(path, _load, what="a correspondence file")
 
 
 def _check_format(fh: h5py.File) -> None:

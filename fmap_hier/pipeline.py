@@ -80,7 +80,10 @@ class PairOptions:
             ZoomOut step (``matching.zoomout``'s ``final_iterations``), wherever ZoomOut runs:
             the fine polish (``fine_refine="zoomout"``; searching the ``n_probe`` nearest
             proxy cells), direct matching, and the proxy match with ``refine="zoomout"``.
-            Unused by the other refinements.
+            Unused by the other refinements. 0 here, unlike ``matching.match_meshes``'s 2: the
+            pipeline's budget is the fine polish's time (cat0 → cat3 cached: 2.7 s per pair
+            and 19.4 ×10⁻³ with 0, 4.4 s and 18.4 with 2; README), and direct matching uses the
+            same options so the two are compared like for like.
         n_probe: the fine point map compares each target vertex with the source vertices of
             its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
             partitioned_nearest_neighbors`); 0 searches every source vertex. 16 gave 99.98 % of

@@ -47,7 +47,7 @@ import hashlib
 import os
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import h5py
 import numpy as np
@@ -283,6 +283,41 @@ def write_hdf5_atomic(path: str | os.PathLike[str], fill: Callable[[h5py.File], 
     return Path(path)
 
 
+_T = TypeVar("_T")
+
+
+def read_hdf5(path: str | os.PathLike[str], read: Callable[[h5py.File], _T], *,
+              what: str = "an fmap-hier file") -> _T:
+    """``read(fh)`` on the HDF5 file ``path`` opened read-only, every failure a StorageError.
+
+    The one place where reading a project file turns h5py's and the reader's exceptions into a
+    message that names the file: missing, not a regular file, not HDF5, a StorageError raised
+    by ``read`` (prefixed with the path), or a low-level error (OSError, KeyError, ValueError,
+    TypeError: "cannot read PATH as WHAT"). Other :class:`~simplify.errors.FmapHierError`
+    subclasses raised by ``read`` pass through unchanged.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise StorageError(f"no such file: {str(path)!r}")
+    if not path.is_file():
+        raise StorageError(f"not a regular file: {str(path)!r}")
+    try:
+        ok = h5py.is_hdf5(path)
+    except OSError as exc:
+        raise StorageError(f"cannot read {str(path)!r}: {exc}") from exc
+    if not ok:
+        raise StorageError(f"{str(path)!r} is not an HDF5 file")
+    try:
+        with h5py.File(path, "r") as fh:
+            return read(fh)
+    except StorageError as exc:
+        raise StorageError(f"{str(path)!r}: {exc}") from exc
+    except FmapHierError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise StorageError(f"cannot read {str(path)!r} as {what}: {exc}") from exc
+
+
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     """Write a UTF-8 text file atomically (:func:`simplify.atomic.atomic_path`).
 
@@ -352,26 +387,7 @@ def load_simplification(path: str | os.PathLike[str]) -> Simplification:
         StorageError: the file is missing, is not HDF5, is of another format or version, or lacks
             a required dataset or attribute.
     """
-    path = Path(path)
-    if not path.exists():
-        raise StorageError(f"no such file: {str(path)!r}")
-    if not path.is_file():
-        raise StorageError(f"not a regular file: {str(path)!r}")
-    try:
-        ok = h5py.is_hdf5(path)
-    except OSError as exc:
-        raise StorageError(f"cannot read {str(path)!r}: {exc}") from exc
-    if not ok:
-        raise StorageError(f"{str(path)!r} is not an HDF5 file")
-    try:
-        with h5py.File(path, "r") as fh:
-            return _load(fh)
-    except StorageError as exc:
-        raise StorageError(f"{str(path)!r}: {exc}") from exc
-    except FmapHierError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError) as exc:
-        raise StorageError(f"cannot read {str(path)!r}: {exc}") from exc
+    return read_hdf5(path, _load, what="a simplification file")
 
 
 def _load(fh: h5py.File) -> Simplification:

@@ -218,7 +218,7 @@ def match_meshes(
     orientation: bool = True,
     zoomout_samples: int | tuple[np.ndarray, np.ndarray] | None = 2500,
     zoomout_step: int = 2,
-    zoomout_final_iterations: int = 0,
+    zoomout_final_iterations: int = 2,
     zoomout_search_precision: str = "single",
     descriptors1: np.ndarray | None = None,
     descriptors2: np.ndarray | None = None,
@@ -251,16 +251,18 @@ def match_meshes(
             at full resolution. A pair ``(s1, s2)`` of vertex index arrays gives the samples
             explicitly (e.g. precomputed per shape; ``matching.zoomout``'s ``subsample``).
         zoomout_final_iterations: extra full-resolution iterations at size k after the last
-            step (``matching.zoomout``'s ``final_iterations``; each one more n2 × n1 search).
+            step (``matching.zoomout``'s ``final_iterations``; each one more n2 × n1 search;
+            2 by default: they take back most of what the sampled steps cost).
         zoomout_search_precision: "single" (default) or "double": arithmetic of ZoomOut's
             step searches (``matching.zoomout``'s ``search_precision``; the returned point
             map is always searched in double precision).
         zoomout_step: ZoomOut's size increase per iteration (k_init → k).
-            The defaults (2,500 samples, step 2, single-precision step searches) were chosen on
-            TOSCA-5K against pyFM's full-resolution step-1 ZoomOut from the same init: on all
-            134 test pairs 9.8× faster at +1.5 % mean error (50.39 against 49.65 ×10⁻³;
-            2,000 samples at step 1 lost 2.5–5 % on smaller sets; step 1 with 3 final
-            iterations 50.50 at 4.9×). ``zoomout_samples=None, zoomout_step=1`` is
+            The defaults (2,500 samples, step 2, single-precision step searches, 2 final
+            iterations) were chosen on TOSCA-5K against pyFM's full-resolution step-1 ZoomOut
+            from the same init: on all 134 test pairs 7.7× faster at +0.8 % mean error (50.04
+            against 49.65 ×10⁻³; without the final iterations 50.39 at 9.8×; 2,000 samples at
+            step 1 lost 2.5–5 % on smaller sets; step 1 with 3 final iterations 50.50 at
+            4.9×). ``zoomout_samples=None, zoomout_step=1, zoomout_final_iterations=0`` is
             pyFM's algorithm, up to single-precision near-ties in the step searches
             (``matching.zoomout`` module docstring; README, "Matching").
         threads: BLAS threads for the whole call (threadpoolctl; ``None`` leaves the current

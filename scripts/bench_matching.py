@@ -40,7 +40,14 @@ and OUR initial map (``MatchResult.fmap_init`` of the zoomout run) from k_init t
 1, with A2 = our lumped mass, on the same pairs in the same process; its row adds our
 descriptor+init time to its refinement time, and the ratio column is each ZoomOut row's
 refinement time / pyFM's on the same pairs. pyFM (distribution ``pyfmaps``) is a
-benchmark-only dependency, never a runtime one.
+benchmark-only dependency, never a runtime one. ``--pyfm-perturb EPS`` runs pyFM a second time
+from the init with every entry × (1 + EPS·N(0, 1)) (seeded by the pair's names): how far the
+mean moves when only a negligible change of the start does, i.e. the resolution at which two
+ZoomOut implementations can be compared on these pairs. With a pyFM run, the report also
+compares each ZoomOut row and the perturbed pyFM with pyFM pair by pair (mean difference with
+a paired-bootstrap 95 % interval, median difference, share of pairs ≤ pyFM).
+``--combine A.jsonl B.jsonl`` runs nothing and summarises the records of earlier runs together
+(e.g. the two halves of ``--stride 2``).
 
 Examples::
 
@@ -48,6 +55,9 @@ Examples::
     python scripts/bench_matching.py --markdown | tee /tmp/bench_matching_full.txt
     python scripts/bench_matching.py --methods zoomout --no-pyfm --k 50 --k-init 20
     python scripts/bench_matching.py --methods zoomout,zoomout-full --zoomout-samples 1000
+    python scripts/bench_matching.py --methods zoomout --pyfm-perturb 1e-4 --stride 2 \
+        --offset 0 --records /tmp/a.jsonl          # and --offset 1 --records /tmp/b.jsonl
+    python scripts/bench_matching.py --combine /tmp/a.jsonl /tmp/b.jsonl --markdown
 """
 
 # pyFM reference version measured with: pyfmaps==1.3.1 (pip install pyfmaps==1.3.1).
@@ -62,6 +72,7 @@ import math
 import signal
 import sys
 import time
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,6 +92,10 @@ DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
 DEFAULT_METHODS = "none,icp,zoomout,zoomout-full,bcicp"
 #: Key of the pyFM reference in the per-pair records.
 PYFM = "pyFM"
+#: Key of the pyFM run from the perturbed initial map (``--pyfm-perturb``).
+PYFM_PERTURBED = "pyFM-perturbed"
+#: Paired-bootstrap resamples of the per-pair error differences (seeded, so reproducible).
+BOOTSTRAP = 10_000
 #: ZoomOut variants: the default (possibly sample-accelerated) one and full resolution.
 ZOOMOUT_METHODS = ("zoomout", "zoomout-full")
 METHODS = REFINEMENTS + ("zoomout-full",)
@@ -267,6 +282,31 @@ def pyfm_zoomout(zoomout_refine, fmap_init: np.ndarray, s1: Spectrum, s2: Spectr
     return np.asarray(p2p), time.perf_counter() - t0
 
 
+def perturbed_init(fmap_init: np.ndarray, eps: float, pair: tuple[str, str]) -> np.ndarray:
+    """C ⊙ (1 + eps·N(0, 1)): every entry moved by a relative eps (seed from the pair names).
+
+    pyFM from this map measures the benchmark's resolution: how far the mean error moves when
+    nothing but rounding-level noise changes (a relative 1e-9 is far below anything that tells
+    two implementations of the same map apart).
+    """
+    seed = zlib.crc32(f"{pair[0]}→{pair[1]}".encode())
+    noise = np.random.default_rng(seed).standard_normal(fmap_init.shape)
+    return fmap_init * (1.0 + eps * noise)
+
+
+def paired_differences(ours: np.ndarray, ref: np.ndarray, *, seed: int = 0) -> dict[str, float]:
+    """Per-pair error differences ours − ref: mean, paired-bootstrap 95 % interval of the mean
+    (:data:`BOOTSTRAP` resamples of the pairs), median, share of pairs with ours ≤ ref, and share
+    with equal errors (|difference| < 1e-12)."""
+    d = np.asarray(ours, dtype=np.float64) - np.asarray(ref, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, d.size, size=(BOOTSTRAP, d.size))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return {"mean": float(d.mean()), "lo": float(lo), "hi": float(hi),
+            "median": float(np.median(d)), "le": float(np.mean(d <= 1e-12)),
+            "equal": float(np.mean(np.abs(d) < 1e-12))}
+
+
 # ---------------------------------------------------------------------------------------------
 # table
 # ---------------------------------------------------------------------------------------------
@@ -348,16 +388,23 @@ class Bench:
         self.args = args
         self.zoomout_refine = zoomout_refine
         self.pyfm_label = f"pyFM zoomout {pyfm_version}"
+        self.perturbed_label = (f"pyFM zoomout {pyfm_version}, init ×(1 + "
+                                f"{args.pyfm_perturb:g}·N(0,1))")
         self.shapes: dict[str, Shape] = {}
         self.tables: OrderedDict[str, DistanceTable] = OrderedDict()
         self.table_seconds: dict[str, float] = {}
         self.proxy_tables: dict[str, DistanceTable] = {}
         names = list(args.methods) + ([self.pyfm_label] if zoomout_refine else [])
+        if zoomout_refine and args.pyfm_perturb:
+            names.append(self.perturbed_label)
         self.stats = {m: MethodStats() for m in names}
         # Per pair with a pyFM run: refinement seconds of pyFM and of each ZoomOut variant.
         self.pyfm_pairs: list[dict[str, float]] = []
         self.pyfm_agreement: dict[str, list[float]] = {m: [] for m in ZOOMOUT_METHODS}
         self.proxy_floors: list[float] = []
+        # Per pair with a pyFM run: direct error of pyFM and of every other row, for the
+        # paired comparison.
+        self.paired: list[dict[str, float]] = []
 
     def shape(self, name: str) -> Shape:
         if name not in self.shapes:
@@ -455,6 +502,15 @@ class Bench:
             rec["pyfm"][PYFM] = seconds
             rec["agreement"] = {m: float(np.mean(p2p == res.p2p_21))
                                 for m, res in zoomout_res.items()}
+            if self.args.pyfm_perturb:
+                p2p_p, seconds_p = pyfm_zoomout(
+                    self.zoomout_refine, perturbed_init(ref.fmap_init, self.args.pyfm_perturb,
+                                                        (a, b)),
+                    s1.spectrum, s2.spectrum, self.args.k, self.args.threads)
+                err = pair_errors(self.table(s1), p2p_p, s1.gt, s1.gt_sym, s2.gt)
+                rec["runs"][PYFM_PERTURBED] = _run_record(
+                    err, t["total"] - t["eigensolve"] - t["refine"] + seconds_p, seconds_p)
+                rec["agreement"][PYFM_PERTURBED] = float(np.mean(p2p == p2p_p))
         return rec
 
     def commit(self, rec: dict) -> str:
@@ -465,7 +521,7 @@ class Bench:
         for m in rec["failed"]:
             self.stats[m].failures += 1
         for key, d in rec["runs"].items():
-            method = self.pyfm_label if key == PYFM else key
+            method = {PYFM: self.pyfm_label, PYFM_PERTURBED: self.perturbed_label}.get(key, key)
             r = Run(PairErrors(d["direct"], d["sym"], d["vs_sym"]), d["seconds"], d["refine"])
             self.stats[method].runs.append(r)
             cells.append(f"{key} {1e3 * r.errors.direct:.1f}/{1e3 * r.errors.sym:.1f}"
@@ -473,7 +529,9 @@ class Bench:
         if rec["pyfm"] is not None:
             self.pyfm_pairs.append(rec["pyfm"])
             for m, value in rec["agreement"].items():
-                self.pyfm_agreement[m].append(value)
+                self.pyfm_agreement.setdefault(m, []).append(value)
+            if PYFM in rec["runs"]:
+                self.paired.append({key: d["direct"] for key, d in rec["runs"].items()})
         if rec["floor"] is not None:
             self.proxy_floors.append(rec["floor"])
         return "  ".join(cells)
@@ -494,8 +552,10 @@ class Bench:
               "(same pairs, same init).")
         for m, values in self.pyfm_agreement.items():
             if values:
-                print(f"pyFM vs our {m}: identical point-map entries {100 * mean(values):.2f}% "
+                name = "pyFM from the perturbed init" if m == PYFM_PERTURBED else f"our {m}"
+                print(f"pyFM vs {name}: identical point-map entries {100 * mean(values):.2f}% "
                       f"(mean over pairs)")
+        self.report_paired(markdown)
         if self.proxy_floors:
             print(f"bcicp proxy error floor (best possible proxy map under the moved truth): "
                   f"mean err ×1e3 = {1e3 * mean(self.proxy_floors):.1f}")
@@ -515,7 +575,29 @@ class Bench:
             print(f"evaluation: geodesic table per shape 1 mean "
                   f"{mean(list(self.table_seconds.values())):.1f} s over "
                   f"{len(self.table_seconds)} shapes")
-        print(f"whole run {seconds:.0f} s")
+        if math.isfinite(seconds):
+            print(f"whole run {seconds:.0f} s")
+
+    def report_paired(self, markdown: bool) -> None:
+        """Each ZoomOut row (and pyFM from the perturbed init) against pyFM, pair by pair."""
+        keys = [k for k in (*ZOOMOUT_METHODS, PYFM_PERTURBED)
+                if self.paired and all(k in p for p in self.paired)]
+        if not keys:
+            return
+        ref = np.array([p[PYFM] for p in self.paired])
+        rows = []
+        for k in keys:
+            st = paired_differences(np.array([p[k] for p in self.paired]), ref)
+            name = self.perturbed_label if k == PYFM_PERTURBED else k
+            rows.append([name, f"{len(ref)}", f"{1e3 * st['mean']:+.2f}",
+                         f"{1e3 * st['lo']:+.2f} … {1e3 * st['hi']:+.2f}",
+                         f"{1e3 * st['median']:+.2f}", f"{100 * st['le']:.0f}",
+                         f"{100 * st['equal']:.0f}"])
+        print()
+        print(format_table(["vs pyFM", "pairs", "mean diff ×1e3", "95 % bootstrap ×1e3",
+                            "median diff ×1e3", "≤ pyFM %", "equal %"], rows, markdown))
+        print(f"(per pair: direct error − pyFM's; interval: paired bootstrap of the mean, "
+              f"{BOOTSTRAP} resamples)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -555,6 +637,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="vertex count of the proxies BCICP runs on (default: %(default)s)")
     ap.add_argument("--pyfm", action=argparse.BooleanOptionalAction, default=True,
                     help="run pyFM's ZoomOut as a reference (default: on)")
+    ap.add_argument("--pyfm-perturb", type=float, default=0.0, metavar="EPS",
+                    help="also run pyFM from the initial map with every entry moved by a "
+                         "relative EPS·N(0,1) (e.g. 1e-9): the benchmark's resolution "
+                         "(default: off)")
+    ap.add_argument("--combine", type=Path, nargs="+", default=None, metavar="RECORDS",
+                    help="run nothing: summarise the --records files of earlier runs together "
+                         "(e.g. the two halves --stride 2 --offset 0/1)")
     ap.add_argument("--records", type=Path, default=None,
                     help="write one JSON line per pair to this file (with --resume: skip the "
                          "pairs it already holds, from a run with the same settings)")
@@ -582,7 +671,41 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         ap.error("--threads must be ≥ 1")
     if args.resume and args.records is None:
         ap.error("--resume needs --records FILE")
+    if not (math.isfinite(args.pyfm_perturb) and args.pyfm_perturb >= 0):
+        ap.error("--pyfm-perturb must be a finite number ≥ 0")
+    if args.pyfm_perturb and not args.pyfm:
+        ap.error("--pyfm-perturb needs the pyFM reference (not with --no-pyfm)")
+    if args.combine and (args.records is not None or args.resume):
+        ap.error("--combine reads records; it does not take --records/--resume")
     return args
+
+
+def combine(args: argparse.Namespace) -> int:
+    """``--combine``: one summary of several records files written with the same settings
+    (their ``offset`` may differ, e.g. the two halves of ``--stride 2``)."""
+    settings, recs = None, []
+    for path in args.combine:
+        lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        if not lines or "settings" not in lines[0]:
+            raise SystemExit(f"{path} is not a records file of this benchmark (no settings line)")
+        here = {k: v for k, v in lines[0]["settings"].items() if k != "offset"}
+        if settings is not None and here != settings:
+            raise SystemExit(f"{path} was written with other settings than {args.combine[0]}: "
+                             f"{here} against {settings}")
+        settings = here
+        recs += lines[1:]
+    run_args = argparse.Namespace(**vars(args))
+    run_args.methods = settings["methods"]
+    run_args.k = settings["k"]
+    run_args.bcicp_vertices = settings["bcicp_vertices"]
+    run_args.pyfm_perturb = settings.get("pyfm_perturb", 0.0)
+    bench = Bench(run_args, True if settings["pyfm"] else None, settings["pyfm"])
+    print(f"combined: {len(recs)} pair records from {len(args.combine)} files; settings "
+          f"{settings}")
+    for rec in recs:
+        bench.commit(rec)
+    bench.report(args.markdown, float("nan"))
+    return 0
 
 
 def run(args: argparse.Namespace, pyfm: tuple) -> int:
@@ -652,7 +775,8 @@ def run(args: argparse.Namespace, pyfm: tuple) -> int:
                 "zoomout_final_iterations": zoomout_final,
                 "zoomout_precision": args.zoomout_precision,
                 "stride": args.stride, "offset": args.offset, "threads": args.threads,
-                "pyfm": pyfm_version if zoomout_refine is not None else None}
+                "pyfm": pyfm_version if zoomout_refine is not None else None,
+                "pyfm_perturb": args.pyfm_perturb if zoomout_refine is not None else 0.0}
     done = load_records(args.records, settings) if args.resume else {}
     if args.resume:
         print(f"resuming: {len(done)} pair records read from {args.records}")
@@ -705,6 +829,8 @@ def _raise_interrupt(signum, frame):
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.combine:
+        return combine(args)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     # threadpool_limits only reaches the libraries loaded when it is entered: import pyFM (and
     # with it scikit-learn's OpenMP runtime) first, or its kNN runs on every core.

@@ -152,8 +152,16 @@ def test_load_rejects_other_files(tmp_path):
     with pytest.raises(StorageError, match="no such"):
         Correspondence.load(tmp_path / "nope.h5")
     (tmp_path / "text.h5").write_text("hello")
-    with pytest.raises(StorageError):
+    with pytest.raises(StorageError, match="is not an HDF5 file"):
         Correspondence.load(tmp_path / "text.h5")
+    with pytest.raises(StorageError, match="not a regular file"):
+        Correspondence.load(tmp_path)
+    # an HDF5 file of the right format whose datasets are missing: named, as this kind of file
+    with h5py.File(bad, "w") as fh:
+        fh.attrs["format"] = "fmap-hier/correspondence"
+        fh.attrs["format_version"] = 1
+    with pytest.raises(StorageError, match="bad.h5"):
+        Correspondence.load(bad)
 
 
 def test_direct_matching_baseline(demo, tmp_path):
@@ -305,7 +313,8 @@ def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coar
     np.testing.assert_array_equal(own.fmap_12, given.fmap_12)
     np.testing.assert_array_equal(own.p2p_21, given.p2p_21)
     if coarse == 0:
-        kw = {"k": 30, "spectrum1": x.fine, "spectrum2": y.fine}
+        # PairOptions' zoomout_final_iterations (0), not match_meshes's default (2)
+        kw = {"k": 30, "spectrum1": x.fine, "spectrum2": y.fine, "zoomout_final_iterations": 0}
         a = match_meshes(x.vertices, x.faces, y.vertices, y.faces, zoomout_samples=1000, **kw)
         b = match_meshes(x.vertices, x.faces, y.vertices, y.faces,
                          zoomout_samples=(x.fine_samples, y.fine_samples), **kw)

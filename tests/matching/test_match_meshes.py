@@ -186,3 +186,23 @@ def test_zoomout_search_precision_reaches_zoomout(spot_pair, monkeypatch):
     double = match_meshes(V1, F1, V2, F2, zoomout_search_precision="double", **kw)
     assert seen == ["single", "double"]
     assert np.mean(single.p2p_21 == double.p2p_21) > 0.99
+
+
+def test_default_zoomout_adds_two_final_iterations(spot_pair):
+    """The default refinement is ZoomOut followed by 2 full-resolution fixed-point iterations
+    (matching.zoomout's ``final_iterations``), from the same initial map."""
+    from matching.zoomout import zoomout
+
+    V1, F1, V2, F2, perm = spot_pair
+    s1, s2 = mesh_spectrum(V1, F1, 30)[1], mesh_spectrum(V2, F2, 30)[1]
+    kw = {"k": 30, "k_init": 10, "spectrum1": s1, "spectrum2": s2}
+    default = match_meshes(V1, F1, V2, F2, **kw)
+    # 900 vertices ≤ the 2,500 default samples: every step at full resolution
+    own = zoomout(default.fmap_init, s1.evecs, s2.evecs, s2.mass, k_final=30, step=2,
+                  final_iterations=2)
+    np.testing.assert_array_equal(default.fmap_12, own.fmap_12)
+    np.testing.assert_array_equal(default.p2p_21, own.p2p_21)
+    assert own.n_iterations == 10 + 2  # 10 → 30 in steps of 2, then the 2 final iterations
+    plain = match_meshes(V1, F1, V2, F2, zoomout_final_iterations=0, **kw)
+    np.testing.assert_array_equal(plain.fmap_init, default.fmap_init)
+    assert _error(V1, default.p2p_21, perm) <= _error(V1, plain.p2p_21, perm) + 1e-3
