@@ -29,6 +29,10 @@ Accuracy, over ``--sources`` random source vertices (seed 0): relative L2 error
 ‖d̃ − d‖₂ / ‖d‖₂ over all fine vertices (unweighted), and Spearman's rank correlation of d̃ with
 d, averaged over sources (per time for HKS).
 
+On the proxy itself (no lift): the same two measures between the proxy's own field on its m
+vertices and the P-restricted fine field (P d), which separates the proxy's field from the
+lift.
+
 Spurious local extrema (the paper's criterion, its Figure 13: "distances on meshes reduced
 using [QEM] exhibit a lot more spurious local optima"), on the proxy itself: the field computed
 from the proxy's eigenpairs on its m vertices (source = the query's coarse vertex) against the
@@ -164,7 +168,7 @@ def run_mesh(V: np.ndarray, F: np.ndarray, args: argparse.Namespace) -> None:
             H = proxy_hks(proxy, times=fine["times"], lift=lift)
             acc["hks", lift] = (np.mean([rel_l2(H[:, j], ref["hks"][:, j]) for j in range(3)]),
                                 np.mean([spearman(H[:, j], ref["hks"][:, j]) for j in range(3)]))
-        extrema = {}
+        extrema, on_proxy = {}, {}
         coarse_src = proxy.assignment[sources]
         for kind in (*DISTANCE_KINDS, "hks"):
             if kind == "hks":
@@ -178,8 +182,12 @@ def run_mesh(V: np.ndarray, F: np.ndarray, args: argparse.Namespace) -> None:
             n_ref = sum(e.sum(axis=1) for e in local_extrema(s.faces, restricted))
             extrema[kind] = (spurious_extrema(s.faces, mine, restricted).mean(),
                              spurious_extrema(s.faces, restricted, mine).mean(), n_ref.mean())
+            both = list(zip(mine, restricted, strict=True))
+            on_proxy[kind] = (np.mean([rel_l2(a, b) for a, b in both]),
+                              np.mean([spearman(a, b) for a, b in both]))
         results[cost] = dict(simp=s, proxy=proxy, t_simp=t_simp, t_bary=t_bary,
-                             t_eig_coarse=t_eig_coarse, acc=acc, extrema=extrema)
+                             t_eig_coarse=t_eig_coarse, acc=acc, extrema=extrema,
+                             on_proxy=on_proxy)
 
     # ---- speed -----------------------------------------------------------------------------
     ev, Phi, t, times = fine["ev"], fine["Phi"], fine["t"], fine["times"]
@@ -250,6 +258,15 @@ def run_mesh(V: np.ndarray, F: np.ndarray, args: argparse.Namespace) -> None:
             cells = " | ".join(f"{r['acc'][kind, lift][0]:.4f} | {r['acc'][kind, lift][1]:.4f}"
                                for r in results.values())
             print(f"| {kind} | {lift} | {cells} |")
+
+    print("\nOn the proxy itself, no lift (the proxy's own field on its m vertices against the "
+          "P-restricted fine field, as for the extrema below; mean over the same sources):\n")
+    print(header)
+    print("|---|---|" + "---:|---:|" * len(results))
+    for kind in (*DISTANCE_KINDS, "hks"):
+        cells = " | ".join(f"{r['on_proxy'][kind][0]:.4f} | {r['on_proxy'][kind][1]:.4f}"
+                           for r in results.values())
+        print(f"| {kind} | – | {cells} |")
 
     print("\nLocal extrema on the proxy (mean per field over "
           f"{args.sources} sources; HKS: 3 times): spurious = extrema of the proxy's own field "
