@@ -466,15 +466,14 @@ def _warning_texts(caught: list[warnings.WarningMessage]) -> list[str]:
 
 def _shape_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Prepare one shape into the cache; returns a small record (never the arrays)."""
-    from threadpoolctl import threadpool_limits
-
     from fmap_hier.shape import prepare_shape
+    from simplify.threads import blas_threads
 
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            with threadpool_limits(limits=1, user_api="blas"):
+            with blas_threads(1):
                 shape = prepare_shape(spec["path"], name=spec["name"], cache=True,
                                       cache_dir=spec["cache_dir"], **spec["shape"])
         except Exception as exc:
@@ -488,10 +487,9 @@ def _shape_task(spec: dict[str, Any]) -> dict[str, Any]:
 
 def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Match one pair and write its result file; returns the summary row as a dict."""
-    from threadpoolctl import threadpool_limits
-
     from fmap_hier.pipeline import match_shapes
     from fmap_hier.shape import prepare_shape
+    from simplify.threads import blas_threads
 
     t0 = time.perf_counter()
     out = Path(spec["out"])
@@ -506,7 +504,7 @@ def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
                     existing = _existing_row(out, spec["source"], spec["target"],
                                              Path(spec["results_dir"]))
                     return {**existing.as_dict(), "warnings": _warning_texts(caught)}
-                with threadpool_limits(limits=1, user_api="blas"):
+                with blas_threads(1):
                     shapes = [prepare_shape(spec[f"{role}_path"], name=spec[role], cache=True,
                                             cache_dir=spec["cache_dir"], **spec["shape"])
                               for role in ("source", "target")]

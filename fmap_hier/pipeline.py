@@ -33,7 +33,6 @@ from numbers import Integral
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
@@ -45,6 +44,7 @@ from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.knn import MatchingError
 from matching.zoomout import zoomout
+from simplify.threads import blas_threads
 
 __all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "match", "match_shapes",
            "pair_parameters"]
@@ -192,7 +192,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         match_samples = PairOptions.zoomout_samples
     if direct and refine == "zoomout" and match_samples is not None and options.k_init <= K:
         # (a bad k_init is left to match_meshes's check, before any sampling)
-        with threadpool_limits(limits=options.threads, user_api="blas"):
+        with blas_threads(options.threads):
             match_samples = _fine_zoomout_samples(x, y, options.k_init, match_samples)
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = (k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
@@ -253,7 +253,7 @@ def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
     # fit, bit for bit: PreparedShape.fine_init_terms).
     terms = tuple(s.fine_init_terms(k, options.orientation, threads=options.threads)
                   for s in (x, y))
-    with threadpool_limits(limits=options.threads, user_api="blas"):
+    with blas_threads(options.threads):
         C_fine, _ = fit_initial_map(
             x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine, k_init=k,
             descriptor=x.options.descriptor, n_descr=x.options.n_descr,
@@ -282,7 +282,7 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
     # The fine point map searches, for each target vertex, the source vertices of the
     # n_probe proxy cells nearest to it in the embedding (None: every source vertex).
     cells = x.simplification.assignment if options.n_probe else None
-    with threadpool_limits(limits=options.threads, user_api="blas"):
+    with blas_threads(options.threads):
         t0 = time.perf_counter()
         coarse_fmap = p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
                                   y.coarse.mass)

@@ -8,12 +8,12 @@ stay in that function; what an argument must be on its own is decided here, once
 
 from __future__ import annotations
 
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from matching.knn import MatchingError
+from simplify.threads import blas_threads as _blas_threads
 
 __all__ = [
     "check_basis",
@@ -45,11 +45,9 @@ def check_count(name: str, value: int, minimum: int = 1, maximum: int | None = N
 
 
 def blas_threads(threads: int | None) -> AbstractContextManager:
-    """A context that limits BLAS to ``threads`` threads (threadpoolctl), or leaves the
-    current setting for None; ``threads`` is checked like :func:`check_count` (≥ 1)."""
-    if threads is None:
-        return nullcontext()
-    return threadpool_limits(check_count("threads", threads, 1), "blas")
+    """:func:`simplify.threads.blas_threads` with ``threads`` checked like :func:`check_count`
+    (≥ 1; None leaves the current setting)."""
+    return _blas_threads(None if threads is None else check_count("threads", threads, 1))
 
 
 def check_nonnegative(name: str, value: float) -> float:

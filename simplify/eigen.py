@@ -70,8 +70,6 @@ Methods (measured in ``docs/eigensolver.md`` with ``scripts/bench_eigen.py``)
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -79,9 +77,9 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components
-from threadpoolctl import ThreadpoolController
 
 from simplify.errors import EigenSolverError
+from simplify.threads import blas_threads
 
 try:  # optional dependency (Linux wheels only); scipy's SuperLU is the fallback
     from sksparse_minimal import SparseCholesky as _SparseCholesky
@@ -192,7 +190,7 @@ def laplacian_eigenpairs(
                                 or not isinstance(threads, (int, np.integer)) or threads < 1):
         raise EigenSolverError(f"threads must be a positive integer or None, got {threads!r}")
 
-    with _blas_threads(threads):
+    with blas_threads(threads):
         labels, ncomp = _null_components(Lc)
         c = ncomp if labels is not None else 0
         method = _resolve_method(method, n, k, c)
@@ -343,22 +341,6 @@ def _resolve_method(method: str, n: int, k: int, c: int) -> str:
             f"method, or k well below n/2 (k = {k})"
         )
     return method
-
-
-_controller: ThreadpoolController | None = None
-
-
-@contextmanager
-def _blas_threads(threads: int | None) -> Iterator[None]:
-    """Limit BLAS threads inside the block (a cached controller: ~0.05 ms instead of ~0.5 ms)."""
-    global _controller
-    if threads is None:
-        yield
-        return
-    if _controller is None:
-        _controller = ThreadpoolController()
-    with _controller.limit(limits=int(threads), user_api="blas"):
-        yield
 
 
 # ---------------------------------------------------------------------------------------------
