@@ -280,10 +280,7 @@ def match_meshes(
     Returns:
         :class:`MatchResult`.
     """
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, Integral)
-                                or threads < 1):
-        raise MatchingError(f"threads must be a positive integer or None, got {threads!r}")
-    with blas_threads(threads):
+    with blas_threads(threads):  # checks threads (a positive integer or None)
         return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
                       spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
                       subsample=subsample, orientation=orientation,

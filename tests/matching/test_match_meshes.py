@@ -136,6 +136,9 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
         match_meshes(V1, F1, V2, F2, fmap_init=C0[:10, :10], **kw)
     with pytest.raises(MatchingError, match="NaN"):
         match_meshes(V1, F1, V2, F2, fmap_init=np.full((20, 20), np.nan), **kw)
+    for threads in (0, -1, True, 1.5):
+        with pytest.raises(MatchingError, match="threads"):
+            match_meshes(V1, F1, V2, F2, threads=threads, **kw)
 
 
 @pytest.mark.parametrize(
