@@ -6,6 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
+from fmap_hier.demo import example_mesh_path
+
+#: The bundled public-domain Spot mesh, read from the installed package (never the checkout).
+SPOT = example_mesh_path()
+#: The project's shared research data, beside the checkout (``../shared/data``); tests that use it
+#: skip when it is absent.
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
 
 def tetrahedron() -> tuple[np.ndarray, np.ndarray]:
     """Outward-oriented tetrahedron, (4, 3) and (4, 3)."""

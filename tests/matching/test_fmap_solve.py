@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-from meshes import icosphere
+from meshes import SPOT, icosphere
 
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.fmap_solve import (
@@ -32,9 +30,6 @@ from matching.orientation import (
 from simplify import read_mesh
 from simplify.eigen import laplacian_eigenpairs
 from simplify.operators import cotangent_stiffness, normalize_area, vertex_masses
-
-SPOT = Path(__file__).resolve().parents[2] / "fmap_hier" / "data" / "spot.obj"
-
 
 # ---------------------------------------------------------------------------------------------
 # helpers

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from meshes import SPOT
 
 from matching.api import Spectrum, fit_initial_map, initial_map_terms, match_meshes, mesh_spectrum
 from matching.knn import MatchingError
 from simplify import read_mesh, simplify_mesh
-
-SPOT = Path(__file__).resolve().parents[2] / "fmap_hier" / "data" / "spot.obj"
+from simplify.threads import blas_threads
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +82,8 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
     s1 = mesh_spectrum(V1, F1, 40)[1]
     s2 = mesh_spectrum(V2, F2, 40)[1]
     kw = {"k": 40, "k_init": 20, "spectrum1": s1, "spectrum2": s2}
-    C0, timings = fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20)
+    with blas_threads(1):  # match_meshes's default: the same rounding, bit for bit
+        C0, timings = fit_initial_map(V1, F1, s1, V2, F2, s2, k_init=20)
     assert set(timings) == {"descriptors", "init"}
     default = match_meshes(V1, F1, V2, F2, **kw)
     np.testing.assert_array_equal(C0, default.fmap_init)  # the same init, on its own
@@ -201,8 +200,9 @@ def test_default_zoomout_adds_two_final_iterations(spot_pair):
     kw = {"k": 30, "k_init": 10, "spectrum1": s1, "spectrum2": s2}
     default = match_meshes(V1, F1, V2, F2, **kw)
     # 900 vertices ≤ the 2,500 default samples: every step at full resolution
-    own = zoomout(default.fmap_init, s1.evecs, s2.evecs, s2.mass, k_final=30, step=2,
-                  final_iterations=2)
+    with blas_threads(1):  # match_meshes's default: the same rounding, bit for bit
+        own = zoomout(default.fmap_init, s1.evecs, s2.evecs, s2.mass, k_final=30, step=2,
+                      final_iterations=2)
     np.testing.assert_array_equal(default.fmap_12, own.fmap_12)
     np.testing.assert_array_equal(default.p2p_21, own.p2p_21)
     assert own.n_iterations == 10 + 2  # 10 → 30 in steps of 2, then the 2 final iterations

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-from meshes import icosphere, icosphere_with_cap_removed, tetrahedron, two_spheres, wavy_grid
+from meshes import SPOT, icosphere, icosphere_with_cap_removed, tetrahedron, two_spheres, wavy_grid
 
 from simplify import (
     MeshError,
@@ -19,8 +17,6 @@ from simplify import (
 from simplify.engine import CollapseEngine
 from simplify.mesh_io import read_mesh
 from simplify.validation import boundary_vertices, connected_components
-
-SPOT = Path(__file__).resolve().parents[2] / "fmap_hier" / "data" / "spot.obj"
 
 
 def _check_output(res, V_in, F_in, target):

@@ -8,14 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from meshes import icosphere, tetrahedron
+from meshes import SPOT, icosphere, tetrahedron
 
 from simplify import mesh_io
 from simplify.errors import MeshError
 from simplify.mesh_io import read_mesh, write_mesh
 
-REPO = Path(__file__).resolve().parents[2]
-SPOT = REPO / "fmap_hier" / "data" / "spot.obj"
 ARMADILLO = Path("/work/shared/data/single/armadillo.obj")
 
 
