@@ -32,11 +32,12 @@ import igl
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from fmap_hier.demo import example_mesh_path
 from simplify import read_mesh, simplify_mesh, spectral_report
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_MESHES = (REPO.parent / "shared" / "data" / "tosca_fullres" / "cat0.off",)
-WARMUP_MESH = REPO / "fmap_hier" / "data" / "spot.obj"
+WARMUP_MESH = example_mesh_path()
 #: Benchmarked variants: the default spectral cost (with the mass-preservation term), the
 #: paper's cost exactly (mass_weight = 0), and the same engine's baselines.
 VARIANTS = {
