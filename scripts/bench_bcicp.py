@@ -57,6 +57,8 @@ from matching.geodesics import geodesic_distances, geodesic_matrix
 from matching.icp import icp_refine
 from matching.zoomout import zoomout
 from simplify import read_mesh, simplify_mesh, validate_mesh
+from simplify.atomic import write_atomic
+from simplify.errors import FmapHierError
 from simplify.operators import vertex_masses
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,9 +116,7 @@ def load_shape(data: Path, name: str, cache: Path = DEFAULT_CACHE) -> ShapeData:
                  Vc=Vc, Fc=Fc, cevals=s.coarse_eigenvalues, cevecs=s.coarse_eigenvectors,
                  assignment=np.asarray(s.assignment), fmap=s.fmap, scale=s.scale,
                  Dc=geodesic_matrix(Vc, Fc))
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **d)
-        tmp.replace(path)
+        write_atomic(path, lambda fh: np.savez(fh, **d), error=FmapHierError)
     Vu = V * float(d["scale"])
     return ShapeData(name=name, V=Vu, F=F, evals=d["evals"], evecs=d["evecs"],
                      mass=vertex_masses(Vu, F), gt=gt, gt_sym=gt_sym, Vc=d["Vc"],

@@ -55,12 +55,14 @@ from fmap_hier.storage import (
 from matching._checks import check_indices
 from matching.api import Spectrum
 from matching.fmap_solve import DescriptorTerms, check_terms
-from simplify.errors import StorageError
+from simplify.errors import Fix, StorageError
 
 FORMAT = "fmap-hier/shape"
 FORMAT_VERSION = 1
 TIMING_PREFIX = "timing_"
 ENV_CACHE_DIR = "FMAP_HIER_CACHE_DIR"
+#: The fix of a cache folder that cannot be used: no cache (``cache=False``).
+NO_CACHE = Fix("cache", False, "no shape cache")
 
 __all__ = ["CacheWarning", "default_cache_dir", "entry_lock", "load_shape", "resolve_cache_dir",
            "save_shape", "shape_path"]
@@ -91,8 +93,9 @@ def resolve_cache_dir(cache_dir: str | os.PathLike[str] | None) -> Path:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise StorageError(f"cannot create the cache folder {str(folder)!r}: {exc}; pass "
-                           "another --cache-dir or --no-cache") from exc
+        raise StorageError(f"cannot create the cache folder {str(folder)!r}: {exc}; choose "
+                           "another cache folder, or none",
+                           fixes=[NO_CACHE]) from exc
     if not folder.is_dir():
         raise StorageError(f"cache folder {str(folder)!r} is not a folder")
     return folder

@@ -7,6 +7,12 @@ subcommands is :data:`fmap_hier.commands.COMMANDS`.
 Exit codes: 0 on success, 2 on a usage error or on any error raised on purpose by the project
 (:class:`~simplify.errors.FmapHierError`, or an ``OSError`` while reading or writing files); the
 message goes to stderr as ``fmap-hier: error: ...`` with no traceback. 130 when interrupted.
+
+Errors speak the command line: the fixes an error carries (:class:`simplify.errors.Fix`, a
+keyword and a value) are spelled as the options of the subcommand that ran, found by their
+argparse ``dest`` (:class:`fmap_hier.commands._common.OptionSpelling`), never as Python
+keywords; the error's Python-only hint is left out. A command that reports failures without
+raising (``run``, ``eval``) spells them with ``args.option_spelling``, set here.
 """
 
 from __future__ import annotations
@@ -17,10 +23,10 @@ import sys
 from collections.abc import Sequence
 
 from fmap_hier.commands import COMMANDS
-from fmap_hier.commands._common import PROG, HelpFormatter, example_mesh_path
+from fmap_hier.commands._common import PROG, HelpFormatter, OptionSpelling, example_mesh_path
 from simplify.errors import FmapHierError
 
-__all__ = ["PROG", "build_parser", "example_mesh_path", "main"]
+__all__ = ["PROG", "build_parser", "command_parser", "example_mesh_path", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,6 +45,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_parser(parser: argparse.ArgumentParser, args: argparse.Namespace
+                   ) -> tuple[argparse.ArgumentParser, str]:
+    """The parser of the (sub-sub...)command that ``args`` runs, and its name ("plot fmap"):
+    the innermost parser whose choice ``args`` records."""
+    names = []
+    while True:
+        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)),
+                   None)
+        choice = None if sub is None else getattr(args, sub.dest, None)
+        if choice not in getattr(sub, "choices", {}):
+            return parser, " ".join(names)
+        parser = sub.choices[choice]
+        names.append(choice)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line with ``argv`` (default: ``sys.argv[1:]``); return the exit code."""
     parser = build_parser()
@@ -49,10 +70,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return 2
+    args.option_spelling = OptionSpelling(*command_parser(parser, args))
     try:
         return int(args.func(args, sys.stdout, sys.stderr))
     except (FmapHierError, OSError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {args.option_spelling.error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

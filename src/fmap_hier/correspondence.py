@@ -16,7 +16,8 @@ File layout (format ``"fmap-hier/correspondence"``, version 1; readable with h5p
 Root attributes: ``format``, ``format_version``, ``source_name``, ``target_name``,
 ``source_hash``, ``target_hash`` (hex SHA-256 of each mesh's content), ``n_source``,
 ``n_target``, ``parameters`` (JSON object of every option of the run), ``package_version``,
-``timing_<stage>`` (seconds), and with an evaluation ``mean_geodesic_error``,
+``timing_<stage>`` (seconds), ``source_repair`` / ``target_repair`` (JSON: what the repair of
+each input changed, only for repaired inputs), and with an evaluation ``mean_geodesic_error``,
 ``mean_symmetric_geodesic_error`` (when a mirrored truth was given), ``n_evaluated`` and
 ``geodesic_method``. Written atomically (temporary file + rename).
 """
@@ -75,6 +76,9 @@ class Correspondence:
         timings: seconds per stage.
         evaluation: :class:`Evaluation` when ground truth was given.
         package_version: the fmap-hier version that computed it.
+        source_repair, target_repair: what the repair of each input changed (the fields of
+            :class:`simplify.repair.RepairReport`), None when it was not repaired; the repair
+            options are in ``parameters["shape"]["repair"]``.
     """
 
     fmap: np.ndarray
@@ -90,6 +94,8 @@ class Correspondence:
     timings: dict[str, float] = field(default_factory=dict)
     evaluation: Evaluation | None = None
     package_version: str = field(default_factory=_package_version)
+    source_repair: dict[str, Any] | None = None
+    target_repair: dict[str, Any] | None = None
 
     @property
     def n_target(self) -> int:
@@ -120,6 +126,9 @@ class Correspondence:
             }
             for stage, seconds in self.timings.items():
                 attrs[TIMING_PREFIX + stage] = np.float64(seconds)
+            for role, report in (("source", self.source_repair), ("target", self.target_repair)):
+                if report is not None:
+                    attrs[f"{role}_repair"] = json.dumps(report, sort_keys=True)
             ev = self.evaluation
             if ev is not None:
                 fh.create_dataset("errors", data=np.asarray(ev.errors, dtype=np.float64))
@@ -180,7 +189,13 @@ def _load(fh: h5py.File) -> Correspondence:
         n_source=int(a["n_source"]), parameters=json.loads(attr_text(a["parameters"])),
         timings={k[len(TIMING_PREFIX):]: float(v) for k, v in a.items()
                  if k.startswith(TIMING_PREFIX)},
-        evaluation=evaluation, package_version=attr_text(a.get("package_version", "unknown")))
+        evaluation=evaluation, package_version=attr_text(a.get("package_version", "unknown")),
+        source_repair=_json_attr(a, "source_repair"), target_repair=_json_attr(a, "target_repair"))
+
+
+def _json_attr(attrs: h5py.AttributeManager, name: str) -> Any:
+    """The JSON attribute ``name`` decoded, or None when absent."""
+    return json.loads(attr_text(attrs[name])) if name in attrs else None
 
 
 def read_parameters(path: str | os.PathLike[str]) -> dict[str, Any] | None:

@@ -2,7 +2,8 @@
 
 :func:`run_dataset` runs the hierarchical pipeline over a list of pairs in three stages:
 
-0. **read** (in the calling process): every mesh a pair needs is read, validated and hashed
+0. **read** (in the calling process): every mesh a pair needs is read, validated (or repaired,
+   with ``repair``: :func:`fmap_hier.shape.load_mesh`) and hashed
    (:func:`fmap_hier.shape.mesh_hash`). A pair whose result file already exists with the same
    parameters and the same two mesh hashes is *skipped* (``skipped-existing``), so a rerun only
    does what is missing. A mesh that cannot be read fails its own pairs, with the reason.
@@ -40,10 +41,11 @@ Guarantees
       parameters give bit-identical result arrays whatever the worker count or executor
       (timings differ, of course).
     * One bad mesh, or any error of one pair, fails that pair (status ``failed`` and the
-      reason in the summary); the run goes on. A local worker process that dies (killed, out of
-      memory, a crash) breaks the pool: it is restarted, the tasks it was running are rerun
-      one at a time to find the one that kills its worker, which fails after
-      :data:`MAX_ATTEMPTS` deaths; the others are done normally.
+      reason in the summary, with the options that would avoid it: ``PairRow.fixes``); the run
+      goes on. A local worker process that dies (killed, out of memory, a crash) breaks the
+      pool: it is restarted, the tasks it was running are rerun one at a time to find the one
+      that kills its worker, which fails after :data:`MAX_ATTEMPTS` deaths; the others are
+      done normally.
 """
 
 from __future__ import annotations
@@ -66,10 +68,12 @@ from typing import Any
 
 import numpy as np
 
+from fmap_hier.cache import NO_CACHE
 from fmap_hier.pipeline import PairOptions, pair_parameters
 from fmap_hier.shape import ShapeOptions
 from fmap_hier.storage import file_lock, write_text_atomic
-from simplify.errors import FmapHierError, StorageError
+from simplify.errors import Fix, FmapHierError, StorageError, describe_fixes, python_spelling
+from simplify.repair import RepairOptions
 
 __all__ = [
     "DatasetError",
@@ -127,7 +131,9 @@ class PairRow:
         source, target: shape names (file stems).
         status: "ok" (computed now), "skipped-existing" (a current result file was there) or
             "failed" (``reason`` says why).
-        reason: why it failed ("" otherwise).
+        reason: why it failed ("" otherwise), naming no option: the options that would avoid
+            the failure are ``fixes`` (:class:`simplify.errors.Fix`); :meth:`explain` spells
+            them after it in Python (the command line spells its own options).
         mean_geodesic_error, mean_symmetric_geodesic_error: the evaluation (None without
             ground truth, or without a mirrored truth for the symmetric one).
         seconds: wall time of the pair task (for skipped pairs: the match and evaluation times
@@ -148,6 +154,11 @@ class PairRow:
     n_target: int | None = None
     result_file: str = ""
     warnings: tuple[str, ...] = ()
+    fixes: tuple[Fix, ...] = ()
+
+    def explain(self) -> str:
+        """``reason``, then its ``fixes`` in Python ("" when it did not fail)."""
+        return _explain(self.reason, self.fixes)
 
     @property
     def flipped(self) -> bool:
@@ -156,7 +167,9 @@ class PairRow:
         return e is not None and s is not None and e > FLIP_RATIO * s
 
     def as_dict(self) -> dict[str, Any]:
+        """The summary row (``reason`` with its fixes in Python spelling)."""
         out = {name: getattr(self, name) for name in SUMMARY_FIELDS}
+        out["reason"] = self.explain()
         out["flipped"] = self.flipped
         out["warnings"] = list(self.warnings)
         return out
@@ -170,7 +183,8 @@ class ShapeRow:
         name: file stem. path: its mesh file ("" if none was found).
         status: "computed" (prepared now), "cached" (found in the shape cache), "not-needed"
             (read and hashed only: all its pairs were skipped or failed otherwise) or "failed".
-        reason: why it failed. seconds: wall time of its preparation task (0 if not needed).
+        reason: why it failed, and fixes: what would avoid it (as in :class:`PairRow`).
+        seconds: wall time of its preparation task (0 if not needed).
         n_vertices, mesh_hash: of the validated mesh (None / "" when unreadable).
         timings: per-stage seconds of the preparation (as recorded when it was computed).
     """
@@ -184,9 +198,13 @@ class ShapeRow:
     mesh_hash: str = ""
     timings: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    fixes: tuple[Fix, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
+        """Its entry of ``summary.json`` (``reason`` with its fixes in Python spelling)."""
         out = asdict(self)
+        del out["fixes"]
+        out["reason"] = _explain(self.reason, self.fixes)
         out["warnings"] = list(self.warnings)
         return out
 
@@ -260,6 +278,12 @@ class DatasetRun:
         }
 
 
+def _explain(reason: str, fixes: Sequence[Fix]) -> str:
+    """A failure's ``reason`` and its ``fixes`` spelled in Python."""
+    fix = describe_fixes(fixes, python_spelling, verb="pass")
+    return f"{reason}; {fix}" if reason and fix else reason
+
+
 def _mean(values: Iterable[float | None]) -> float | None:
     vals = [float(v) for v in values if v is not None and math.isfinite(v)]
     return float(np.mean(vals)) if vals else None
@@ -323,7 +347,8 @@ def pair_file_name(source: str, target: str) -> str:
 
 def _normalise_pairs(pairs: Any, all_pairs: bool, dataset: Path) -> list[tuple[str, str]]:
     if all_pairs and pairs is not None:
-        raise DatasetError("give either a list of pairs or all_pairs=True, not both")
+        raise DatasetError("give either a list of pairs or all pairs, not both",
+                           fixes=[Fix("all_pairs", False, "match the listed pairs")])
     if all_pairs:
         names = list(find_meshes(dataset))
         if len(names) < 2:
@@ -450,9 +475,23 @@ def _existing_row(path: Path, source: str, target: str, results_dir: Path) -> Pa
 # ---------------------------------------------------------------------------------------------
 
 
-def _reason(exc: BaseException) -> str:
-    text = str(exc).strip() or repr(exc)
-    return f"{type(exc).__name__}: {text}"
+def _failure(exc: BaseException) -> dict[str, Any]:
+    """``{"reason": "<Type>: <message>", "fixes": (...)}`` of an exception; a project error's
+    fixes are kept as data (:class:`simplify.errors.Fix`), out of the text."""
+    if isinstance(exc, FmapHierError):
+        text, fixes = exc.message, exc.fixes
+    else:
+        text, fixes = str(exc), ()
+    return {"reason": f"{type(exc).__name__}: {text.strip() or repr(exc)}", "fixes": fixes}
+
+
+def _failures(parts: Iterable[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
+    """The failures of ``(label, {"reason", "fixes"})`` parts as one: the reasons joined, each
+    after its label, and their fixes (each once)."""
+    parts = list(parts)
+    fixes = tuple(dict.fromkeys(f for _, d in parts for f in d.get("fixes", ())))
+    return {"reason": "; ".join(f"{label}: {d['reason']}" for label, d in parts),
+            "fixes": fixes}
 
 
 def _warning_texts(caught: list[warnings.WarningMessage]) -> list[str]:
@@ -477,7 +516,7 @@ def _shape_task(spec: dict[str, Any]) -> dict[str, Any]:
                 shape = prepare_shape(spec["path"], name=spec["name"], cache=True,
                                       cache_dir=spec["cache_dir"], **spec["shape"])
         except Exception as exc:
-            return {"name": spec["name"], "status": "failed", "reason": _reason(exc),
+            return {"name": spec["name"], "status": "failed", **_failure(exc),
                     "seconds": time.perf_counter() - t0, "warnings": _warning_texts(caught)}
     return {"name": spec["name"], "status": "cached" if shape.from_cache else "computed",
             "reason": "", "seconds": time.perf_counter() - t0, "n_vertices": shape.n_vertices,
@@ -514,7 +553,7 @@ def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
                                                  "ground_truth": spec["gt_tag"]})
                 corr.save(out)
         except Exception as exc:
-            return {**row, "status": "failed", "reason": _reason(exc),
+            return {**row, "status": "failed", **_failure(exc),
                     "seconds": time.perf_counter() - t0, "warnings": _warning_texts(caught)}
     ev = corr.evaluation
     return {**row, "status": "ok", "reason": "",
@@ -672,7 +711,7 @@ class _DaskPool:
                 try:
                     result = fut.result()
                 except Exception as exc:  # KilledWorker, lost connection, ...
-                    result = fail(specs[i], _reason(exc))
+                    result = fail(specs[i], _failure(exc)["reason"])
                 yield i, result
         finally:
             self.client.cancel(list(futures))
@@ -723,12 +762,12 @@ def _ground_truth_spec(gt: str | None, dataset: Path, source: str, target: str,
     return [str(f) for f in files], ""
 
 
-def _read_and_hash(path: Path) -> tuple[int, str]:
-    from fmap_hier.shape import mesh_hash
-    from simplify.mesh_io import read_mesh
+def _read_and_hash(path: Path, repair: RepairOptions | None) -> tuple[int, str]:
+    """Vertex count and hash of the mesh that a shape task prepares from ``path``."""
+    from fmap_hier.shape import load_mesh, mesh_hash
 
-    V, F = read_mesh(path)
-    return int(V.shape[0]), mesh_hash(V, F)
+    mesh = load_mesh(path, repair=repair)
+    return int(mesh.vertices.shape[0]), mesh_hash(mesh.vertices, mesh.faces)
 
 
 def run_dataset(
@@ -747,6 +786,7 @@ def run_dataset(
     cost: str = _SHAPE["cost"],
     mass_weight: float | None = _SHAPE["mass_weight"],
     descriptor: str = _SHAPE["descriptor"],
+    repair: bool | RepairOptions | None = _SHAPE["repair"],
     refine: str | None = _PAIR["refine"],
     fine_refine: str = _PAIR["fine_refine"],
     lift: str = _PAIR["lift"],
@@ -772,8 +812,9 @@ def run_dataset(
         scheduler: address ``tcp://HOST:PORT`` of a Dask scheduler to run the tasks on instead.
         cache: keep prepared shapes in ``cache_dir`` (False: a temporary folder in the results
             folder, deleted at the end). cache_dir: default ``results_dir/cache``.
-        k, coarse, cost, mass_weight, descriptor: per-shape options
-            (:func:`fmap_hier.shape.prepare_shape`).
+        k, coarse, cost, mass_weight, descriptor, repair: per-shape options
+            (:func:`fmap_hier.shape.prepare_shape`); with ``repair`` every mesh is repaired
+            before use (recorded in each pair file's parameters, and in the cache key).
         refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
             zoomout_final_iterations, init: per-pair
             options (:class:`fmap_hier.pipeline.PairOptions`; one BLAS thread per task).
@@ -797,7 +838,7 @@ def run_dataset(
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise DatasetError(f"jobs must be a positive integer, got {jobs!r}")
     shape_opts = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
-                              descriptor=descriptor)
+                              descriptor=descriptor, repair=repair)
     pair_opts = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
                             regularization=regularization, fine_refine=fine_refine,
                             zoomout_samples=zoomout_samples,
@@ -824,8 +865,8 @@ def run_dataset(
         try:
             cache_path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise StorageError(f"cannot create the cache folder {str(cache_path)!r}: {exc}") \
-                from exc
+            raise StorageError(f"cannot create the cache folder {str(cache_path)!r}: {exc}",
+                               fixes=[NO_CACHE]) from exc
     cleaned = [results, pairs_dir, cache_path]
     for folder in cleaned:
         remove_stale_temporaries(folder)
@@ -835,7 +876,7 @@ def run_dataset(
                   "pair": asdict(pair_opts)}
     expected = pair_parameters(shape_opts, pair_opts)
     shape_kwargs = {"k": k, "coarse": coarse, "cost": cost, "mass_weight": mass_weight,
-                    "descriptor": descriptor}
+                    "descriptor": descriptor, "repair": shape_opts.repair}
     stage_seconds: dict[str, float] = {}
 
     try:
@@ -852,9 +893,9 @@ def run_dataset(
                                        f"{dataset}")
                 else:
                     try:
-                        entry["n"], entry["hash"] = _read_and_hash(path)
+                        entry["n"], entry["hash"] = _read_and_hash(path, shape_opts.repair)
                     except Exception as exc:
-                        entry["reason"] = _reason(exc)
+                        entry.update(_failure(exc))
                 info[name] = entry
                 bar.update()
 
@@ -862,10 +903,10 @@ def run_dataset(
         todo: list[tuple[int, dict[str, Any]]] = []
         for i, (a, b) in enumerate(pair_list):
             ia, ib = info[a], info[b]
-            bad = [f"{role} {name}: {e['reason']}" for role, name, e in
+            bad = [(f"{role} {name}", e) for role, name, e in
                    (("source", a, ia), ("target", b, ib)) if "reason" in e]
             if bad:
-                rows[i] = PairRow(a, b, "failed", reason="; ".join(bad),
+                rows[i] = PairRow(a, b, "failed", **_failures(bad),
                                   n_source=ia.get("n"), n_target=ib.get("n"))
                 continue
             out = pairs_dir / pair_file_name(a, b)
@@ -915,11 +956,11 @@ def run_dataset(
             specs = []
             for i, spec in todo:
                 a, b = spec["source"], spec["target"]
-                bad = [f"{role} {name}: {shape_records[name]['reason']}"
+                bad = [(f"{role} {name}", shape_records[name])
                        for role, name in (("source", a), ("target", b))
                        if shape_records[name]["status"] == "failed"]
                 if bad:
-                    rows[i] = PairRow(a, b, "failed", reason="; ".join(bad),
+                    rows[i] = PairRow(a, b, "failed", **_failures(bad),
                                       n_source=spec["n_source"], n_target=spec["n_target"])
                 else:
                     specs.append((i, spec))
@@ -944,7 +985,8 @@ def run_dataset(
         for name in names:
             e, rec = info[name], shape_records.get(name)
             if "reason" in e:
-                shape_rows.append(ShapeRow(name, str(e["path"] or ""), "failed", e["reason"]))
+                shape_rows.append(ShapeRow(name, str(e["path"] or ""), "failed", e["reason"],
+                                           fixes=tuple(e.get("fixes", ()))))
             elif rec is None:
                 shape_rows.append(ShapeRow(name, str(e["path"]), "not-needed",
                                            n_vertices=e["n"], mesh_hash=e["hash"]))
@@ -952,7 +994,8 @@ def run_dataset(
                 shape_rows.append(ShapeRow(
                     name, str(e["path"]), rec["status"], rec["reason"], rec["seconds"],
                     rec.get("n_vertices", e["n"]), rec.get("mesh_hash", e["hash"]),
-                    rec.get("timings", {}), tuple(rec.get("warnings", ()))))
+                    rec.get("timings", {}), tuple(rec.get("warnings", ())),
+                    tuple(rec.get("fixes", ()))))
     finally:
         if temporary_cache is not None:
             shutil.rmtree(temporary_cache, ignore_errors=True)
@@ -982,7 +1025,8 @@ def _write_summaries(run: DatasetRun) -> None:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(SUMMARY_FIELDS)
     for r in run.pairs:
-        writer.writerow([_csv_value(getattr(r, name)) for name in SUMMARY_FIELDS])
+        row = r.as_dict()
+        writer.writerow([_csv_value(row[name]) for name in SUMMARY_FIELDS])
     write_text_atomic(run.summary_csv, buf.getvalue())
     write_text_atomic(run.summary_json,
                        json.dumps(run.summary(), indent=2, allow_nan=False) + "\n")
@@ -995,16 +1039,17 @@ def _write_summaries(run: DatasetRun) -> None:
 
 def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """The validated source mesh of a result: from the dataset (checked against the stored
-    hash), else from the shape cache; DatasetError when neither has it."""
-    from fmap_hier.shape import mesh_hash, shape_key
-    from simplify.mesh_io import read_mesh
+    """The validated source mesh of a result: from the dataset (loaded as the run loaded it,
+    repaired when it was, and checked against the stored hash), else from the shape cache;
+    DatasetError when neither has it."""
+    from fmap_hier.shape import load_mesh, mesh_hash, shape_key
 
     tried = []
     if dataset is not None:
         path = _resolve_mesh(dataset, corr.source_name)
         if path is not None:
-            V, F = read_mesh(path)
+            mesh = load_mesh(path, repair=corr.parameters.get("shape", {}).get("repair"))
+            V, F = mesh.vertices, mesh.faces
             if mesh_hash(V, F) == corr.source_hash:
                 return V, F
             tried.append(f"{path} differs from the mesh the result was computed on")
@@ -1094,7 +1139,7 @@ def evaluate_results(results_dir: str | os.PathLike[str], *, gt: str | None = No
                     seconds=time.perf_counter() - t0, n_source=corr.n_source,
                     n_target=corr.n_target, result_file=rel))
             except Exception as exc:
-                rows.append(PairRow(source, target, "failed", reason=_reason(exc),
+                rows.append(PairRow(source, target, "failed", **_failure(exc),
                                     seconds=time.perf_counter() - t0, result_file=rel))
             bar.update()
     return rows

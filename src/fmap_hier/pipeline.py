@@ -44,6 +44,7 @@ from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.knn import MatchingError
 from matching.zoomout import zoomout
+from simplify.repair import RepairOptions, RepairReport
 from simplify.threads import blas_threads
 
 __all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "match", "match_shapes",
@@ -158,6 +159,18 @@ def _check_pair(x: PreparedShape, y: PreparedShape) -> None:
                             "prepare both with the same ones")
 
 
+def _check_numbering(x: PreparedShape, y: PreparedShape) -> None:
+    """Ground truth indexes the input files' vertices: refuse it for a shape whose repair
+    renumbered them (``PreparedShape.vertex_map``), rather than evaluate the wrong vertices."""
+    renumbered = [s.name for s in (x, y) if s.vertex_map is not None]
+    if renumbered:
+        raise MatchingError(
+            f"the repair removed, merged or split vertices of {' and '.join(renumbered)}, so "
+            "the ground truth (indices of the input's vertices) no longer applies; match "
+            "without ground truth, or repair the mesh files themselves first and give the "
+            "ground truth of the repaired meshes")
+
+
 def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None = None, *,
                  gt: Any = None, progress: bool = False) -> Correspondence:
     """Match prepared shapes X (source) → Y (target); see the module docstring.
@@ -173,6 +186,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     """
     options = options or PairOptions()
     _check_pair(x, y)
+    if gt is not None:
+        _check_numbering(x, y)
     direct = x.simplification is None
     refine = options.resolved_refine(direct)
     K = x.options.k
@@ -222,12 +237,18 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     corr = Correspondence(fmap=fmap, p2p=p2p, coarse_fmap=coarse_fmap, coarse_p2p=coarse_p2p,
                           source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
                           target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
-                          timings=timings)
+                          timings=timings, source_repair=_report_dict(x.repair_report),
+                          target_repair=_report_dict(y.repair_report))
     if gt is not None:
         t0 = time.perf_counter()
         corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
         corr.timings["evaluate"] = time.perf_counter() - t0
     return corr
+
+
+def _report_dict(report: RepairReport | None) -> dict[str, Any] | None:
+    """A repair report as a result file records it (JSON types), or None."""
+    return None if report is None else asdict(report)
 
 
 def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
@@ -411,7 +432,7 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
           refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
           k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
           zoomout_samples: int | None = 2500, zoomout_final_iterations: int = 0,
-          init: str = "fine", gt: Any = None,
+          init: str = "fine", gt: Any = None, repair: bool | RepairOptions | None = None,
           cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
           target_name: str | None = None, threads: int = 1, jobs: int = 2,
@@ -425,6 +446,9 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
         refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
             zoomout_final_iterations, init, threads: :class:`PairOptions`.
         gt: ground truth for an evaluation (:func:`ground_truth`), or None.
+        repair: repair both meshes first instead of rejecting an invalid one (True, or
+            :class:`simplify.repair.RepairOptions`; :func:`fmap_hier.shape.load_mesh`); recorded
+            in ``parameters["shape"]["repair"]`` and part of the shape cache key.
         cache, cache_dir: the shape cache (:mod:`fmap_hier.cache`); on by default.
         source_name, target_name: labels (default: file stems).
         jobs: worker processes for the shape stage: when neither shape is cached, both are
@@ -444,7 +468,7 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
     t_start = time.perf_counter()
     shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
                                         jobs=jobs, k=k, coarse=coarse, cost=cost, cache=cache,
-                                        cache_dir=cache_dir, progress=progress)
+                                        cache_dir=cache_dir, repair=repair, progress=progress)
     corr = match_shapes(shapes[0], shapes[1], options, gt=gt, progress=progress)
     corr.timings["prepare_source"] = prep_times[0]
     corr.timings["prepare_target"] = prep_times[1]

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fmap_hier.colored_ply import coordinate_colors, scalar_colors, transfer_colors
-from simplify.atomic import atomic_path
+from simplify.atomic import save_png
 from simplify.errors import FmapHierError, StorageError
 
 __all__ = [
@@ -61,11 +61,9 @@ def _figure(width: float, height: float):
 def _save_png(fig, path: str | os.PathLike[str], dpi: int) -> Path:
     """Write ``fig`` to ``path`` as PNG atomically; the directory must exist."""
     try:
-        with atomic_path(path, error=StorageError) as tmp, open(tmp, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
+        return save_png(fig, path, dpi=dpi, error=StorageError)
     except OSError as exc:
         raise StorageError(f"cannot write {os.fspath(path)!r}: {exc}") from exc
-    return Path(path)
 
 
 # ---------------------------------------------------------------------------------------------

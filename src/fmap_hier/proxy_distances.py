@@ -102,8 +102,9 @@ class ProxySpectrum:
         if how == "weights":
             return self.weights
         if self.barycentric is None:
-            raise FmapHierError('the "barycentric" transfer needs the fine vertex positions: '
-                                "build the proxy with proxy_spectrum(..., fine_vertices=V)")
+            raise FmapHierError('the "barycentric" transfer needs the fine vertex positions',
+                                api_hint="build the proxy with proxy_spectrum(..., "
+                                         "fine_vertices=V)")
         return self.barycentric
 
     @property

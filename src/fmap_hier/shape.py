@@ -1,9 +1,10 @@
 """Per-shape preparation of the hierarchical pipeline, cached on disk.
 
 :func:`prepare_shape` does everything that depends on one shape only: load and validate the
-mesh, scale it to unit area, compute its K fine eigenpairs, simplify it to a spectral proxy of
-``coarse`` vertices (the reduced map C_{X,X̃}, the restriction P and the assignment come with
-it), the proxy's eigenpairs and the descriptors that the proxy matching starts from. With
+mesh (or repair it: ``repair``, :func:`load_mesh`), scale it to unit area, compute its K fine
+eigenpairs, simplify it to a spectral proxy of ``coarse`` vertices (the reduced map C_{X,X̃},
+the restriction P and the assignment come with it), the proxy's eigenpairs and the descriptors
+that the proxy matching starts from. With
 ``coarse=0`` there is no proxy: the descriptors are the fine mesh's (direct matching, the
 baseline).
 
@@ -19,7 +20,7 @@ import json
 import os
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from numbers import Integral
 from pathlib import Path
 from typing import Any
@@ -30,13 +31,14 @@ from matching.api import Spectrum, initial_map_terms, mesh_spectrum
 from matching.descriptors import KINDS, descriptors
 from matching.fmap_solve import DescriptorTerms
 from matching.zoomout import farthest_point_sampling
-from simplify.errors import MeshError, SimplificationError
-from simplify.mesh_io import read_mesh
+from simplify.errors import Fix, MeshError, SimplificationError
 from simplify.operators import normalize_area, vertex_masses
+from simplify.repair import RepairOptions, RepairReport, repair_mesh
 from simplify.result import Simplification
 from simplify.validation import validate_mesh
 
-__all__ = ["PreparedShape", "ShapeOptions", "mesh_hash", "prepare_shape"]
+__all__ = ["REPAIR", "LoadedMesh", "PreparedShape", "ShapeOptions", "load_mesh", "mesh_hash",
+           "prepare_shape"]
 
 #: Bumped whenever a change of the code changes what a cached shape holds or means: old cache
 #: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
@@ -64,6 +66,12 @@ FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage
 FINE_INIT_K = 20
 FINE_INIT_THREADS = 1
 
+#: The fix of a repairable mesh error (:attr:`simplify.errors.MeshError.repairable`), offered
+#: by every loader with a ``repair`` option (:func:`load_mesh`).
+REPAIR = Fix("repair", True, "repair the mesh before use")
+# The way out of a proxy that cannot work: no proxy.
+_DIRECT = Fix("coarse", 0, "match the fine meshes directly")
+
 
 @dataclass(frozen=True)
 class ShapeOptions:
@@ -76,6 +84,10 @@ class ShapeOptions:
         mass_weight: the spectral cost's mass-preservation weight (None: its default).
         descriptor: "wks" or "hks"; n_descr and descr_subsample as in
             :func:`matching.descriptors.descriptors`.
+        repair: repair the input mesh first (:class:`simplify.repair.RepairOptions`; also
+            given as True for the defaults, or as their dict) instead of rejecting an invalid
+            one; None (or False): no repair. Part of the cache key and of the recorded
+            parameters only when set, so unrepaired keys are those of before the option.
     """
 
     k: int = 100
@@ -85,6 +97,7 @@ class ShapeOptions:
     descriptor: str = "wks"
     n_descr: int = 100
     descr_subsample: int = 5
+    repair: RepairOptions | None = None
 
     def __post_init__(self) -> None:
         for name in ("k", "n_descr", "descr_subsample"):
@@ -97,17 +110,24 @@ class ShapeOptions:
                                       f"{self.coarse!r}")
         if self.coarse and self.coarse < self.k + 1:
             raise SimplificationError(
-                f"a proxy of {self.coarse} vertices cannot hold k = {self.k} eigenvectors; "
-                f"use --coarse ≥ {3 * self.k} (or 0 for direct matching)")
+                f"a proxy of {self.coarse} vertices cannot hold k = {self.k} eigenvectors",
+                fixes=[Fix("coarse", 3 * self.k, "or more: a proxy that holds them"),
+                       _DIRECT])
         if self.descriptor not in KINDS:
             raise SimplificationError(f"unknown descriptor {self.descriptor!r}; choose one of "
                                       f"{KINDS}")
+        object.__setattr__(self, "repair", RepairOptions.coerce(self.repair))
 
     def as_dict(self) -> dict[str, Any]:
-        return {"k": int(self.k), "coarse": int(self.coarse), "cost": self.cost,
-                "mass_weight": None if self.mass_weight is None else float(self.mass_weight),
-                "descriptor": self.descriptor, "n_descr": int(self.n_descr),
-                "descr_subsample": int(self.descr_subsample)}
+        """JSON-ready ``{option: value}``; ``repair`` only when set."""
+        out: dict[str, Any] = {
+            "k": int(self.k), "coarse": int(self.coarse), "cost": self.cost,
+            "mass_weight": None if self.mass_weight is None else float(self.mass_weight),
+            "descriptor": self.descriptor, "n_descr": int(self.n_descr),
+            "descr_subsample": int(self.descr_subsample)}
+        if self.repair is not None:
+            out["repair"] = self.repair.as_dict()
+        return out
 
 
 @dataclass(frozen=True)
@@ -129,7 +149,7 @@ class PreparedShape:
             ``fine_eigenvectors`` is None (they are ``fine.evecs``).
         coarse: :class:`matching.Spectrum` of the proxy (None without a proxy).
         descriptors: (m, d) descriptors of the proxy, or (n, d) of the fine mesh without one.
-        timings: seconds of each stage when it was computed ("read", "eigensolve",
+        timings: seconds of each stage when it was computed ("read", "repair", "eigensolve",
             "simplify", "coarse_eigensolve", "descriptors", "zoomout_samples", "init_terms",
             "total").
         from_cache: whether this object was read from the cache.
@@ -140,6 +160,11 @@ class PreparedShape:
         init_terms: the fine init's :class:`matching.DescriptorTerms` at k = FINE_INIT_K with
             orientation operators (shapes with a proxy and ≥ FINE_INIT_K eigenpairs), or None;
             see :meth:`fine_init_terms`.
+        repair_report: what the repair of the input changed
+            (:class:`simplify.repair.RepairReport`; None without ``options.repair``).
+        vertex_map: (n,) the input's vertex of each vertex when the repair renumbered them,
+            else None. These two come from loading the input (:class:`LoadedMesh`), which
+            happens on every preparation: the cache does not store them.
     """
 
     name: str
@@ -157,6 +182,8 @@ class PreparedShape:
     from_cache: bool = False
     fine_samples: np.ndarray | None = None
     init_terms: DescriptorTerms | None = None
+    repair_report: RepairReport | None = None
+    vertex_map: np.ndarray | None = None
 
     @property
     def n_vertices(self) -> int:
@@ -201,7 +228,7 @@ class PreparedShape:
         from fmap_hier.lift import representative_vertices
 
         if self.simplification is None:
-            raise SimplificationError(f"{self.name} was prepared without a proxy (coarse=0)")
+            raise SimplificationError(f"{self.name} was prepared without a proxy (coarse size 0)")
         s = self.simplification
         return representative_vertices(self.unit_vertices, s.vertices * self.scale,
                                        s.assignment)
@@ -230,14 +257,59 @@ def shape_key(digest: str, options: ShapeOptions) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:40]
 
 
-def _load_input(source: Any, name: str | None, drop_unreferenced: bool
-                ) -> tuple[np.ndarray, np.ndarray, str, float]:
+@dataclass(frozen=True)
+class LoadedMesh:
+    """A mesh read from a file (or given as arrays), validated or repaired (:func:`load_mesh`).
+
+    Attributes:
+        vertices: (n, 3) float64 positions in the input's units.
+        faces: (f, 3) int64 triangles of an oriented 2-manifold (``validate_mesh`` passes).
+        label: the given name, else the file stem ("mesh" for arrays).
+        report: what the repair changed (:class:`simplify.repair.RepairReport`), None when
+            the mesh was not repaired.
+        vertex_map: (n,) int64, the input's vertex of each vertex, when the repair renumbered
+            the vertices (removed, merged or split some before others); None when every vertex
+            i is input vertex i (the repair changed nothing, or removed only trailing ones).
+        timings: wall seconds of "read" (with the validation) and, when repaired, "repair".
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    label: str
+    report: RepairReport | None = None
+    vertex_map: np.ndarray | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def load_mesh(source: Any, *, name: str | None = None, drop_unreferenced: bool = False,
+              repair: bool | RepairOptions | None = None) -> LoadedMesh:
+    """Read and validate a mesh, or repair it: the one entry of every mesh the pipeline, the
+    dataset runs and the command line use.
+
+    Args:
+        source: a mesh file path (.obj, .off, .ply) or a (V, F) pair of arrays.
+        name: label (default: the file stem, or "mesh").
+        drop_unreferenced: without repair, remove vertices no face uses instead of rejecting
+            the mesh.
+        repair: None or False: the mesh must be valid; True (default options) or
+            :class:`simplify.repair.RepairOptions`: :func:`simplify.repair.repair_mesh` it.
+
+    Returns:
+        :class:`LoadedMesh`.
+
+    Raises:
+        MeshError: missing, unreadable or invalid mesh; an invalid mesh that the repair would
+            fix carries the fix :data:`REPAIR`, errors of a file name it.
+    """
+    from simplify import mesh_io  # looked up at call time: tests stand in for the reader
+
     t0 = time.perf_counter()
+    options = RepairOptions.coerce(repair)
+    path = None
     if isinstance(source, (str, os.PathLike)):
         path = Path(source)
         if not path.is_file():
             raise MeshError(f"input mesh not found (or not a file): {str(path)!r}")
-        V, F = read_mesh(path, drop_unreferenced=drop_unreferenced)
         label = name or path.stem
     else:
         try:
@@ -245,9 +317,32 @@ def _load_input(source: Any, name: str | None, drop_unreferenced: bool
         except (TypeError, ValueError):
             raise MeshError("a shape must be a mesh file path or a (V, F) pair of arrays, got "
                             f"{type(source).__name__}") from None
-        V, F = validate_mesh(V, F)
         label = name or "mesh"
-    return V, F, label, time.perf_counter() - t0
+    if options is None:
+        try:
+            if path is None:
+                V, F = validate_mesh(V, F, drop_unreferenced=drop_unreferenced)
+            else:
+                V, F = mesh_io.read_mesh(path, drop_unreferenced=drop_unreferenced)
+        except MeshError as exc:
+            if exc.repairable:
+                raise exc.with_fixes(REPAIR) from exc
+            raise
+        return LoadedMesh(V, F, label, timings={"read": time.perf_counter() - t0})
+    if path is not None:
+        V, F = mesh_io.read_mesh(path, validate=False)
+    t_read, t0 = time.perf_counter() - t0, time.perf_counter()
+    try:
+        fixed = repair_mesh(V, F, **options.as_dict())
+    except MeshError as exc:
+        if path is None:
+            raise
+        raise exc.with_fixes(prefix=f"{path}: ") from exc
+    vmap = fixed.vertex_map  # vertex i is still input vertex i unless some moved
+    renumbered = not np.array_equal(vmap, np.arange(vmap.size))
+    return LoadedMesh(fixed.V, fixed.F, label, report=fixed.report,
+                      vertex_map=vmap if renumbered else None,
+                      timings={"read": t_read, "repair": time.perf_counter() - t0})
 
 
 def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: str,
@@ -273,7 +368,7 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
         if options.coarse >= n:
             raise SimplificationError(
                 f"{name}: the proxy size {options.coarse} is not below the mesh's {n} "
-                "vertices; use a smaller --coarse (or 0 for direct matching)")
+                "vertices; ask for a smaller proxy", fixes=[_DIRECT])
         # The lift and the fine point map need the input's own eigenpairs, also for meshes
         # that the simplifier pre-reduces (``fine_spectrum=True``).
         full = simplify_mesh(V, F, options.coarse, cost=options.cost, k=options.k,
@@ -315,8 +410,6 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
 
 
 def _without_fine_basis(s: Simplification) -> Simplification:
-    from dataclasses import replace
-
     return replace(s, fine_eigenvectors=None)
 
 
@@ -332,6 +425,7 @@ def prepare_shape(
     cache: bool = True,
     cache_dir: str | os.PathLike[str] | None = None,
     drop_unreferenced: bool = False,
+    repair: bool | RepairOptions | None = None,
     progress: bool = False,
 ) -> PreparedShape:
     """Prepare one shape for matching (module docstring), reading or filling the cache.
@@ -343,7 +437,9 @@ def prepare_shape(
             simplifier's (``simplify.simplify_mesh``). descriptor: "wks" or "hks".
         cache: read and write the shape cache. cache_dir: its folder (default
             :func:`fmap_hier.cache.default_cache_dir`).
-        drop_unreferenced: drop vertices no face uses instead of rejecting the file.
+        drop_unreferenced: drop vertices no face uses instead of rejecting the mesh.
+        repair: repair the mesh first (True, or :class:`simplify.repair.RepairOptions`)
+            instead of rejecting an invalid one (:func:`load_mesh`; ``ShapeOptions.repair``).
         progress: progress bar for the simplification.
 
     Returns:
@@ -354,37 +450,43 @@ def prepare_shape(
         StorageError: the cache folder cannot be written.
     """
     options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
-                           descriptor=descriptor)
-    V, F, label, t_read = _load_input(source, name, drop_unreferenced)
-    return _prepare_loaded(V, F, label, mesh_hash(V, F), options, cache=cache,
-                           cache_dir=cache_dir, progress=progress, t_read=t_read)
+                           descriptor=descriptor, repair=repair)
+    mesh = load_mesh(source, name=name, drop_unreferenced=drop_unreferenced,
+                     repair=options.repair)
+    return _prepare_loaded(mesh, mesh_hash(mesh.vertices, mesh.faces), options, cache=cache,
+                           cache_dir=cache_dir, progress=progress)
 
 
-def _prepare_loaded(V: np.ndarray, F: np.ndarray, label: str, digest: str,
-                    options: ShapeOptions, *, cache: bool, cache_dir: Any, progress: bool,
-                    t_read: float = 0.0) -> PreparedShape:
-    """:func:`prepare_shape` after the mesh was read, validated and hashed."""
+def _with_load(shape: PreparedShape, mesh: LoadedMesh) -> PreparedShape:
+    """``shape`` with what loading its input gave: the read (and repair) time, the repair's
+    report and vertex map."""
+    shape.timings.update(mesh.timings)
+    return replace(shape, repair_report=mesh.report, vertex_map=mesh.vertex_map)
+
+
+def _prepare_loaded(mesh: LoadedMesh, digest: str, options: ShapeOptions, *, cache: bool,
+                    cache_dir: Any, progress: bool) -> PreparedShape:
+    """:func:`prepare_shape` after the mesh was loaded (:func:`load_mesh`) and hashed."""
     from fmap_hier import cache as shape_cache
 
+    def compute() -> PreparedShape:
+        return compute_shape(mesh.vertices, mesh.faces, options, name=mesh.label,
+                             digest=digest, progress=progress)
+
     if not cache:
-        shape = compute_shape(V, F, options, name=label, digest=digest, progress=progress)
-        shape.timings["read"] = t_read
-        return shape
+        return _with_load(compute(), mesh)
     folder = shape_cache.resolve_cache_dir(cache_dir)
     key = shape_key(digest, options)
-    found = shape_cache.load_shape(folder, key, name=label)
+    found = shape_cache.load_shape(folder, key, name=mesh.label)
     if found is not None:
-        found.timings["read"] = t_read
-        return found
+        return _with_load(found, mesh)
     with shape_cache.entry_lock(folder, key):
-        found = shape_cache.load_shape(folder, key, name=label)  # another process made it
+        found = shape_cache.load_shape(folder, key, name=mesh.label)  # another process made it
         if found is not None:
-            found.timings["read"] = t_read
-            return found
-        shape = compute_shape(V, F, options, name=label, digest=digest, progress=progress)
-        shape.timings["read"] = t_read
+            return _with_load(found, mesh)
+        shape = compute()
         shape_cache.save_shape(folder, shape)
-    return shape
+    return _with_load(shape, mesh)
 
 
 #: Smallest mesh for which :func:`prepare_shapes` uses worker processes: starting one costs
@@ -393,9 +495,9 @@ def _prepare_loaded(V: np.ndarray, F: np.ndarray, label: str, digest: str,
 PARALLEL_MIN_VERTICES = 10_000
 
 
-def _prepare_worker(V: np.ndarray, F: np.ndarray, label: str, digest: str,
-                    options: ShapeOptions, cache: bool, cache_dir: Any) -> PreparedShape:
-    return _prepare_loaded(V, F, label, digest, options, cache=cache, cache_dir=cache_dir,
+def _prepare_worker(mesh: LoadedMesh, digest: str, options: ShapeOptions, cache: bool,
+                    cache_dir: Any) -> PreparedShape:
+    return _prepare_loaded(mesh, digest, options, cache=cache, cache_dir=cache_dir,
                            progress=False)
 
 
@@ -403,12 +505,12 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
                    jobs: int = 2, k: int = 100, coarse: int = 600, cost: str = "spectral",
                    mass_weight: float | None = None, descriptor: str = "wks",
                    cache: bool = True, cache_dir: str | os.PathLike[str] | None = None,
-                   drop_unreferenced: bool = False, progress: bool = False
-                   ) -> tuple[list[PreparedShape], list[float]]:
+                   drop_unreferenced: bool = False, repair: bool | RepairOptions | None = None,
+                   progress: bool = False) -> tuple[list[PreparedShape], list[float]]:
     """:func:`prepare_shape` for several shapes (same options); the ones missing from the
     cache are computed in ``jobs`` worker processes at once (each on one BLAS thread) when
     there are several and they have at least :data:`PARALLEL_MIN_VERTICES` vertices. Each mesh
-    is read, validated and hashed once, here.
+    is loaded (validated or repaired) and hashed once, here.
 
     Returns:
         The shapes, and the wall seconds each took (its own preparation, or its share of the
@@ -420,24 +522,24 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
     if isinstance(jobs, bool) or not isinstance(jobs, Integral) or jobs < 1:
         raise SimplificationError(f"jobs must be a positive integer, got {jobs!r}")
     options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
-                           descriptor=descriptor)
+                           descriptor=descriptor, repair=repair)
     folder = shape_cache.resolve_cache_dir(cache_dir) if cache else None
     out: list[PreparedShape | None] = [None] * len(sources)
     seconds = [0.0] * len(sources)
     todo = []
     for i, (src, name) in enumerate(zip(sources, names, strict=True)):
         t0 = time.perf_counter()
-        V, F, label, t_read = _load_input(src, name, drop_unreferenced)
-        digest = mesh_hash(V, F)
+        mesh = load_mesh(src, name=name, drop_unreferenced=drop_unreferenced,
+                         repair=options.repair)
+        digest = mesh_hash(mesh.vertices, mesh.faces)
         if folder is not None:
-            found = shape_cache.load_shape(folder, shape_key(digest, options), name=label)
+            found = shape_cache.load_shape(folder, shape_key(digest, options), name=mesh.label)
             if found is not None:
-                found.timings["read"] = t_read
-                out[i] = found
+                out[i] = _with_load(found, mesh)
                 seconds[i] = time.perf_counter() - t0
                 continue
-        todo.append((i, V, F, label, digest, t_read, time.perf_counter() - t0))
-    if len(todo) > 1 and jobs > 1 and min(item[1].shape[0] for item in todo) >= \
+        todo.append((i, mesh, digest, time.perf_counter() - t0))
+    if len(todo) > 1 and jobs > 1 and min(item[1].vertices.shape[0] for item in todo) >= \
             PARALLEL_MIN_VERTICES:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
@@ -447,26 +549,24 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
         ctx = multiprocessing.get_context("spawn")  # fork + numba/BLAS threads can deadlock
         try:
             with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-                futures = [(item[0], pool.submit(_prepare_worker, *item[1:5], options, cache,
-                                                 cache_dir)) for item in todo]
+                futures = [(i, pool.submit(_prepare_worker, mesh, digest, options, cache,
+                                           cache_dir)) for i, mesh, digest, _ in todo]
                 for i, fut in futures:
                     out[i] = fut.result()
             share = (time.perf_counter() - t0) / len(todo)
-            for i, *_, t_read, t_load in todo:
-                out[i].timings["read"] = t_read
+            for i, *_, t_load in todo:
                 seconds[i] = t_load + share
             todo = []
         except BrokenProcessPool:
             # Typically a script without an ``if __name__ == "__main__":`` guard, which spawned
             # workers cannot import; the shapes are then prepared here, one after the other.
             warnings.warn("worker processes could not start (guard the calling script with "
-                          "`if __name__ == \"__main__\":`, or pass jobs=1); preparing the "
-                          "shapes in this process", RuntimeWarning, stacklevel=2)
+                          "`if __name__ == \"__main__\":`, or prepare with one job); "
+                          "preparing the shapes in this process", RuntimeWarning, stacklevel=2)
             todo = [item for item in todo if out[item[0]] is None]
-    if todo:
-        for i, V, F, label, digest, t_read, t_load in todo:
-            t0 = time.perf_counter()
-            out[i] = _prepare_loaded(V, F, label, digest, options, cache=cache,
-                                     cache_dir=cache_dir, progress=progress, t_read=t_read)
-            seconds[i] = t_load + time.perf_counter() - t0
+    for i, mesh, digest, t_load in todo:
+        t0 = time.perf_counter()
+        out[i] = _prepare_loaded(mesh, digest, options, cache=cache, cache_dir=cache_dir,
+                                 progress=progress)
+        seconds[i] = t_load + time.perf_counter() - t0
     return out, seconds  # type: ignore[return-value]

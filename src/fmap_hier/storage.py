@@ -53,7 +53,7 @@ import h5py
 import numpy as np
 import scipy.sparse as sp
 
-from simplify.atomic import atomic_path
+from simplify.atomic import atomic_path, write_atomic
 from simplify.errors import FmapHierError, StorageError
 from simplify.result import Simplification
 
@@ -324,10 +324,9 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     Raises:
         StorageError: the file cannot be written.
     """
+    data = text.encode("utf-8")
     try:
-        with atomic_path(path, error=StorageError) as tmp, \
-                open(tmp, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        write_atomic(path, lambda fh: fh.write(data), error=StorageError)
     except OSError as exc:
         raise StorageError(f"cannot write {os.fspath(path)!r}: {exc}") from exc
     return Path(path)
@@ -338,7 +337,7 @@ def file_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     """Hold an exclusive ``fcntl.flock`` on ``path`` (created if missing; blocks while another
     process holds it; released when the block ends or the process dies)."""
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)  # a plain open()'s mode
     except OSError as exc:
         raise StorageError(f"cannot create the lock file {os.fspath(path)!r}: {exc}") from exc
     try:

@@ -29,6 +29,7 @@ from matching.knn import MatchingError, check_precision
 from matching.pmf import pmf
 from matching.zoomout import zoomout
 from simplify.eigen import laplacian_eigenpairs
+from simplify.errors import Fix
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.validation import validate_mesh
 
@@ -302,7 +303,9 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         if isinstance(value, bool) or not isinstance(value, Integral) or value < 2:
             raise MatchingError(f"{name} must be an integer ≥ 2, got {value!r}")
     if k_init > k:
-        raise MatchingError(f"k_init = {k_init} exceeds k = {k}")
+        raise MatchingError(f"the initial map ({k_init} x {k_init}) exceeds the {k} "
+                            "eigenpairs", fixes=[Fix("k", k_init, "or more eigenpairs"),
+                                                 Fix("k_init", k, "a smaller initial map")])
     check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
     check_precision("zoomout_search_precision", zoomout_search_precision)
     V1, F1 = validate_mesh(V1, F1)
@@ -360,7 +363,8 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     else:  # pmf
         if n1 != n2:
             raise MatchingError(f"the Product Manifold Filter needs shapes of equal size, got "
-                                f"{n1} and {n2} vertices; use refine='bcicp' or 'zoomout'")
+                                f"{n1} and {n2} vertices",
+                                fixes=[Fix("refine", "bcicp"), Fix("refine", "zoomout")])
         res = pmf(ev1, phi1, m1, ev2, phi2, m2, p2p_init_21=fmap_to_p2p(C0, phi1, phi2), k=k)
         C, p2p = res.fmap_12, res.p2p_21
     timings["refine"] = time.perf_counter() - t0

@@ -19,7 +19,6 @@ Geodesic error (Kim et al. 2011, the standard benchmark measure)
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 from matching._checks import check_count, check_indices, check_mesh, check_point_map
 from matching.geodesics import geodesic_distances
 from matching.knn import MatchingError
+from simplify.atomic import save_png
 from simplify.operators import surface_area
 
 __all__ = [
@@ -238,7 +238,8 @@ def plot_cumulative_curves(curves: Mapping[str, np.ndarray], path: str | os.Path
     """Plot cumulative geodesic-error curves ``{label: errors}`` to a PNG file.
 
     Rendered with matplotlib's Agg canvas directly (no pyplot state, no display needed) and
-    written atomically: a temporary file in the target folder, then ``os.replace``.
+    written atomically (:func:`simplify.atomic.save_png`: a new file gets a plain ``open()``'s
+    permissions, a replaced one keeps its own). The folder is created if missing.
 
     Returns:
         The path written.
@@ -264,15 +265,7 @@ def plot_cumulative_curves(curves: Mapping[str, np.ndarray], path: str | os.Path
         ax.set_title(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return save_png(fig, path, dpi=dpi, error=MatchingError)
 
 
 # ---------------------------------------------------------------------------------------------

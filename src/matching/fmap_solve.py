@@ -83,6 +83,7 @@ from matching._checks import (
 from matching.conversions import fmap_to_p2p
 from matching.knn import MatchingError
 from matching.orientation import orientation_operators
+from simplify.errors import Fix
 
 __all__ = [
     "AUTO_ORIENT_RATIO",
@@ -101,6 +102,9 @@ __all__ = [
     "normalize_descriptors",
     "orientation_operators",
 ]
+
+# The fix of orientation terms that cannot be used: fit without the orientation term.
+_NO_ORIENTATION_TERM = Fix("w_orient", 0.0, "no orientation term")
 
 TERMS = ("descr", "lap", "dcomm", "orient")
 #: ρ of the automatic orientation weight (module docstring).
@@ -578,10 +582,12 @@ def fit_fmap_from_terms(terms1: DescriptorTerms, terms2: DescriptorTerms, evals1
         w_orient = None if w_orient is None else check_nonnegative("w_orient", w_orient)
         if any(present) and not has_orient and w_orient != 0:
             raise MatchingError("only one of the terms has orientation operators: compute "
-                                "both with the meshes, or pass w_orient=0")
+                                "both with the meshes, or fit without the orientation term",
+                                fixes=[_NO_ORIENTATION_TERM])
         if w_orient is not None and w_orient > 0 and not has_orient:
-            raise MatchingError("w_orient > 0 needs orientation operators in both terms "
-                                "(descriptor_terms(..., V=, F=))")
+            raise MatchingError("a positive orientation weight needs orientation operators in "
+                                "both terms", fixes=[_NO_ORIENTATION_TERM],
+                                api_hint="descriptor_terms(..., V=V, F=F) computes them")
         if w_dcomm > 0 and (terms1.multiplicative is None or terms2.multiplicative is None):
             raise MatchingError("w_dcomm > 0 needs multiplicative operators in both terms")
         use_orient = has_orient and (w_orient is None or w_orient > 0)

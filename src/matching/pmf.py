@@ -145,7 +145,7 @@ def pmf(evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray, evals2: np.nd
     if n1 is None or n2 is None:
         raise MatchingError("evecs1 and evecs2 must be (n, k) arrays")
     if n1 != n2:
-        raise MatchingError(f"the PMF needs shapes of equal size, got n1={n1} and n2={n2}")
+        raise MatchingError(f"the PMF needs shapes of equal size, got {n1} and {n2} vertices")
     if n1 > MAX_PMF_VERTICES:
         raise MatchingError(f"the PMF builds dense {n1} × {n1} score matrices; at most "
                             f"{MAX_PMF_VERTICES} vertices are supported (use coarse proxies)")

@@ -220,7 +220,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     k_final = check_count("k_final", k_final, 1)
     step = check_count("step", step, 1)
     if k0 > k_final:
-        raise MatchingError(f"the initial map is {k0} × {k0}, larger than k_final={k_final}")
+        raise MatchingError(f"the initial map is {k0} × {k0}, larger than the final size "
+                            f"{k_final} × {k_final}")
     evecs1 = check_basis("evecs1", evecs1, k_final)
     evecs2 = check_basis("evecs2", evecs2, k_final)
     mass2 = check_weights("mass2", mass2, evecs2.shape[0])
@@ -250,7 +251,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         else:
             s = check_count("subsample", subsample, 1)
             if s > min(evecs1.shape[0], evecs2.shape[0]):
-                raise MatchingError(f"subsample={s} exceeds the vertex count")
+                raise MatchingError(f"{s} samples exceed the vertex count "
+                                    f"({min(evecs1.shape[0], evecs2.shape[0])})")
             space1 = evecs1[:, :k0] if positions is None else pos1
             sub1 = farthest_point_sampling(space1, s, seed=seed)
             sub2 = farthest_point_sampling(cells2, s, seed=seed)

@@ -11,7 +11,7 @@ import numpy as np
 from simplify.eigen import laplacian_eigenpairs
 from simplify.energy import spectral_energy
 from simplify.engine import COSTS, MIN_COMPONENT_VERTICES, PLACEMENTS, CollapseEngine
-from simplify.errors import SimplificationError, SimplificationWarning
+from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.result import Simplification
 from simplify.validation import validate_mesh
@@ -26,6 +26,8 @@ DEFAULT_MASS_WEIGHT = 1.0
 #: larger); smaller meshes take the direct path, unchanged. See the README's scale table.
 AUTO_PREREDUCE_THRESHOLD = 200_000
 AUTO_PREREDUCE_SIZE = 50_000
+# The fix of a pre-reduction size that cannot work: let the size follow the target.
+_AUTO_PREREDUCE = Fix("prereduce", "auto", "a working size chosen from the target")
 #: ``fine_spectrum="auto"``: up to this many input vertices the composed functional map is
 #: computed against the input's own eigenpairs; above it against the pre-reduced mesh's (the
 #: fine eigensolve would dominate time and memory, see the README's scale table).
@@ -108,15 +110,19 @@ def simplify_mesh(
         raise SimplificationError(
             f"unknown placement {placement!r}; choose one of {sorted(PLACEMENTS)}")
     if placement == "quadric" and cost != "spectral":
-        raise SimplificationError('placement="quadric" is an option of the spectral cost; the '
-                                  'qem cost already places vertices at the quadric minimiser')
+        raise SimplificationError(
+            "the quadric placement is an option of the spectral cost (the qem cost already "
+            "places vertices at the quadric minimiser)",
+            fixes=[Fix("cost", "spectral"), Fix("placement", "optimal")])
     if mass_weight is None:
         mass_weight = DEFAULT_MASS_WEIGHT if cost == "spectral" else 0.0
     if (isinstance(mass_weight, bool) or not isinstance(mass_weight, Real)
             or not np.isfinite(mass_weight) or mass_weight < 0):
         raise SimplificationError(f"mass_weight must be a finite number ≥ 0, got {mass_weight!r}")
     if mass_weight > 0 and cost != "spectral":
-        raise SimplificationError("mass_weight applies to the spectral cost only")
+        raise SimplificationError(
+            f"a mass-preservation weight ({mass_weight:g}) applies to the spectral cost only",
+            fixes=[Fix("cost", "spectral"), Fix("mass_weight", 0.0, "no mass term")])
     if isinstance(k, bool) or not isinstance(k, Integral) or k < 1:
         raise SimplificationError(f"k must be a positive integer, got {k!r}")
     if isinstance(n_vertices, bool) or not isinstance(n_vertices, Integral):
@@ -154,11 +160,13 @@ def simplify_mesh(
     if working is not None:
         if working <= n_vertices:
             raise SimplificationError(
-                f"prereduce={working} must be larger than the target of {n_vertices} vertices")
+                f"a pre-reduced working mesh of {working} vertices must be larger than the "
+                f"target of {n_vertices} vertices", fixes=[_AUTO_PREREDUCE])
         if working <= k:
             raise SimplificationError(
-                f"prereduce={working} must be larger than k = {k} (the working mesh needs "
-                f"more than {k} vertices for its eigenpairs)")
+                f"a pre-reduced working mesh of {working} vertices must be larger than k = {k} "
+                f"(it needs more than {k} vertices for its eigenpairs)",
+                fixes=[_AUTO_PREREDUCE])
         if fine_spectrum == "auto":
             fine_spectrum = n <= AUTO_FINE_SPECTRUM_MAX
         return _simplify_prereduced(

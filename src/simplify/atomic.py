@@ -5,6 +5,11 @@ temporary file ``.<name>.tmp-<pid>-<hex>`` next to the target and renames it ove
 only once it is complete and flushed to disk, so a reader never sees a partial file and an
 interrupted write never clobbers a good one. The pid in the name lets a later run recognise the
 leftovers of a process that was killed outright (``fmap_hier.dataset.remove_stale_temporaries``).
+
+A new file gets the permissions a plain ``open()`` would give (0o666 filtered by the umask), a
+replaced file keeps its own: outputs are as shareable as the user's umask says, never the
+0o600 of :func:`tempfile.mkstemp`. Write through :func:`atomic_path` (or :func:`write_atomic`,
+:func:`save_png`), never through a temporary file of your own.
 """
 
 from __future__ import annotations
@@ -13,12 +18,13 @@ import contextlib
 import os
 import secrets
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any, BinaryIO
 
 from simplify.errors import FmapHierError
 
-__all__ = ["atomic_path", "temporary_name"]
+__all__ = ["atomic_path", "save_png", "temporary_name", "write_atomic"]
 
 
 def temporary_name(target: Path) -> Path:
@@ -69,3 +75,19 @@ def atomic_path(path: str | os.PathLike[str], *,
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_atomic(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any], *,
+                 error: type[FmapHierError]) -> Path:
+    """Call ``write(fh)`` on a binary file that becomes ``path`` once ``write`` returns
+    (:func:`atomic_path`; ``error`` as there). Returns ``Path(path)``."""
+    with atomic_path(path, error=error) as tmp, open(tmp, "wb") as fh:
+        write(fh)
+    return Path(path)
+
+
+def save_png(fig: Any, path: str | os.PathLike[str], *, dpi: int,
+             error: type[FmapHierError]) -> Path:
+    """Write the matplotlib figure ``fig`` to ``path`` as a PNG of ``dpi`` (:func:`write_atomic`).
+    Returns ``Path(path)``."""
+    return write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi), error=error)

@@ -78,7 +78,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components
 
-from simplify.errors import EigenSolverError
+from simplify.errors import EigenSolverError, Fix
 from simplify.threads import blas_threads
 
 try:  # optional dependency (Linux wheels only); scipy's SuperLU is the fallback
@@ -113,6 +113,8 @@ DENSE_MAX_N = 12_000
 _SEED = 0x5EED_F4A9
 _DEFAULT_SIGMA_UNIT_AREA = -1e-3
 _ORTHO_TOL = 1e-12  # re-orthonormalise when max |ΦᵀMΦ − I| exceeds this
+# The solver of last resort (exact, O(n³): only for small meshes, DENSE_MAX_N).
+_DENSE = Fix("method", "dense", "small meshes")
 _LOBPCG_MAXITER = 200
 _MAX_COMPLETION_PASSES = 8
 _warned_no_cholmod = False
@@ -475,13 +477,14 @@ def _eigsh(L, solve, m, kk, sigma, tol, project, v0, avail):
         got = 0 if exc.eigenvalues is None else len(exc.eigenvalues)
         raise EigenSolverError(
             f"ARPACK shift-invert did not converge ({got} of {kk} eigenpairs; n = {n}, "
-            f"sigma = {sigma:.3g}, tol = {tol:g}). Try a looser tol, method='dense' for small "
-            "meshes, method='lobpcg_cholmod', or check the mesh for near-degenerate triangles "
-            "and tiny disconnected pieces"
+            f"sigma = {sigma:.3g}, tol = {tol:g}); check the mesh for near-degenerate triangles "
+            "and tiny disconnected pieces, or try another solver",
+            fixes=[Fix("tol", max(10.0 * tol, 1e-8), "a looser tolerance"), _DENSE,
+                   Fix("method", "lobpcg_cholmod")],
         ) from None
     except sla.ArpackError as exc:
         raise EigenSolverError(f"ARPACK failed ({exc}); n = {n}, k = {kk}, sigma = {sigma:.3g}; "
-                               "try method='dense' or a different sigma") from None
+                               "try another solver or shift", fixes=[_DENSE]) from None
 
 
 def _count_missing(L, m, w, c):
@@ -542,7 +545,8 @@ def _complete(L, m, w, Y, kk, c, solve, sigma, tol, project):
         w, Y = W[order], np.hstack([Y, Y2])[:, order]
     raise EigenSolverError(
         f"{missing} eigenvalue(s) below λ_k = {float(np.max(w)):.6g} were missed inside "
-        "(nearly) degenerate eigenspaces; use method='dense' (small n) or lobpcg_cholmod"
+        "(nearly) degenerate eigenspaces; use another solver",
+        fixes=[_DENSE, Fix("method", "lobpcg_cholmod")],
     )
 
 
@@ -564,7 +568,7 @@ def _solve_lobpcg(L, m, kk, sigma, tol, labels):
     c = 0 if labels is None else int(labels.max()) + 1
     bs = min(kk + max(4, kk // 5), (n - c) // 3)  # buffer vectors speed up the last pairs
     if bs < kk:
-        raise EigenSolverError(f"lobpcg needs n >= 3 k; n = {n}, k = {kk}; use method='dense'")
+        raise EigenSolverError(f"lobpcg needs n >= 3 k; n = {n}, k = {kk}", fixes=[_DENSE])
     M = sp.diags(m, format="csr")
     rng = np.random.default_rng(_SEED)
     X = rng.standard_normal((n, bs))
@@ -616,7 +620,8 @@ def _finalize(L, m, evals, evecs, *, n_null, tol, method):
         except la.LinAlgError:
             raise EigenSolverError(
                 f"{method}: eigenvectors are numerically dependent (max |ΦᵀMΦ − I| = {err:.2g});"
-                " try method='dense' or a tighter tol"
+                " try another solver or a tighter tolerance",
+                fixes=[_DENSE, Fix("tol", tol / 100.0, "a tighter tolerance")],
             ) from None
         evecs = la.solve_triangular(R, evecs.T, trans="T", lower=False).T
         Mphi = m[:, None] * evecs
@@ -635,7 +640,8 @@ def _finalize(L, m, evals, evecs, *, n_null, tol, method):
     if not np.isfinite(res) or res > limit:
         raise EigenSolverError(
             f"{method}: eigenpairs not accurate (max relative residual {res:.2g} > {limit:.2g}); "
-            "try method='dense' (small n), method='arpack_cholmod', or tol=0"
+            "try another solver or the tightest tolerance",
+            fixes=[_DENSE, Fix("method", "arpack_cholmod"), Fix("tol", 0.0, "machine precision")],
         )
 
     # signs: null vectors are positive indicators already; others: largest |entry| positive

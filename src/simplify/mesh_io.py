@@ -7,9 +7,10 @@ triangle mesh. Every failure is a :class:`~simplify.errors.MeshError` whose mess
 the file name, gives the line (text formats) or byte offset (binary PLY) of a parse error, and
 says how to fix the problem.
 
-:func:`write_mesh` writes atomically: the data goes to a temporary file in the target directory
-which is then moved over the target with :func:`os.replace`, so a failed write never leaves a
-partial file behind nor clobbers an existing one.
+:func:`write_mesh` writes atomically (:func:`simplify.atomic.write_atomic`): the data goes to a
+temporary file in the target directory which is then moved over the target with
+:func:`os.replace`, so a failed write never leaves a partial file behind nor clobbers an existing
+one; a new file gets the permissions of a plain ``open()``, a replaced one keeps its own.
 
 Only triangle meshes are supported; polygon meshes are rejected (never silently triangulated)
 with a message saying so.
@@ -21,12 +22,11 @@ import os
 import re
 import struct
 import warnings
-from collections.abc import Callable
 from typing import BinaryIO
 
 import numpy as np
 
-from simplify.atomic import atomic_path
+from simplify.atomic import write_atomic
 from simplify.errors import MeshError
 from simplify.validation import _coerce_arrays, validate_mesh
 
@@ -142,7 +142,7 @@ def read_mesh(
     try:
         return validate_mesh(V, F, drop_unreferenced=drop_unreferenced)
     except MeshError as e:
-        raise MeshError(f"{path}: {e}") from e
+        raise e.with_fixes(prefix=f"{path}: ") from e
 
 
 def write_mesh(
@@ -190,7 +190,7 @@ def write_mesh(
     colors = None if vertex_colors is None else _check_colors(vertex_colors, n, path)
 
     writer = {".obj": _write_obj, ".off": _write_off, ".ply": _write_ply}[ext]
-    _atomic_write(path, lambda fh: writer(fh, V, F, colors))
+    write_atomic(path, lambda fh: writer(fh, V, F, colors), error=MeshError)
 
 
 # --------------------------------------------------------------------------------------------
@@ -972,13 +972,6 @@ def _colors_uint8(C: np.ndarray) -> np.ndarray:
 
 def _colors_unit(C: np.ndarray) -> np.ndarray:
     return C.astype(np.float64) / 255.0 if C.dtype == np.uint8 else C
-
-
-def _atomic_write(path: str, write: Callable[[BinaryIO], None]) -> None:
-    """Call ``write(fh)`` on a temporary file next to ``path``, then move it over ``path``
-    (:func:`simplify.atomic.atomic_path`: neither a partial file nor a clobbered target)."""
-    with atomic_path(path, error=MeshError) as tmp, open(tmp, "wb") as fh:
-        write(fh)
 
 
 def _format_rows(fmt: str, A: np.ndarray) -> bytes:

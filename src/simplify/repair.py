@@ -29,8 +29,9 @@
 5. **Components**: connected pieces with fewer than ``min_component_vertices`` vertices are
    dropped, and ``keep_components`` keeps all pieces, the largest, or the N largest (by vertex
    count; ties: the piece with the lowest vertex index first).
-6. **Unreferenced vertices** are removed; the remaining ones keep their input order (copies made
-   by a split follow their original), so a mesh that needs no repair comes back unchanged.
+6. **Unreferenced vertices** (also those whose faces the earlier steps removed) are removed;
+   the remaining ones keep their input order (copies made by a split follow their original),
+   so a mesh that needs no repair comes back unchanged.
 
 Every step is vectorised (sorted keys, ``np.unique``, ``scipy.sparse.csgraph``); the only loop is
 the breadth-first orientation pass, compiled with numba. The result's ``vertex_map`` gives the
@@ -41,17 +42,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from numbers import Integral
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
 from scipy.sparse import csgraph
 
-from simplify.errors import MeshError
+from simplify.errors import Fix, MeshError
 from simplify.operators import face_areas
 from simplify.validation import DEGENERATE_AREA_RTOL, _coerce_arrays, validate_mesh
 
-__all__ = ["NONMANIFOLD_EDGE_MODES", "RepairReport", "RepairResult", "repair_mesh"]
+__all__ = ["NONMANIFOLD_EDGE_MODES", "RepairOptions", "RepairReport", "RepairResult", "repair_mesh"]
 
 #: Ways of resolving an edge shared by three or more faces (see :func:`repair_mesh`).
 NONMANIFOLD_EDGE_MODES = ("cut", "remove")
@@ -82,6 +84,7 @@ class RepairReport:
     vertices_in_dropped_components: int = 0
     faces_in_dropped_components: int = 0
     unreferenced_vertices_removed: int = 0  # input vertices used by no face (after step 3)
+    orphaned_vertices_removed: int = 0  # vertices whose every face the later steps removed
     rounds: int = 0  # topology rounds run
     n_vertices_out: int = 0
     n_faces_out: int = 0
@@ -130,6 +133,8 @@ class RepairReport:
             f"{self.faces_in_dropped_components} faces)")
         add(self.unreferenced_vertices_removed,
             f"removed {self.unreferenced_vertices_removed} unreferenced vertices")
+        add(self.orphaned_vertices_removed,
+            f"removed {self.orphaned_vertices_removed} vertices used only by removed faces")
         if len(out) == 1:
             out.append("  nothing to repair")
         out.append(f"output: {self.n_vertices_out} vertices, {self.n_faces_out} faces, "
@@ -157,6 +162,72 @@ class RepairResult:
     vertex_map: np.ndarray
     face_map: np.ndarray
     report: RepairReport = field(default_factory=RepairReport)
+
+
+@dataclass(frozen=True)
+class RepairOptions:
+    """The options of :func:`repair_mesh` (its docstring says what each does), validated.
+
+    Callers that repair on request (``prepare_shape(repair=...)``, the ``--repair`` option of
+    the command line) take one of these; :meth:`as_dict` is its JSON form, which is recorded
+    with the results and enters the shape cache key.
+    """
+
+    merge_duplicate_vertices: bool = True
+    nonmanifold_edges: str = "remove"
+    orient: bool = True
+    min_component_vertices: int = 4
+    keep_components: str | int = "all"
+    max_rounds: int = 4
+
+    def __post_init__(self) -> None:
+        if self.nonmanifold_edges not in NONMANIFOLD_EDGE_MODES:
+            raise MeshError(f"nonmanifold_edges must be one of {NONMANIFOLD_EDGE_MODES}, "
+                            f"got {self.nonmanifold_edges!r}")
+        keep = self.keep_components
+        if keep != "all" and keep != "largest" and (
+                isinstance(keep, bool) or not isinstance(keep, Integral) or keep < 1):
+            raise MeshError(f"keep_components must be 'all', 'largest' or a positive integer, "
+                            f"got {keep!r}")
+        if not _is_count(self.min_component_vertices, 0):
+            raise MeshError(f"min_component_vertices must be an integer >= 0, got "
+                            f"{self.min_component_vertices!r}")
+        if not _is_count(self.max_rounds, 1):
+            raise MeshError(f"max_rounds must be a positive integer, got {self.max_rounds!r}")
+        for name in ("merge_duplicate_vertices", "orient"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise MeshError(f"{name} must be True or False, got {getattr(self, name)!r}")
+
+    @classmethod
+    def coerce(cls, value: Any) -> RepairOptions | None:
+        """The options a ``repair=`` argument asks for: None for ``None`` / ``False`` (no
+        repair), the defaults for ``True``, ``value`` itself for options, and options from a
+        dict (:meth:`as_dict`'s form, e.g. read back from a result file)."""
+        if value is None or value is False:
+            return None
+        if value is True:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            try:
+                return cls(**value)
+            except TypeError as exc:
+                raise MeshError(f"unknown repair option in {value!r} ({exc})") from None
+        raise MeshError(f"repair must be True, False, None or RepairOptions, got {value!r}")
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready ``{option: value}`` (the keyword arguments of :func:`repair_mesh`)."""
+        keep = self.keep_components
+        return {"merge_duplicate_vertices": bool(self.merge_duplicate_vertices),
+                "nonmanifold_edges": str(self.nonmanifold_edges), "orient": bool(self.orient),
+                "min_component_vertices": int(self.min_component_vertices),
+                "keep_components": keep if isinstance(keep, str) else int(keep),
+                "max_rounds": int(self.max_rounds)}
+
+
+def _is_count(value: Any, minimum: int) -> bool:
+    return not isinstance(value, bool) and isinstance(value, Integral) and value >= minimum
 
 
 def repair_mesh(
@@ -192,29 +263,22 @@ def repair_mesh(
         max_rounds: topology rounds (non-manifold edges, orientation, vertex splits) before
             giving up; one or two suffice in practice.
 
+    The options are validated as :class:`RepairOptions` (``repair_mesh(V, F,
+    **options.as_dict())`` runs a given one).
+
     Returns:
         :class:`RepairResult` with the repaired ``V``, ``F``, the output→input vertex and face
         maps and a :class:`RepairReport`.
 
     Raises:
-        MeshError: bad shapes or dtypes, out-of-range indices, nothing left after the repair,
-            or a mesh the rounds could not make valid (the message says which check failed).
+        MeshError: bad options, shapes or dtypes, out-of-range indices, nothing left after the
+            repair, or a mesh the rounds could not make valid (the message says which check
+            failed; the error's fixes say which option would help).
     """
-    if nonmanifold_edges not in NONMANIFOLD_EDGE_MODES:
-        raise MeshError(f"nonmanifold_edges must be one of {NONMANIFOLD_EDGE_MODES}, "
-                        f"got {nonmanifold_edges!r}")
-    if keep_components != "all" and keep_components != "largest" and (
-            isinstance(keep_components, bool) or not isinstance(keep_components, Integral)
-            or keep_components < 1):
-        raise MeshError(f"keep_components must be 'all', 'largest' or a positive integer, got "
-                        f"{keep_components!r}")
-    if (isinstance(min_component_vertices, bool)
-            or not isinstance(min_component_vertices, Integral) or min_component_vertices < 0):
-        raise MeshError(f"min_component_vertices must be an integer >= 0, got "
-                        f"{min_component_vertices!r}")
-    if isinstance(max_rounds, bool) or not isinstance(max_rounds, Integral) or max_rounds < 1:
-        raise MeshError(f"max_rounds must be a positive integer, got {max_rounds!r}")
-
+    RepairOptions(merge_duplicate_vertices=merge_duplicate_vertices,
+                  nonmanifold_edges=nonmanifold_edges, orient=orient,
+                  min_component_vertices=min_component_vertices,
+                  keep_components=keep_components, max_rounds=max_rounds)  # validates them
     V, F = _coerce_arrays(V, F)
     n0, f0 = V.shape[0], F.shape[0]
     rep = RepairReport(n_vertices_in=n0, n_faces_in=f0, nonmanifold_edge_mode=nonmanifold_edges)
@@ -314,9 +378,11 @@ def repair_mesh(
         rep.faces_in_dropped_components = int((~fkeep).sum())
         F, face_id = F[fkeep], face_id[fkeep]
     if F.shape[0] == 0:
+        largest = int(comp_size.max())
         raise MeshError(
-            f"no component left: the largest piece has {int(comp_size.max())} vertices, fewer "
-            f"than min_component_vertices={min_component_vertices}")
+            f"no component left: the largest piece has {largest} vertices, fewer than the "
+            f"minimum of {min_component_vertices} per piece",
+            fixes=[Fix("min_component_vertices", largest, "keep pieces of that size")])
     rep.components_out = int(keep_comp.sum())
 
     # 6. Drop unreferenced vertices; keep the input order (a split's copies follow their
@@ -324,6 +390,9 @@ def repair_mesh(
     used = np.zeros(n, dtype=bool)
     used[F.ravel()] = True
     ids = np.flatnonzero(used)
+    rep.orphaned_vertices_removed = (n - ids.size) - (
+        rep.nonfinite_vertices + rep.duplicate_vertices_merged
+        + rep.unreferenced_vertices_removed + rep.vertices_in_dropped_components)
     ids = ids[np.argsort(vmap[ids], kind="stable")]
     new_index = np.full(n, -1, dtype=np.int64)
     new_index[ids] = np.arange(ids.size)
@@ -335,8 +404,12 @@ def repair_mesh(
     try:
         validate_mesh(V_out, F)
     except MeshError as e:
-        raise MeshError(f"repair could not make the mesh valid in {rep.rounds} rounds: {e}; "
-                        "try nonmanifold_edges='remove' or a larger max_rounds") from e
+        fixes = [Fix("max_rounds", 2 * max_rounds, "more repair rounds")]
+        if nonmanifold_edges != "remove":
+            fixes.insert(0, Fix("nonmanifold_edges", "remove",
+                                "delete the extra faces at non-manifold edges"))
+        raise MeshError(f"repair could not make the mesh valid in {rep.rounds} rounds: "
+                        f"{e.message}", fixes=fixes) from e
     return RepairResult(V=V_out, F=F, vertex_map=vmap, face_map=np.ascontiguousarray(face_id),
                         report=rep)
 

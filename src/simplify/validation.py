@@ -19,11 +19,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from simplify.errors import MeshError
+from simplify.errors import Fix, MeshError
 from simplify.operators import face_areas
 
 __all__ = [
     "DEGENERATE_AREA_RTOL",
+    "DROP_UNREFERENCED",
     "boundary_edges",
     "boundary_vertices",
     "connected_components",
@@ -43,6 +44,12 @@ MAX_EXTENT = 1e100
 
 # How many offending indices an error message lists.
 _N_EXAMPLES = 5
+
+#: The fix of the "unreferenced vertices" error (a keyword of :func:`validate_mesh` and of every
+#: reader that validates).
+DROP_UNREFERENCED = Fix("drop_unreferenced", True, "remove them and reindex the faces")
+# The Python callers' way out of every repairable check (MeshError.repairable).
+_REPAIR_HINT = "simplify.repair.repair_mesh(V, F) repairs it"
 
 
 # --------------------------------------------------------------------------------------------
@@ -84,8 +91,8 @@ def _coerce_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
         )
     if V.dtype.kind not in "iuf" and V.size:  # an empty list has dtype float64 anyway
         raise MeshError(
-            f"V must be a numeric (float or integer) array, got dtype {V.dtype}; "
-            "convert it with np.asarray(V, dtype=np.float64)"
+            f"V must be a numeric (float or integer) array, got dtype {V.dtype}",
+            api_hint="convert it with np.asarray(V, dtype=np.float64)",
         )
     if F.ndim != 2:
         raise MeshError(
@@ -114,7 +121,8 @@ def _check_finite_and_indices(V: np.ndarray, F: np.ndarray) -> None:
         bad = np.flatnonzero(~finite)
         raise MeshError(
             f"NaN or infinite coordinates in {len(bad)} of {n} vertices "
-            f"(vertices {_examples(bad)}); remove or repair them before use"
+            f"(vertices {_examples(bad)}); remove them and the faces using them",
+            repairable=True, api_hint=_REPAIR_HINT,
         )
     bad_rows = ((F < 0) | (F >= n)).any(axis=1)
     if bad_rows.any():
@@ -204,7 +212,9 @@ def validate_mesh(
         11. inconsistent orientation (both faces of an interior edge traverse it in the same
             direction, i.e. a directed edge appears twice).
 
-        Boundaries and multiple connected components are valid.
+        Boundaries and multiple connected components are valid. The errors of checks 3, 5, 6,
+        7 (degenerate faces) and 8–11 are ``repairable`` (:func:`simplify.repair.repair_mesh`);
+        check 8's carries the fix :data:`DROP_UNREFERENCED`.
     """
     V, F = _coerce_arrays(V, F)
     n, nf = V.shape[0], F.shape[0]
@@ -226,7 +236,8 @@ def validate_mesh(
         bad = np.flatnonzero(repeats)
         raise MeshError(
             f"faces using the same vertex twice: {len(bad)} of {nf} "
-            f"(faces {_examples(bad)}: {_examples(F[bad])}); remove these collapsed faces"
+            f"(faces {_examples(bad)}: {_examples(F[bad])}); remove these collapsed faces",
+            repairable=True, api_hint=_REPAIR_HINT,
         )
 
     # 6. Duplicate faces: same vertex set regardless of order, so sort each row first.
@@ -248,8 +259,10 @@ def validate_mesh(
         pairs = pairs[np.argsort(pairs[:, 1], kind="stable")]
         raise MeshError(
             f"duplicate faces: {len(pairs)} (pairs of faces with the same three vertices: "
-            f"{_examples(pairs)}); remove the duplicates, e.g. keep the faces "
-            "np.unique(np.sort(F, axis=1), axis=0, return_index=True)[1]"
+            f"{_examples(pairs)}); remove the duplicates",
+            repairable=True,
+            api_hint="e.g. keep the faces np.unique(np.sort(F, axis=1), axis=0, "
+                     f"return_index=True)[1]; {_REPAIR_HINT}",
         )
 
     # 7. Degenerate (zero-area) faces, with a tolerance relative to the mesh size.
@@ -273,7 +286,8 @@ def validate_mesh(
         raise MeshError(
             f"degenerate (zero-area) faces: {len(bad)} of {nf} "
             f"(area <= {DEGENERATE_AREA_RTOL:g} * bbox_diagonal^2; faces {_examples(bad)}); "
-            "remove them or collapse their shortest edge (e.g. igl.collapse_small_triangles)"
+            "remove them or collapse their shortest edge",
+            repairable=True, api_hint=f"e.g. igl.collapse_small_triangles; {_REPAIR_HINT}",
         )
 
     # 8. Unreferenced vertices.
@@ -286,9 +300,8 @@ def validate_mesh(
         else:
             bad = np.flatnonzero(~used)
             raise MeshError(
-                f"vertices not used by any face: {len(bad)} of {n} "
-                f"(vertices {_examples(bad)}); pass drop_unreferenced=True to remove them "
-                "and reindex the faces"
+                f"vertices not used by any face: {len(bad)} of {n} (vertices {_examples(bad)})",
+                repairable=True, fixes=[DROP_UNREFERENCED],
             )
 
     # 9. Non-manifold edges.
@@ -301,7 +314,8 @@ def validate_mesh(
         raise MeshError(
             f"non-manifold edges (shared by more than two faces): {int(big.sum())} "
             f"(edges {_examples(edges)} with {_examples(sizes[big])} faces); "
-            "the mesh must be a 2-manifold — split or remove the extra faces"
+            "the mesh must be a 2-manifold — split or remove the extra faces",
+            repairable=True, api_hint=_REPAIR_HINT,
         )
 
     # 10. Non-manifold vertices. Nodes are face corners (3f + c). Two faces sharing an edge
@@ -329,7 +343,8 @@ def validate_mesh(
             f"non-manifold vertices (the faces around the vertex form several separate fans, "
             f"e.g. two cones touching at their tips, a 'bowtie'): {len(bad)} (vertices "
             f"{_examples(bad)} with {_examples(fans[bad])} fans); duplicate such a vertex once "
-            "per fan to make the mesh manifold"
+            "per fan to make the mesh manifold",
+            repairable=True, api_hint=_REPAIR_HINT,
         )
 
     # 11. Orientation: an interior edge must be traversed once in each direction.
@@ -341,8 +356,9 @@ def validate_mesh(
             f"inconsistent face orientation: {len(hb)} interior edge(s) "
             f"traversed in the same direction by both adjacent faces (directed edges "
             f"{_examples(edges)} in faces {_examples(faces)}); orient the faces consistently "
-            "(e.g. igl.bfs_orient) — if that is impossible the surface is non-orientable "
-            "(Möbius strip) and is not supported"
+            "— if that is impossible the surface is non-orientable (Möbius strip) and is not "
+            "supported",
+            repairable=True, api_hint=f"e.g. igl.bfs_orient; {_REPAIR_HINT}",
         )
 
     return V, F

@@ -41,7 +41,7 @@ def test_match_json_with_vts_ground_truth(pair_files, tmp_path, capsys):
     assert code == 0
     summary = json.loads(stdout)
     assert summary["n_source"] == 2930 and summary["n_target"] == 2500
-    assert 0 < summary["mean_geodesic_error"] < 0.05
+    assert 0 < summary["mean_geodesic_error"] < 0.022  # measured 0.0146 (2026-12-18)
     assert summary["seconds"] > 0
     corr = Correspondence.load(out)
     assert corr.p2p.shape == (2500,) and corr.fmap.shape == (60, 60)
@@ -87,4 +87,4 @@ def test_demo_writes_its_files_and_reports_the_error(tmp_path, capsys):
                  "correspondence.png", "spot_source.ply", "spot_target.ply"):
         assert (folder / name).stat().st_size > 0, name
     corr = Correspondence.load(folder / "result.h5")
-    assert corr.mean_geodesic_error < 0.03
+    assert corr.mean_geodesic_error < 0.021  # measured 0.0138 (2026-12-18)

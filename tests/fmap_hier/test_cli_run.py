@@ -41,7 +41,8 @@ def test_run_prints_a_summary_then_resumes(dataset, tmp_path, capsys) -> None:
     with open(out / "summary.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 6 and {r["status"] for r in rows} == {"ok"}
-    assert all(float(r["mean_geodesic_error"]) < 0.06 for r in rows)
+    # measured 0, 0.0066, 0.0130, 0, 0, 0.0134 (2026-12-18); bound 1.5× the worst
+    assert all(float(r["mean_geodesic_error"]) < 0.02 for r in rows)
     assert all((out / r["result_file"]).is_file() for r in rows)
     assert err == ""  # --quiet: no progress bar
 
@@ -105,7 +106,8 @@ def test_eval_reports_evaluates_and_draws(dataset, tmp_path, capsys) -> None:
     report = json.loads(text)
     assert rc == 0 and report["n_evaluated"] == 6
     assert {p["status"] for p in report["pairs"]} == {"evaluated"}
-    assert 0 < report["mean_symmetric_geodesic_error"] <= report["mean_geodesic_error"] < 0.06
+    # measured 0.00550 both (2026-12-18); bound 1.5× that
+    assert 0 < report["mean_symmetric_geodesic_error"] <= report["mean_geodesic_error"] < 0.0083
     assert curve.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     from matplotlib.image import imread
 

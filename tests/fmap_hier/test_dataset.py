@@ -73,7 +73,8 @@ def test_run_writes_every_pair_and_the_summaries(reference) -> None:
         assert corr.p2p.shape == (642,) and corr.fmap.shape == (30, 30)
         assert corr.parameters["ground_truth"] == "vts"
         # near-isometric, known truth: the matching must be good, and the file holds its errors
-        assert row.mean_geodesic_error < 0.06
+        # (measured 0, 0.0066, 0.0130, 0, 0, 0.0134 for the six pairs, 2026-12-18)
+        assert row.mean_geodesic_error < 0.02
         assert row.mean_symmetric_geodesic_error <= row.mean_geodesic_error + 1e-12
         assert np.isclose(corr.evaluation.errors.mean(), row.mean_geodesic_error)
     with open(run.summary_csv, newline="") as fh:

@@ -45,15 +45,15 @@ def test_lift_recovers_the_fine_map_from_an_exact_coarse_map(permuted_pair):
     C_true = p2p_to_fmap(perm, x.fine.evecs[:, :kl], y.fine.evecs[:, :kl], y.fine.mass)
     assert C.shape == (kl, kl)
     rel = np.linalg.norm(C - C_true) / np.linalg.norm(C_true)
-    assert rel < 0.15, rel
-    # The point map it induces agrees with the truth's own (the best a k-dimensional map
-    # can do) on most vertices, and is far better than chance.
+    # The copy's proxy is the same proxy permuted, so the lift is exact up to rounding
+    # (measured 4.2e-15, 2026-12-18).
+    assert rel < 1e-12, rel
+    # The point map it induces is the truth's own, which on this exact copy is the truth
+    # (measured: every vertex, 2026-12-18).
     p2p = fmap_to_p2p(C, x.fine.evecs[:, :kl], y.fine.evecs[:, :kl])
     p2p_best = fmap_to_p2p(C_true, x.fine.evecs[:, :kl], y.fine.evecs[:, :kl])
-    dist = np.linalg.norm(x.unit_vertices[p2p] - x.unit_vertices[perm], axis=1)
-    dist_best = np.linalg.norm(x.unit_vertices[p2p_best] - x.unit_vertices[perm], axis=1)
-    assert dist.mean() < 1.5 * dist_best.mean() + 0.02
-    assert dist.mean() < 0.1  # unit-area shape: chance is ~0.5
+    np.testing.assert_array_equal(p2p_best, perm)
+    np.testing.assert_array_equal(p2p, perm)
 
 
 def test_lift_of_the_identity_chain_is_exact():
@@ -145,5 +145,6 @@ def test_lift_rejects_inconsistent_shapes():
         lift_fmap(np.eye(2), np.eye(2), np.eye(2), regularization=1.0)
     with pytest.raises(MatchingError, match="no fine vertex"):
         representative_vertices(np.zeros((2, 3)), np.zeros((3, 3)), np.array([0, 1]))
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match=r"point map values must lie in \[0, 2\), found "
+                                            r"\[0, 5\]"):
         lift_point_map(np.array([0, 5]), np.array([0, 1]), np.array([0, 1]))

@@ -14,10 +14,21 @@ from fmap_hier.shape import prepare_shape
 from matching.knn import MatchingError
 from simplify.errors import MeshError, SimplificationError, StorageError
 
-#: Mean geodesic error (× sqrt(area)) the demo pair must stay under. Measured 0.0138 with the
-#: defaults (0.0140 with the proxy init; direct fine ZoomOut: 0.0140); a left/right flip or a
-#: broken lift gives > 0.1.
-DEMO_BOUND = 0.03
+#: Mean geodesic error (× sqrt(area)) the demo pair must stay under: 1.5× the 0.0138 measured
+#: with the defaults (2026-12-18); a left/right flip or a broken lift gives > 0.1.
+DEMO_BOUND = 0.021
+#: The same for each stage variant of test_pair_stage_variants_stay_accurate: 1.5× the measured
+#: error (2026-12-18), but 0.08 without fine refinement (measured 0.0600; an earlier bound kept).
+VARIANT_BOUNDS = {
+    "zoomout_samples": 0.025,  # measured 0.0161
+    "lift": 0.021,  # measured 0.0138
+    "fine_refine": {"icp": 0.027, "none": 0.08},  # measured 0.0178, 0.0600
+    "regularization": 0.021,  # measured 0.0138
+    "init": 0.021,  # measured 0.0138
+    "zoomout_final_iterations": 0.021,  # measured 0.0138
+}
+#: The direct (coarse = 0) baseline of test_direct_matching_baseline: 1.5× its measured 0.0147.
+DIRECT_BOUND = 0.022
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +93,9 @@ def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
     x = prepare_shape((demo.V1, demo.F1), cache_dir=cache)
     y = prepare_shape((demo.V2, demo.F2), cache_dir=cache)
     corr = match_shapes(x, y, PairOptions(**options), gt=(demo.gt_source, demo.gt_target))
-    bound = 0.08 if options.get("fine_refine") == "none" else DEMO_BOUND
+    key = next(iter(options))
+    bound = VARIANT_BOUNDS[key]
+    bound = bound[options[key]] if isinstance(bound, dict) else bound
     assert corr.mean_geodesic_error < bound, corr.mean_geodesic_error
     for key, value in options.items():
         assert corr.parameters["pair"][key] == value
@@ -170,7 +183,7 @@ def test_direct_matching_baseline(demo, tmp_path):
     assert corr.coarse_p2p is None and corr.coarse_fmap is None
     assert corr.fmap.shape == (40, 40)
     assert corr.parameters["refine_used"] == "zoomout"
-    assert corr.mean_geodesic_error < DEMO_BOUND
+    assert corr.mean_geodesic_error < DIRECT_BOUND
 
 
 def test_paths_and_arrays_give_the_same_shape(tmp_path):
@@ -187,7 +200,7 @@ def test_paths_and_arrays_give_the_same_shape(tmp_path):
 def test_bad_inputs_are_clear_errors(tmp_path, demo):
     with pytest.raises(MeshError, match="not found"):
         prepare_shape(tmp_path / "missing.off")
-    with pytest.raises(MeshError):
+    with pytest.raises(MeshError, match="input mesh not found.*'not a pair'"):
         prepare_shape("not a pair")
     with pytest.raises(SimplificationError, match="cannot hold"):
         prepare_shape((demo.V1, demo.F1), k=100, coarse=50, cache=False)

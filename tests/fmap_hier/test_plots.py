@@ -58,7 +58,7 @@ def test_plot_fmap_pixel_size(tmp_path):
     out = plot_fmap(C, tmp_path / "c.png", dpi=80, size=(5.0, 4.0))
     assert png_shape(out) == (320, 400)
     assert no_temp_files(tmp_path)
-    with pytest.raises(FmapHierError):
+    with pytest.raises(FmapHierError, match=r"needs a finite 2-D matrix, got shape \(3,\)"):
         plot_fmap(np.ones(3), tmp_path / "bad.png")
     with pytest.raises(StorageError, match="does not exist"):
         plot_fmap(C, tmp_path / "missing" / "c.png")
@@ -119,7 +119,7 @@ def test_view_rotation_is_orthonormal_and_faces_the_widest_side():
     assert np.isclose(np.linalg.det(R), 1.0)
     np.testing.assert_allclose(np.abs(R[2]), [0, 0, 1], atol=1e-12)  # look along thin z
     np.testing.assert_allclose(R[1], [0, 1, 0], atol=1e-12)  # screen up = y
-    with pytest.raises(FmapHierError):
+    with pytest.raises(FmapHierError, match="up must be 'x', 'y' or 'z', got 'w'"):
         view_rotation(V, up="w")
 
 

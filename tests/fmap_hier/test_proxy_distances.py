@@ -60,10 +60,13 @@ def test_lifted_distances_correlate_with_fine(bumpy, proxy, kind, lift):
     fine = spectral_distances(ev, Phi, src, kind=kind, t=t)
     lifted = proxy_distances(proxy, src, kind=kind, t=t, source_map=lift, lift=lift)
     assert lifted.shape == fine.shape
+    # Worst over the kinds and sources on this 642 -> 160 proxy (measured 2026-12-18):
+    # Spearman 0.9726 and relative L2 0.0875 for the assignment and weights lifts, 0.9911 and
+    # 0.0305 for the barycentric one. Bounds: 1.5× the measured 1 - Spearman and L2.
+    min_spearman, max_l2 = (0.986, 0.046) if lift == "barycentric" else (0.958, 0.132)
     for a, b in zip(lifted, fine, strict=True):
-        # Measured on this 642 -> 160 proxy: Spearman >= 0.96, relative L2 <= 0.13.
-        assert spearmanr(a, b)[0] > 0.9
-        assert np.linalg.norm(a - b) / np.linalg.norm(b) < 0.25
+        assert spearmanr(a, b)[0] > min_spearman
+        assert np.linalg.norm(a - b) / np.linalg.norm(b) < max_l2
     np.testing.assert_array_equal(lifted[np.arange(3), src], 0.0)
 
 
@@ -75,8 +78,11 @@ def test_lifted_hks_correlates_with_fine(bumpy, proxy, lift):
     fine = heat_kernel_signature(ev, Phi, times=times)
     lifted = proxy_hks(proxy, times=times, lift=lift)
     assert lifted.shape == fine.shape
+    # measured worst 0.9719 (assignment, weights) and 0.99706 (barycentric), 2026-12-18;
+    # bound: 1.5× the measured 1 - Spearman
+    min_spearman = 0.9955 if lift == "barycentric" else 0.957
     for j in range(times.size):
-        assert spearmanr(lifted[:, j], fine[:, j])[0] > 0.9
+        assert spearmanr(lifted[:, j], fine[:, j])[0] > min_spearman
     np.testing.assert_allclose(proxy_hks(proxy, times=times, lift=lift, vertices=[4, 7]),
                                lifted[[4, 7]])
 

@@ -197,7 +197,7 @@ def test_failed_write_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyP
     path = tmp_path / "out.h5"
     # Crash after some datasets were already written to the temporary file.
     monkeypatch.setattr(h5py.Group, "create_group", _explode)
-    with pytest.raises(Boom):
+    with pytest.raises(Boom, match="simulated crash mid-write"):
         save_simplification(path, make_result())
     assert list(tmp_path.iterdir()) == []
 
@@ -211,7 +211,7 @@ def test_failed_write_keeps_existing_file(tmp_path: Path,
     monkeypatch.setattr(os, "replace", _explode)  # crash at the very last step
     from dataclasses import replace
 
-    with pytest.raises(Boom):
+    with pytest.raises(Boom, match="simulated crash mid-write"):
         save_simplification(path, replace(good, energy=99.0))
     monkeypatch.undo()
     assert path.read_bytes() == before
@@ -222,11 +222,11 @@ def test_failed_write_keeps_existing_file(tmp_path: Path,
 def test_keyboard_interrupt_mid_write_cleans_up(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     def interrupt(*args: object, **kwargs: object) -> None:
-        raise KeyboardInterrupt
+        raise KeyboardInterrupt("simulated interrupt")
 
     path = tmp_path / "out.h5"
     monkeypatch.setattr(storage, "_write", interrupt)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match="simulated interrupt"):
         save_simplification(path, make_result())
     assert list(tmp_path.iterdir()) == []
 
@@ -283,7 +283,8 @@ def test_load_truncated_hdf5(tmp_path: Path) -> None:
     save_simplification(path, make_result())
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(StorageError):
+    with pytest.raises(StorageError, match=r"cannot read .*out\.h5' as a simplification file.*"
+                                           r"truncated"):
         load_simplification(path)
 
 

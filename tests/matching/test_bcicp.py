@@ -86,17 +86,18 @@ def test_refinement_repairs_noisy_map(pair):
     # history[0] describes the initial maps.
     assert init.coverage_21 == pytest.approx(coverage(p21, n1))
     assert init.coverage_12 == pytest.approx(coverage(p12, n2))
-    assert last.coverage_12 > init.coverage_12 + 0.1
-    assert last.coverage_21 > init.coverage_21 + 0.1
-    assert last.bijectivity > init.bijectivity + 0.2
-    assert last.roundtrip_error < 0.5 * init.roundtrip_error
-    err0, err = _mean_error(p21, pair), _mean_error(res.p2p_21, pair)
-    assert err < 0.25 * err0
-    err12_0 = pair["D2"][p12, pair["true_12"]].mean()
-    assert pair["D2"][res.p2p_12, pair["true_12"]].mean() < 0.25 * err12_0
-    # Exact copy: the refined maps are (almost) the true bijection and orientation-preserving.
-    assert np.mean(res.p2p_21 == pair["true_21"]) > 0.9
-    assert last.flipped_fraction < 0.02
+    # Gains: bounds at 1/1.5 of the measured gains (coverage +0.168 / +0.164, bijectivity
+    # +0.363, 2026-12-18).
+    assert last.coverage_12 > init.coverage_12 + 0.11
+    assert last.coverage_21 > init.coverage_21 + 0.11
+    assert last.bijectivity > init.bijectivity + 0.24
+    # Exact copy: the refined maps are exactly the true bijection, orientation-preserving
+    # (measured: every vertex both ways, no flipped triangle, round trip error 0, 2026-12-18).
+    assert init.roundtrip_error > 0 and last.roundtrip_error == 0
+    assert _mean_error(p21, pair) > 0 and _mean_error(res.p2p_21, pair) == 0
+    np.testing.assert_array_equal(res.p2p_21, pair["true_21"])
+    np.testing.assert_array_equal(res.p2p_12, pair["true_12"])
+    assert last.flipped_fraction == 0
     # The returned functional maps are those of the returned point maps.
     np.testing.assert_allclose(res.fmap_12, p2p_to_fmap(res.p2p_21, pair["s1"][1],
                                                         pair["s2"][1], pair["s2"][2]))
@@ -115,8 +116,10 @@ def test_refinement_from_fmap_only(pair):
                         *pair["s2"], geodesics1=pair["D1"], geodesics2=pair["D2"],
                         fmap_12=C12, n_iter=0)
     np.testing.assert_array_equal(init.p2p_21, fmap_to_p2p(C12, pair["s1"][1], pair["s2"][1]))
-    assert res.history[-1].bijectivity > res.history[0].bijectivity
-    assert _mean_error(res.p2p_21, pair) < 0.5 * _mean_error(init.p2p_21, pair)
+    # measured: bijectivity 0.561 -> 1, the true map exactly (2026-12-18)
+    assert res.history[-1].bijectivity == 1 > res.history[0].bijectivity
+    assert _mean_error(init.p2p_21, pair) > 0
+    np.testing.assert_array_equal(res.p2p_21, pair["true_21"])
 
 
 def test_upsampling_recovers_the_map_from_a_small_noisy_fmap(pair):
@@ -133,17 +136,20 @@ def test_upsampling_recovers_the_map_from_a_small_noisy_fmap(pair):
     assert small.fmap_12.shape == (k0, k0) and small.upsampled is None
     assert up.fmap_12.shape == (K, K) and up.fmap_21.shape == (K, K)
     exact_up = np.mean(up.p2p_21 == pair["true_21"])
-    assert exact_up > 0.9
-    # BCICP at the initial size: the 6-dimensional embedding is too coarse to recover as much.
-    assert exact_up > np.mean(small.p2p_21 == pair["true_21"]) + 0.2
+    assert exact_up == 1  # measured: every vertex (2026-12-18)
+    # BCICP at the initial size: the 6-dimensional embedding is too coarse to recover as much
+    # (measured 0.590 exact; bound at 1/1.5 of the measured gap 0.410).
+    assert exact_up > np.mean(small.p2p_21 == pair["true_21"]) + 0.27
     np.testing.assert_allclose(up.fmap_12, p2p_to_fmap(up.p2p_21, pair["s1"][1],
                                                        pair["s2"][1], pair["s2"][2]))
-    assert np.mean(only.p2p_21 == pair["true_21"]) > 0.9
+    # measured: the true map exactly, from the upsampling alone (2026-12-18)
+    np.testing.assert_array_equal(only.p2p_21, pair["true_21"])
     # history[0] describes the initial maps, `upsampled` the maps after the upsampling.
     assert only.history[0].bijectivity == pytest.approx(small.history[0].bijectivity)
-    assert only.upsampled.bijectivity > only.history[0].bijectivity + 0.2
+    # measured gain +0.917 (2026-12-18); bound at 1/1.5 of it
+    assert only.upsampled.bijectivity > only.history[0].bijectivity + 0.61
     p_init = fmap_to_p2p(C, pair["s1"][1][:, :k0], pair["s2"][1][:, :k0])
-    assert _mean_error(only.p2p_21, pair) < 0.5 * _mean_error(p_init, pair)
+    assert _mean_error(p_init, pair) > 0 and _mean_error(only.p2p_21, pair) == 0
     assert "upsampling" in up.timings
 
 
@@ -151,11 +157,16 @@ def test_upsampling_options_are_checked(pair, monkeypatch):
     import matching.bcicp as bcicp
 
     monkeypatch.setattr(bcicp, "geodesic_matrix", None)      # must fail before geodesics
-    for kw in (dict(fmap_12=np.eye(10), k_final=8),           # below the initial size
-               dict(fmap_12=np.eye(10), k_final=K + 1),       # above the eigenvectors
-               dict(fmap_12=np.eye(10), upsample_step=0),
-               dict(fmap_12=np.eye(10)[:8], k_final=K)):      # rectangular initial map
-        with pytest.raises(MatchingError):
+    for kw, match in [
+            (dict(fmap_12=np.eye(10), k_final=8),             # below the initial size
+             rf"k_final must be an integer in \[10, {K}\], got 8"),
+            (dict(fmap_12=np.eye(10), k_final=K + 1),         # above the eigenvectors
+             rf"k_final must be an integer in \[10, {K}\], got {K + 1}"),
+            (dict(fmap_12=np.eye(10), upsample_step=0),
+             "upsample_step must be an integer >= 1, got 0"),
+            (dict(fmap_12=np.eye(10)[:8], k_final=K),         # rectangular initial map
+             rf"upsampling to k_final = {K} needs a square initial map, got \(8, 10\)")]:
+        with pytest.raises(MatchingError, match=match):
             bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
                          *pair["s2"], **kw)
 
@@ -168,15 +179,17 @@ def test_spatial_repair_alone_improves_noisy_map(pair):
     rep = repair_point_maps(pair["V1"], pair["F1"], pair["s1"][2], pair["V2"], pair["F2"],
                             pair["s2"][2], p2p_21=p21, p2p_12=p12, n_rounds=2,
                             geodesics1=pair["D1"], geodesics2=pair["D2"])
-    assert _mean_error(rep.p2p_21, pair) < 0.3 * _mean_error(p21, pair)
+    # measured error ratio 0.167, repaired 0.2095 of the vertices (2026-12-18)
+    assert _mean_error(rep.p2p_21, pair) < 0.25 * _mean_error(p21, pair)
     assert coverage(rep.p2p_21, n1) > coverage(p21, n1)
     assert coverage(rep.p2p_12, n2) > coverage(p12, n2)
-    assert rep.n_continuity_repaired > 0.1 * (n1 + n2)
-    # The true map needs no repair and comes back (almost) untouched.
+    assert rep.n_continuity_repaired > 0.14 * (n1 + n2)
+    # The true map needs no repair and comes back untouched (measured: exactly, 2026-12-18).
     ok = repair_point_maps(pair["V1"], pair["F1"], pair["s1"][2], pair["V2"], pair["F2"],
                            pair["s2"][2], p2p_21=pair["true_21"], p2p_12=pair["true_12"],
                            geodesics1=pair["D1"], geodesics2=pair["D2"])
-    assert np.mean(ok.p2p_21 == pair["true_21"]) > 0.98
+    np.testing.assert_array_equal(ok.p2p_21, pair["true_21"])
+    np.testing.assert_array_equal(ok.p2p_12, pair["true_12"])
 
 
 def test_orientation_repair_undoes_local_swaps(pair):
@@ -202,8 +215,9 @@ def test_orientation_repair_undoes_local_swaps(pair):
     wrong = np.sum(p12 != pair["true_12"])
     assert wrong == 16
     assert np.sum(blind.p2p_12 != pair["true_12"]) == wrong
-    assert np.sum(fixed.p2p_12 != pair["true_12"]) <= 2
-    assert fixed.n_orientation_repaired >= 14
+    # measured: all 16 swapped vertices put back (2026-12-18)
+    np.testing.assert_array_equal(fixed.p2p_12, pair["true_12"])
+    assert fixed.n_orientation_repaired == 16
 
 
 def test_consistent_fmaps_are_orthogonal_inverses():
@@ -214,7 +228,7 @@ def test_consistent_fmaps_are_orthogonal_inverses():
     A, B = consistent_fmaps(Q + 0.1 * rng.normal(size=(6, 6)), Q.T)
     np.testing.assert_allclose(A @ A.T, np.eye(6), atol=1e-12)
     np.testing.assert_allclose(B, A.T)
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match=r"fmap_21 must have shape \(3, 3\), got \(4, 4\)"):
         consistent_fmaps(np.eye(3), np.eye(4))
 
 
@@ -222,8 +236,10 @@ def test_joint_nearest_neighbors_identity(pair):
     evecs = pair["s1"][1]
     p21, p12 = joint_nearest_neighbors(np.eye(K), np.eye(K), evecs, evecs)
     n = len(evecs)
-    assert np.mean(p21 == np.arange(n)) > 0.99
-    assert bijectivity(p12, p21) > 0.99
+    # The same basis and identity maps: the identity, exactly (measured, 2026-12-18).
+    np.testing.assert_array_equal(p21, np.arange(n))
+    np.testing.assert_array_equal(p12, np.arange(n))
+    assert bijectivity(p12, p21) == 1
 
 
 def test_size_guard_raises_before_any_work(monkeypatch):
@@ -257,24 +273,30 @@ def test_bad_inputs(pair, monkeypatch):
     base = dict(V1=V1, F1=F1, evals1=e1, evecs1=P1, mass1=m1, V2=V2, F2=F2, evals2=e2,
                 evecs2=P2, mass2=m2)
     cases = [
-        dict(),                                                   # no init at all
-        dict(fmap_12=np.eye(K + 5)),                              # more than the basis
-        dict(fmap_12=C, fmap_21=np.eye(K - 1)),                   # wrong C_21 shape
-        dict(fmap_12=np.full((K, K), np.nan)),
-        dict(p2p_21=np.full(n2, n1)),                             # index out of range
-        dict(p2p_21=np.zeros(n2 - 1, dtype=int)),                 # wrong length
-        dict(fmap_12=C, n_iter=-1),
-        dict(fmap_12=C, k=0),
-        dict(fmap_12=C, continuity_threshold=0.5),
-        dict(fmap_12=C, geodesics1=np.zeros((3, 3))),
-        dict(fmap_12=C, mass1=-m1),
-        dict(fmap_12=C, V1=V1[:, :2]),
-        dict(fmap_12=C, F1=F1 + n1),
-        dict(fmap_12=C, evecs2=P2[:-1]),
+        (dict(), "needs an initial fmap_12 or an initial p2p_21"),  # no init at all
+        (dict(fmap_12=np.eye(K + 5)),                               # more than the basis
+         rf"needs {K + 5} eigenvectors on shape 1 and {K + 5} on shape 2, got {K} and {K}"),
+        (dict(fmap_12=C, fmap_21=np.eye(K - 1)),                    # wrong C_21 shape
+         rf"fmap_21 must have shape \({K}, {K}\), got \({K - 1}, {K - 1}\)"),
+        (dict(fmap_12=np.full((K, K), np.nan)), "fmap_12 contains NaN or inf"),
+        (dict(p2p_21=np.full(n2, n1)),                              # index out of range
+         rf"point map values must lie in \[0, {n1}\), found \[{n1}, {n1}\]"),
+        (dict(p2p_21=np.zeros(n2 - 1, dtype=int)),                  # wrong length
+         rf"point map must have shape \({n2},\), got \({n2 - 1},\)"),
+        (dict(fmap_12=C, n_iter=-1), "n_iter must be an integer >= 0, got -1"),
+        (dict(fmap_12=C, k=0), "k must be an integer >= 1, got 0"),
+        (dict(fmap_12=C, continuity_threshold=0.5), "continuity_threshold must exceed 1, got 0.5"),
+        (dict(fmap_12=C, geodesics1=np.zeros((3, 3))),
+         rf"geodesics1 must be \({n1}, {n1}\), got \(3, 3\)"),
+        (dict(fmap_12=C, mass1=-m1), "mass1 must be finite and positive"),
+        (dict(fmap_12=C, V1=V1[:, :2]),
+         rf"mesh 1: V must be an \(n, 3\) array with n >= 3, got shape \({n1}, 2\)"),
+        (dict(fmap_12=C, F1=F1 + n1), rf"mesh 1: F indices must lie in \[0, {n1}\)"),
+        (dict(fmap_12=C, evecs2=P2[:-1]), rf"evecs2 must be \({n2}, K\), got \({n2 - 1}, {K}\)"),
     ]
-    for case in cases:
+    for case, match in cases:
         kw = {**base, **case}
         args = [kw.pop(name) for name in ("V1", "F1", "evals1", "evecs1", "mass1", "V2", "F2",
                                           "evals2", "evecs2", "mass2")]
-        with pytest.raises(MatchingError):
+        with pytest.raises(MatchingError, match=match):
             bcicp_refine(*args, **kw)

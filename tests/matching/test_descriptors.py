@@ -221,24 +221,35 @@ def test_bad_inputs_raise_matching_error(grid_spectrum):
     nan_vecs[3, 4] = np.nan
     nan_vals = evals.copy()
     nan_vals[2] = np.nan
+    n, k = evecs.shape
     bad = [
-        lambda: hks(evals[:-1], evecs),                      # k mismatch
-        lambda: hks(evals, evecs[:, 0]),                     # 1-D evecs
-        lambda: wks(evals, nan_vecs),                        # NaN
-        lambda: wks(nan_vals, evecs),
-        lambda: hks(evals - 1.0, evecs),                     # negative eigenvalues
-        lambda: hks(np.zeros_like(evals), evecs),            # no non-zero eigenvalue
-        lambda: hks(evals, evecs, times=[0.1, -1.0]),
-        lambda: hks(evals, evecs, n_times=0),
-        lambda: wks(evals, evecs, energies=[1.0], sigma=0.0),
-        lambda: wks(evals, evecs, energies=[1e4], sigma=0.01),  # all weights underflow
-        lambda: hks_landmarks(evals, evecs, [0, evecs.shape[0]]),
-        lambda: wks_landmarks(evals, evecs, [0.5]),
-        lambda: descriptors(evals, evecs, m, kind="sihks"),
-        lambda: descriptors(evals, evecs, m[:-1]),
-        lambda: descriptors(evals, evecs, -m),
-        lambda: descriptors(evals, evecs, m, subsample=0),
+        (lambda: hks(evals[:-1], evecs),                     # k mismatch
+         rf"evals has {k - 1} values but evecs has {k} columns"),
+        (lambda: hks(evals, evecs[:, 0]),                    # 1-D evecs
+         rf"evecs must be an \(n, k\) array, got shape \({n},\)"),
+        (lambda: wks(evals, nan_vecs), "evecs contains NaN or inf"),
+        (lambda: wks(nan_vals, evecs), "evals contains NaN or inf"),
+        (lambda: hks(evals - 1.0, evecs),                    # negative eigenvalues
+         r"evals must be >= 0 \(Laplacian eigenvalues\), found -1"),
+        (lambda: hks(np.zeros_like(evals), evecs),           # no non-zero eigenvalue
+         "all eigenvalues are zero"),
+        (lambda: hks(evals, evecs, times=[0.1, -1.0]), "times must be > 0, found -1"),
+        (lambda: hks(evals, evecs, n_times=0), "n_times must be an integer >= 1, got 0"),
+        (lambda: wks(evals, evecs, energies=[1.0], sigma=0.0),
+         "sigma must be finite and > 0, got 0.0"),
+        (lambda: wks(evals, evecs, energies=[1e4], sigma=0.01),  # all weights underflow
+         "all their weights underflow"),
+        (lambda: hks_landmarks(evals, evecs, [0, n]),
+         rf"landmarks values must lie in \[0, {n}\), found \[0, {n}\]"),
+        (lambda: wks_landmarks(evals, evecs, [0.5]),
+         "landmarks must hold integers, got dtype float64"),
+        (lambda: descriptors(evals, evecs, m, kind="sihks"), "unknown descriptor kind 'sihks'"),
+        (lambda: descriptors(evals, evecs, m[:-1]),
+         rf"mass must have shape \({n},\), got \({n - 1},\)"),
+        (lambda: descriptors(evals, evecs, -m), "mass must be finite and positive"),
+        (lambda: descriptors(evals, evecs, m, subsample=0),
+         "subsample must be an integer >= 1, got 0"),
     ]
-    for call in bad:
-        with pytest.raises(MatchingError):
+    for call, match in bad:
+        with pytest.raises(MatchingError, match=match):
             call()

@@ -53,7 +53,7 @@ def test_identity_ground_truth():
     g1, g2 = identity_ground_truth(4)
     np.testing.assert_array_equal(g1, np.arange(4))
     np.testing.assert_array_equal(g2, np.arange(4))
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match="n must be an integer >= 1, got 0"):
         identity_ground_truth(0)
 
 
@@ -135,18 +135,27 @@ def test_geodesic_error_bad_inputs(flat):
     n1 = len(V1)
     p2p = np.zeros(10, dtype=np.int64)
     bad = [
-        lambda: geodesic_errors(V1, F1, p2p, [0, 1], [0]),                 # length mismatch
-        lambda: geodesic_errors(V1, F1, p2p, [0, n1], [0, 1]),             # gt_1 out of range
-        lambda: geodesic_errors(V1, F1, p2p, [0, 1], [0, 10]),             # gt_2 ≥ n2
-        lambda: geodesic_errors(V1, F1, p2p.astype(float), [0], [0]),      # float map
-        lambda: geodesic_errors(V1, F1, p2p + n1, [0], [0]),               # map out of range
-        lambda: geodesic_errors(V1, F1, p2p, [], []),                      # empty truth
-        lambda: geodesic_errors(V1, F1, p2p, [0], [0], method="dijkstra"),
-        lambda: symmetric_geodesic_errors(V1, F1, p2p, [0, 1], [0], [0, 1]),
-        lambda: geodesic_errors(V1[:, :2], F1, p2p, [0], [0]),
+        (lambda: geodesic_errors(V1, F1, p2p, [0, 1], [0]),                # length mismatch
+         "gt_1 and gt_2 must have the same length, got 2 and 1"),
+        (lambda: geodesic_errors(V1, F1, p2p, [0, n1], [0, 1]),            # gt_1 out of range
+         rf"gt_1 values must lie in \[0, {n1}\), found \[0, {n1}\]"),
+        (lambda: geodesic_errors(V1, F1, p2p, [0, 1], [0, 10]),            # gt_2 ≥ n2
+         r"gt_2 values must lie in \[0, 10\), found \[0, 10\]"),
+        (lambda: geodesic_errors(V1, F1, p2p.astype(float), [0], [0]),     # float map
+         "p2p_21 must hold integers, got dtype float64"),
+        (lambda: geodesic_errors(V1, F1, p2p + n1, [0], [0]),              # map out of range
+         rf"p2p_21 values must lie in \[0, {n1}\), found \[{n1}, {n1}\]"),
+        (lambda: geodesic_errors(V1, F1, p2p, [], []),                     # empty truth
+         r"gt_1 must be a non-empty 1-D array of vertex indices, got shape \(0,\)"),
+        (lambda: geodesic_errors(V1, F1, p2p, [0], [0], method="dijkstra"),
+         "unknown geodesic method 'dijkstra'"),
+        (lambda: symmetric_geodesic_errors(V1, F1, p2p, [0, 1], [0], [0, 1]),
+         r"gt_1_sym must have the length of gt_1 \(2\), got 1"),
+        (lambda: geodesic_errors(V1[:, :2], F1, p2p, [0], [0]),
+         rf"shape 1: V must be an \(n, 3\) array with n >= 3, got shape \({n1}, 2\)"),
     ]
-    for call in bad:
-        with pytest.raises(MatchingError):
+    for call, match in bad:
+        with pytest.raises(MatchingError, match=match):
             call()
 
 
@@ -167,9 +176,9 @@ def test_cumulative_curve_default_thresholds_monotone_and_reaches_one():
     assert t.shape == frac.shape == (101,) and t[0] == 0.0 and t[-1] == 0.25
     assert (np.diff(frac) >= 0).all()
     assert frac[t >= errors.max()].min() == 1.0 and frac[t < errors.max()].max() < 1.0
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match="needs at least one error"):
         cumulative_error_curve([])
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match="thresholds must be ascending"):
         cumulative_error_curve([0.1], [0.2, 0.1])
 
 
@@ -182,7 +191,7 @@ def test_plot_writes_png_atomically(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert out.stat().st_size > 1000
     assert [p.name for p in out.parent.iterdir()] == ["curves.png"]  # no temp file left
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match="needs at least one curve"):
         plot_cumulative_curves({}, tmp_path / "empty.png")
 
 
@@ -198,9 +207,9 @@ def test_coverage_and_bijectivity_hand_made():
     assert bijectivity(np.array([1, 0, 0]), np.array([1, 0])) == pytest.approx(2 / 3)
     perm = np.random.default_rng(1).permutation(7)
     assert bijectivity(perm, np.argsort(perm)) == 1.0
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match=r"p2p_21 values must lie in \[0, 4\), found \[0, 4\]"):
         coverage(np.array([0, 4]), 4)
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match=r"p2p_21 values must lie in \[0, 2\), found \[0, 2\]"):
         bijectivity(np.array([0, 2]), np.array([0, 1]))  # 2 ≥ n1
 
 
@@ -251,5 +260,5 @@ def test_evaluate_map_agrees_with_the_individual_measures(flat):
     bare = evaluate_map(V, F, p2p_21, g1, g2)
     assert bare.symmetric_errors is None and bare.mean_symmetric_error is None
     assert bare.bijectivity is None and bare.edge_distortion is None
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match="pass both V2 and F2 .* or neither"):
         evaluate_map(V, F, p2p_21, g1, g2, V2=V)

@@ -271,13 +271,11 @@ def test_fit_recovers_an_isometric_copy_of_spot():
     assert fit.converged and fit.n_iterations > 0 and fit.w_orient > 0
     C = fit.fmap_12
     low = 12
-    np.testing.assert_allclose(np.abs(np.diag(C)[:low]), 1.0, atol=0.05)
+    np.testing.assert_allclose(np.abs(np.diag(C)[:low]), 1.0, atol=9e-4)  # measured 5.6e-4
     off = C[:low, :low] - np.diag(np.diag(C[:low, :low]))
-    assert np.abs(off).max() < 0.05
-    p2p = fmap_to_p2p(C, ph1, ph2)
-    err = np.linalg.norm(V1[p2p] - V1[truth], axis=1)
-    assert err.mean() < 0.02  # unit area: ~2% of the shape's size
-    assert np.mean(err < 0.05) > 0.95
+    assert np.abs(off).max() < 5e-4  # measured 3.3e-4 (2026-12-18)
+    # An exact copy: every vertex is recovered (measured: all of them, 2026-12-18).
+    np.testing.assert_array_equal(fmap_to_p2p(C, ph1, ph2), truth)
     # Reported terms are the energy's values at the returned map.
     weighted = (fit.w_descr * fit.energy_descr + fit.w_lap * fit.energy_lap
                 + fit.w_dcomm * fit.energy_dcomm + fit.w_orient * fit.energy_orient)
@@ -334,12 +332,14 @@ def test_descriptors_cannot_tell_a_symmetric_shape_from_its_mirror(symmetric_pai
 def test_orientation_term_picks_the_direct_map_on_a_symmetric_shape(symmetric_pair):
     fit, p2p, errors = _fit(symmetric_pair)
     assert fit.w_orient > 0
-    assert np.mean(p2p == symmetric_pair["direct"]) > 0.95
-    assert errors["direct"] < 0.01 < 0.1 < errors["mirrored"]
-    # With the orientation-reversing sign the mirror map wins instead.
+    # An exact copy: the direct map exactly (measured: every vertex, 2026-12-18); the mirror
+    # map is far (measured mean error 0.248).
+    np.testing.assert_array_equal(p2p, symmetric_pair["direct"])
+    assert errors["direct"] == 0 and errors["mirrored"] > 0.16
+    # With the orientation-reversing sign the mirror map wins instead (measured: exactly).
     _, p2p_rev, errors_rev = _fit(symmetric_pair, orient_reversing=True)
-    assert np.mean(p2p_rev == symmetric_pair["mirrored"]) > 0.95
-    assert errors_rev["mirrored"] < 0.01 < 0.1 < errors_rev["direct"]
+    np.testing.assert_array_equal(p2p_rev, symmetric_pair["mirrored"])
+    assert errors_rev["mirrored"] == 0 and errors_rev["direct"] > 0.16
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"w_orient": 0}, {"w_dcomm": 0, "w_orient": 0.5}])
@@ -402,7 +402,8 @@ def test_without_orientation_the_symmetric_shape_is_ambiguous(symmetric_pair):
     # cannot separate left from right: neither the direct nor the mirror map is recovered.
     fit, _, errors = _fit(symmetric_pair, w_orient=0)
     assert fit.w_orient == 0 and fit.energy_orient == 0
-    assert errors["direct"] > 0.05 and errors["mirrored"] > 0.05
+    # measured 0.123 and 0.125 (2026-12-18): both far from either map
+    assert errors["direct"] > 0.08 and errors["mirrored"] > 0.08
 
 
 def test_fmap_from_descriptors_rescales_and_recovers_the_direct_map(symmetric_pair):
@@ -412,7 +413,7 @@ def test_fmap_from_descriptors_rescales_and_recovers_the_direct_map(symmetric_pa
     fit, p2p = fmap_from_descriptors(V1, pair["F1"], V2, pair["F2"], *pair["descr"],
                                      k1=20, k2=20)
     assert fit.fmap_12.shape == (20, 20) and p2p.shape == (len(V2),)
-    assert np.mean(p2p == pair["direct"]) > 0.95
+    np.testing.assert_array_equal(p2p, pair["direct"])  # measured: exact (2026-12-18)
 
 
 # ---------------------------------------------------------------------------------------------

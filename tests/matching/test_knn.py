@@ -35,11 +35,13 @@ def test_partitioned_search_finds_neighbours_in_compact_cells():
     R = centres[labels] + rng.normal(size=(1000, 10)) * 0.3
     Q = R[rng.choice(1000, 300, replace=False)] + rng.normal(size=(300, 10)) * 0.05
     exact = _brute(Q, R)
+    # Approximate by design: at most one of the 300 queries may miss (measured: none,
+    # 2026-12-18; the bound allows one near-tie resolved differently by another BLAS).
     approx = partitioned_nearest_neighbors(Q, R, labels, n_probe=2)
-    assert np.mean(approx == exact) > 0.99
-    # and with one probe it still returns a point of the right cluster
+    assert np.sum(approx != exact) <= 1
+    # and with one probe it still returns a point of the right cluster (measured: all 300)
     one = partitioned_nearest_neighbors(Q, R, labels, n_probe=1)
-    assert np.mean(labels[one] == labels[exact]) > 0.99
+    assert np.sum(labels[one] != labels[exact]) <= 1
 
 
 def test_partitioned_search_rejects_bad_input():
@@ -68,7 +70,8 @@ def test_single_precision_search_agrees_with_double():
     single, d_single = nearest_neighbors(Q, R, return_distances=True, precision="single")
     np.testing.assert_array_equal(exact, _brute(Q, R))
     # Only near-ties may resolve differently, and then to a point (almost) as near.
-    assert np.mean(single == exact) > 0.995
+    # (measured: none of the 700 differs, 2026-12-18; at most one near-tie may)
+    assert np.sum(single != exact) <= 1
     d_chosen = np.linalg.norm(Q - R[single], axis=1)
     np.testing.assert_allclose(d_chosen, d_exact, rtol=1e-3, atol=1e-6)
     # the returned distances are those of the chosen neighbours, in double precision

@@ -40,11 +40,11 @@ def test_isometry_is_recovered(spot_pair, refine):
     res = match_meshes(V1, F1, V2, F2, refine=refine, k=40, k_init=20)
     assert res.p2p_21.shape == (V2.shape[0],)
     assert res.fmap_12.shape[0] == res.fmap_12.shape[1]
-    bound = 0.01 if refine == "zoomout" else 0.03
-    assert _error(V1, res.p2p_21, perm) < bound
+    # An exact (rigid, permuted) copy: every vertex is recovered, with or without refinement
+    # (measured: all 900 for zoomout, icp and none, 2026-12-18).
+    np.testing.assert_array_equal(res.p2p_21, perm)
+    assert _error(V1, res.p2p_21, perm) == 0
     assert set(res.timings) >= {"eigensolve", "init", "refine", "total"}
-    if refine == "zoomout":
-        assert (res.p2p_21 == perm).mean() > 0.9
 
 
 def test_precomputed_spectra_are_used(spot_pair):
@@ -187,7 +187,9 @@ def test_zoomout_search_precision_reaches_zoomout(spot_pair, monkeypatch):
     single = match_meshes(V1, F1, V2, F2, **kw)
     double = match_meshes(V1, F1, V2, F2, zoomout_search_precision="double", **kw)
     assert seen == ["single", "double"]
-    assert np.mean(single.p2p_21 == double.p2p_21) > 0.99
+    # measured: the same map, and it is the truth (2026-12-18); one near-tie may differ
+    assert np.sum(single.p2p_21 != double.p2p_21) <= 1
+    np.testing.assert_array_equal(double.p2p_21, spot_pair[4])
 
 
 def test_default_zoomout_adds_two_final_iterations(spot_pair):
@@ -208,4 +210,6 @@ def test_default_zoomout_adds_two_final_iterations(spot_pair):
     assert own.n_iterations == 10 + 2  # 10 → 30 in steps of 2, then the 2 final iterations
     plain = match_meshes(V1, F1, V2, F2, zoomout_final_iterations=0, **kw)
     np.testing.assert_array_equal(plain.fmap_init, default.fmap_init)
-    assert _error(V1, default.p2p_21, perm) <= _error(V1, plain.p2p_21, perm) + 1e-3
+    # measured: both recover the truth exactly (2026-12-18)
+    np.testing.assert_array_equal(default.p2p_21, perm)
+    np.testing.assert_array_equal(plain.p2p_21, perm)

@@ -114,7 +114,7 @@ def test_zoomout_subsampled_improves_the_map(pair):
     before = mean_error(pair, fmap_to_p2p(C0, pair["P1"], pair["P2"]))
     res = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=20, subsample=300)
     assert res.p2p_21.shape == pair["perm"].shape
-    assert mean_error(pair, res.p2p_21) < 0.25 * before
+    assert mean_error(pair, res.p2p_21) < 0.066 * before  # measured 0.0441 (2026-12-18)
 
 
 def test_zoomout_final_cells_search_agrees_with_the_full_search(pair):
@@ -129,7 +129,9 @@ def test_zoomout_final_cells_search_agrees_with_the_full_search(pair):
     np.testing.assert_array_equal(every.p2p_21, full.p2p_21)
     np.testing.assert_array_equal(every.fmap_12, full.fmap_12)
     few = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, n_probe=4, **kw)
-    assert (few.p2p_21 == full.p2p_21).mean() > 0.95
+    # 4 of 30 cells probed: approximate, but measured identical (2026-12-18); at most one
+    # near-tie may differ
+    assert np.sum(few.p2p_21 != full.p2p_21) <= 1
     with pytest.raises(MatchingError, match="adjoint"):
         zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, adjoint=True, **kw)
 
@@ -160,7 +162,7 @@ def test_zoomout_position_samples_improve_and_match_explicit_samples(pair):
                                   farthest_point_sampling(V2, 300, seed=2)),
                        positions=(V1, V2))
     assert np.array_equal(res.fmap_12, explicit.fmap_12)
-    assert mean_error(pair, res.p2p_21) < 0.25 * before
+    assert mean_error(pair, res.p2p_21) < 0.0124 * before  # measured 0.00824 (2026-12-18)
     # The 3D samples differ from the spectral ones, so the runs must differ somewhere.
     spectral = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=20, subsample=300, seed=2)
     assert not np.allclose(spectral.fmap_12, res.fmap_12)
@@ -198,8 +200,9 @@ def test_zoomout_final_iterations_are_full_resolution_fixed_point_steps(pair):
     np.testing.assert_array_equal(more.p2p_21, fmap_to_p2p(C, P1[:, :20], P2[:, :20]))
     assert more.n_iterations == base.n_iterations + 2
     np.testing.assert_allclose(more.energies[:base.n_iterations], base.energies)
-    # On this exact isometry they do not lose what the sampled run found.
-    assert mean_error(pair, more.p2p_21) <= mean_error(pair, base.p2p_21) + 1e-12
+    # On this exact isometry they improve what the sampled run found (measured mean error
+    # 0.0668 -> 0.0263, 2026-12-18).
+    assert mean_error(pair, more.p2p_21) < 0.6 * mean_error(pair, base.p2p_21)
     with pytest.raises(MatchingError, match="final_iterations"):
         zoomout(C0, P1, P2, m2, k_final=20, final_iterations=-1)
 
@@ -212,8 +215,8 @@ def test_zoomout_single_precision_searches_give_the_double_precision_result(pair
     kw = dict(k_final=20, step=2, subsample=150, final_iterations=1)
     single = zoomout(C0, P1, P2, m2, **kw)  # the default
     double = zoomout(C0, P1, P2, m2, search_precision="double", **kw)
-    assert np.mean(single.p2p_21 == double.p2p_21) > 0.99
-    assert mean_error(pair, single.p2p_21) <= mean_error(pair, double.p2p_21) + 1e-3
+    # measured: the same map (mean error 0.0797 both, 2026-12-18); one near-tie may differ
+    assert np.sum(single.p2p_21 != double.p2p_21) <= 1
     np.testing.assert_array_equal(single.p2p_21, fmap_to_p2p(single.fmap_12, P1, P2))
     with pytest.raises(MatchingError, match="search_precision"):
         zoomout(C0, P1, P2, m2, k_final=20, search_precision="float16")
@@ -245,7 +248,7 @@ def test_zoomout_searches_steps_in_single_and_the_returned_map_in_double(pair, m
     double = zoomout(C0, P1, P2, m2, k_final=12, step=2, subsample=subsample,
                      final_iterations=2, search_precision="double")
     assert calls == ["double"] * 7
-    assert np.mean(res.p2p_21 == double.p2p_21) > 0.99
+    assert np.sum(res.p2p_21 != double.p2p_21) <= 1  # measured: the same map (2026-12-18)
 
 
 def test_farthest_point_sampling_is_deterministic_and_greedy():
@@ -257,7 +260,7 @@ def test_farthest_point_sampling_is_deterministic_and_greedy():
     for j in range(1, 20):
         d = np.linalg.norm(X[:, None] - X[s[:j]][None], axis=2).min(axis=1)
         assert np.isclose(d[s[j]], d.max())
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match="cannot sample 201 of 200 points"):
         farthest_point_sampling(X, 201)
     # Duplicated points: every row is still sampled exactly once.
     D = np.vstack([X[:10], X[:10]])
@@ -274,12 +277,13 @@ def test_icp_energy_never_increases_and_map_improves(pair):
     E = res.energies
     assert E.size == res.n_iterations >= 2
     assert np.all(np.diff(E) <= 1e-9 * E[0])
-    assert E[-1] < 0.5 * E[0]
+    assert E[-1] < 1e-12 * E[0]  # the exact map: measured E[-1] / E[0] = 8.6e-28 (2026-12-18)
     assert np.allclose(res.fmap_12.T @ res.fmap_12, np.eye(20), atol=1e-10)
     # The returned point map is the nearest-neighbour step of the final map: no worse.
     assert icp_energy(res.fmap_12, res.p2p_21, pair["P1"][:, :20], pair["P2"][:, :20]) \
         <= E[-1] * (1 + 1e-12)
-    assert np.mean(res.p2p_21 == pair["perm"]) > max(0.9, before)
+    assert before < 0.3  # the init is far from the answer: measured 0.201 exact (2026-12-18)
+    np.testing.assert_array_equal(res.p2p_21, pair["perm"])  # measured: exactly
 
 
 def test_icp_with_rotated_basis_recovers_nonsymmetric_map(pair):
@@ -394,9 +398,11 @@ def test_pmf_rejects_unequal_and_oversized():
     m = np.ones(MAX_PMF_VERTICES + 1)
     with pytest.raises(MatchingError, match="at most"):
         pmf(e, big, m, e, big, m)
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match=r"evals1 must be a 1-D array, at least 6 values, "
+                                            r"got shape \(5,\)"):
         pmf(e, P, np.ones(50), e, P, np.ones(50), k=6)
-    with pytest.raises(MatchingError):
+    with pytest.raises(MatchingError, match=r"point map values must lie in \[0, 50\), found "
+                                            r"\[50, 50\]"):
         pmf(e, P, np.ones(50), e, P, np.ones(50), p2p_init_21=np.full(50, 50))
 
 
@@ -408,28 +414,43 @@ def test_bad_inputs_raise_matching_error(pair):
     C = np.eye(6)
     bad = P1.copy()
     bad[3, 2] = np.nan
+    n1, n2 = len(P1), len(P2)
     cases = [
-        lambda: icp_refine(np.eye(6, 5), P1, P2),               # not square
-        lambda: icp_refine(np.eye(K + 1), P1, P2),              # k too large
-        lambda: icp_refine(C, bad, P2),                         # NaN basis
-        lambda: icp_refine(C * np.nan, P1, P2),                 # NaN map
-        lambda: icp_refine(C, P1, P2, n_iter=0),
-        lambda: icp_refine(C, P1, P2, mass2=m2[:-1]),
-        lambda: zoomout(np.eye(6, 5), P1, P2, m2, k_final=10),
-        lambda: zoomout(C, P1, P2, m2, k_final=K + 1),          # too few eigenvectors
-        lambda: zoomout(C, P1, P2, m2, k_final=5),              # k0 > k_final
-        lambda: zoomout(C, bad, P2, m2, k_final=10),
-        lambda: zoomout(C, P1, P2, m2[:-1], k_final=10),
-        lambda: zoomout(C, P1, P2, -m2, k_final=10),
-        lambda: zoomout(C, P1, P2, m2, k_final=10, step=0),
-        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=5),  # fewer samples than k
-        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=(np.arange(20), np.full(20, -1))),
-        lambda: zoomout(C, P1, P2, m2, k_final=10, positions=(pair["V1"], pair["V2"])),
-        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=50,
-                        positions=(pair["V1"][:-1], pair["V2"])),
-        lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=50, full_steps=-1),
-        lambda: pmf(pair["e1"], bad, pair["m1"], pair["e2"], P2, m2),
+        (lambda: icp_refine(np.eye(6, 5), P1, P2),              # not square
+         r"fmap_12 must be square \(k × k\), got \(6, 5\)"),
+        (lambda: icp_refine(np.eye(K + 1), P1, P2),             # k too large
+         rf"evecs1 has {K} eigenvectors, {K + 1} are needed"),
+        (lambda: icp_refine(C, bad, P2), "evecs1 contains NaN or inf"),       # NaN basis
+        (lambda: icp_refine(C * np.nan, P1, P2), "fmap_12 contains NaN or inf"),  # NaN map
+        (lambda: icp_refine(C, P1, P2, n_iter=0), "n_iter must be an integer >= 1, got 0"),
+        (lambda: icp_refine(C, P1, P2, mass2=m2[:-1]),
+         rf"mass2 must have shape \({n2},\), got \({n2 - 1},\)"),
+        (lambda: zoomout(np.eye(6, 5), P1, P2, m2, k_final=10),
+         r"fmap_12 must be square \(k × k\), got \(6, 5\)"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=K + 1),         # too few eigenvectors
+         rf"evecs1 has {K} eigenvectors, {K + 1} are needed"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=5),             # k0 > k_final
+         "the initial map is 6 × 6, larger than the final size 5 × 5"),
+        (lambda: zoomout(C, bad, P2, m2, k_final=10), "evecs1 contains NaN or inf"),
+        (lambda: zoomout(C, P1, P2, m2[:-1], k_final=10),
+         rf"mass2 must have shape \({n2},\), got \({n2 - 1},\)"),
+        (lambda: zoomout(C, P1, P2, -m2, k_final=10), "mass2 must be finite and positive"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=10, step=0),
+         "step must be an integer >= 1, got 0"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=5),  # fewer samples than k
+         "5 samples on shape 2 cannot determine a 10 × 10 map"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=(np.arange(20), np.full(20, -1))),
+         rf"subsample\[1\] values must lie in \[0, {n2}\), found \[-1, -1\]"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=10, positions=(pair["V1"], pair["V2"])),
+         r"positions must be a pair \(V1, V2\) and needs subsample"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=50,
+                         positions=(pair["V1"][:-1], pair["V2"])),
+         rf"positions have {n1 - 1} and {n2} rows, the bases {n1} and {n2}"),
+        (lambda: zoomout(C, P1, P2, m2, k_final=10, subsample=50, full_steps=-1),
+         "full_steps must be an integer >= 0, got -1"),
+        (lambda: pmf(pair["e1"], bad, pair["m1"], pair["e2"], P2, m2),
+         "evecs1 contains NaN or inf"),
     ]
-    for case in cases:
-        with pytest.raises(MatchingError):
+    for case, match in cases:
+        with pytest.raises(MatchingError, match=match):
             case()

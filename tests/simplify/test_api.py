@@ -143,5 +143,5 @@ def test_bad_requests_raise(kwargs, match):
 def test_bad_mesh_raises_mesh_error():
     V, F = tetrahedron()
     V[0, 0] = np.nan
-    with pytest.raises(MeshError):
+    with pytest.raises(MeshError, match=r"NaN or infinite coordinates in 1 of 4 vertices"):
         simplify_mesh(V, F, 3)

@@ -288,43 +288,49 @@ def _bad_inputs(L, m):
     m_neg[3], m_zero[3], m_nan[3] = -1.0, 0.0, np.nan
     offdiag = sp.diags(m).tolil()
     offdiag[0, 1] = 0.1
+    masses = r"masses must be finite and positive; 1 vertices are not"
+    sigma = r"sigma must be finite and negative \(L − σM must be positive definite\), got "
+    threads = "threads must be a positive integer or None, got "
     return [
-        ("non-square", (L[:, :-1], m, 4), {}),
-        ("1-D L", (np.ones(n), m, 4), {}),
-        ("mass length", (L, m[:-1], 4), {}),
-        ("mass matrix shape", (L, sp.diags(m[:-1]), 4), {}),
-        ("non-diagonal mass", (L, offdiag, 4), {}),
-        ("negative mass", (L, m_neg, 4), {}),
-        ("zero mass", (L, m_zero, 4), {}),
-        ("nan mass", (L, m_nan, 4), {}),
-        ("nan L", (Lnan.tocsr(), m, 4), {}),
-        ("asymmetric L", (asym.tocsr(), m, 4), {}),
-        ("k = 0", (L, m, 0), {}),
-        ("k < 0", (L, m, -3), {}),
-        ("k > n", (L, m, n + 1), {}),
-        ("k float", (L, m, 2.5), {}),
-        ("k bool", (L, m, True), {}),
-        ("method", (L, m, 4), {"method": "magic"}),
-        ("sigma = 0", (L, m, 4), {"sigma": 0.0}),
-        ("sigma > 0", (L, m, 4), {"sigma": 1.0}),
-        ("sigma nan", (L, m, 4), {"sigma": np.nan}),
-        ("tol < 0", (L, m, 4), {"tol": -1.0}),
-        ("threads = 0", (L, m, 4), {"threads": 0}),
-        ("threads str", (L, m, 4), {"threads": "2"}),
-        ("threads float", (L, m, 4), {"threads": 1.5}),
+        ("non-square", (L[:, :-1], m, 4), {},
+         rf"L must be square and non-empty, got shape \({n}, {n - 1}\)"),
+        ("1-D L", (np.ones(n), m, 4), {}, rf"L must be 2-D, got shape \({n},\)"),
+        ("mass length", (L, m[:-1], 4), {},
+         rf"mass has shape \({n - 1},\), expected \({n},\) to match L"),
+        ("mass matrix shape", (L, sp.diags(m[:-1]), 4), {},
+         rf"mass matrix has shape \({n - 1}, {n - 1}\), expected \({n}, {n}\)"),
+        ("non-diagonal mass", (L, offdiag, 4), {}, r"mass matrix must be diagonal"),
+        ("negative mass", (L, m_neg, 4), {}, masses),
+        ("zero mass", (L, m_zero, 4), {}, masses),
+        ("nan mass", (L, m_nan, 4), {}, masses),
+        ("nan L", (Lnan.tocsr(), m, 4), {}, "L has non-finite entries"),
+        ("asymmetric L", (asym.tocsr(), m, 4), {}, r"L is not symmetric \(max \|L − Lᵀ\| = 0\.5\)"),
+        ("k = 0", (L, m, 0), {}, "k must be >= 1, got 0"),
+        ("k < 0", (L, m, -3), {}, "k must be >= 1, got -3"),
+        ("k > n", (L, m, n + 1), {}, rf"k = {n + 1} exceeds the number of vertices n = {n}"),
+        ("k float", (L, m, 2.5), {}, r"k must be an integer, got 2\.5"),
+        ("k bool", (L, m, True), {}, "k must be an integer, got True"),
+        ("method", (L, m, 4), {"method": "magic"}, "unknown method 'magic'"),
+        ("sigma = 0", (L, m, 4), {"sigma": 0.0}, sigma + r"0\.0"),
+        ("sigma > 0", (L, m, 4), {"sigma": 1.0}, sigma + r"1\.0"),
+        ("sigma nan", (L, m, 4), {"sigma": np.nan}, sigma + "nan"),
+        ("tol < 0", (L, m, 4), {"tol": -1.0}, r"tol must be a finite number >= 0, got -1\.0"),
+        ("threads = 0", (L, m, 4), {"threads": 0}, threads + "0"),
+        ("threads str", (L, m, 4), {"threads": "2"}, threads + "'2'"),
+        ("threads float", (L, m, 4), {"threads": 1.5}, threads + r"1\.5"),
     ]
 
 
 def test_bad_inputs_raise(small):
-    for name, args, kwargs in _bad_inputs(*small):
-        with pytest.raises(EigenSolverError):
+    for name, args, kwargs, match in _bad_inputs(*small):
+        with pytest.raises(EigenSolverError, match=match):
             laplacian_eigenpairs(*args, **kwargs)
             pytest.fail(f"no error for {name}")
 
 
 def test_error_type_hierarchy(small):
     L, m = small
-    with pytest.raises(FmapHierError):
+    with pytest.raises(FmapHierError, match="k must be >= 1, got 0"):
         laplacian_eigenpairs(L, m, 0)
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 import signal
 import struct
 import warnings
@@ -44,7 +45,13 @@ from meshes import (
 )
 
 from simplify import simplify_mesh
-from simplify.errors import FmapHierError, MeshError, SimplificationWarning
+from simplify.errors import (
+    EigenSolverError,
+    FmapHierError,
+    MeshError,
+    SimplificationError,
+    SimplificationWarning,
+)
 from simplify.mesh_io import read_mesh, write_mesh
 from simplify.validation import connected_components, validate_mesh
 
@@ -232,7 +239,7 @@ def test_corpus_file(name):
         assert not isinstance(res, FmapHierError), res
     else:
         assert isinstance(res, MeshError), f"{name} was accepted"
-        assert __import__("re").search(CORPUS[name], str(res)), str(res)
+        assert re.search(CORPUS[name], str(res)), str(res)
 
 
 @pytest.mark.parametrize("name", ["valid_single_triangle.obj", "obj_bowtie.obj",
@@ -494,12 +501,24 @@ def test_validate_mesh_names_the_damage(base, kind, k):
     V, F = damage(*BASES[base](), kind, k)
     res = outcome(validate_mesh, V, F)
     assert isinstance(res, MeshError), f"{kind} on {base} was accepted"
-    assert __import__("re").search(DAMAGE[kind], str(res)), str(res)
+    assert re.search(DAMAGE[kind], str(res)), str(res)
 
 
 # --------------------------------------------------------------------------------------------
 # 5. simplify_mesh and the compiled engine on valid-but-weird meshes
 # --------------------------------------------------------------------------------------------
+
+
+#: ops of ``weird_valid_mesh`` that push the floating-point range (coordinates up to 1e±90,
+#: surfaces squashed to 1e-12 of their width): the cotangent Laplacian may overflow or be too
+#: ill-conditioned for the eigensolver's checks. Only there may a feasible request fail, and only
+#: with one of these eigensolver errors.
+EXTREME_OPS = {"scale", "flatten"}
+EIGEN_RANGE_ERRORS = ("L has non-finite entries|masses must be finite|negative eigenvalue"
+                      "|eigenpairs not accurate")
+#: the only ways a request that is not feasible may be refused.
+INFEASIBLE_ERRORS = ("is below 4 per connected component|is not below the input's"
+                     "|eigenpairs needs a mesh with more than")
 
 
 @st.composite
@@ -532,7 +551,7 @@ def weird_valid_mesh(draw):
     elif op == "noise":
         rng = np.random.default_rng(draw(st.integers(0, 2**16)))
         V = V + 0.2 * rng.standard_normal(V.shape) * np.abs(V).max()
-    return V, F
+    return V, F, op
 
 
 @fuzz_settings(80)
@@ -540,14 +559,15 @@ def weird_valid_mesh(draw):
        cost=st.sampled_from(["spectral", "qem", "edge_length"]),
        feasible=st.sampled_from([True, True, True, False]))
 def test_simplify_mesh_on_weird_meshes(mesh, frac, k, cost, feasible):
-    V, F = mesh
+    V, F, op = mesh
     valid = outcome(validate_mesh, V, F)
     if isinstance(valid, FmapHierError):
         event("invalid after the weird-making step")
         return  # e.g. noise made a face degenerate or flipped: not this test's business
     n = len(V)
     n_comp = len(np.unique(connected_components(F, n)))
-    if feasible and 4 * n_comp < n - 1:  # a target and k the simplifier must honour
+    feasible = feasible and 4 * n_comp < n - 1
+    if feasible:  # a target and k the simplifier must honour
         target = 4 * n_comp + int(frac * (n - 1 - 4 * n_comp))
         k = min(k, n - 1)
     else:  # anything, including impossible requests (must be a clean SimplificationError)
@@ -555,6 +575,14 @@ def test_simplify_mesh_on_weird_meshes(mesh, frac, k, cost, feasible):
     res = outcome(simplify_mesh, V, F, target, k=k, cost=cost)
     event(f"simplify_mesh: {type(res).__name__}")
     if isinstance(res, FmapHierError):
+        msg = f"{type(res).__name__}: {res} (op {op!r}, n {n}, target {target}, k {k})"
+        if isinstance(res, EigenSolverError):
+            # The numerical range, never the request: only on the extreme ops.
+            assert op in EXTREME_OPS and re.search(EIGEN_RANGE_ERRORS, str(res)), msg
+        else:
+            assert not feasible, f"a feasible request was refused: {msg}"
+            assert isinstance(res, SimplificationError), msg
+            assert re.search(INFEASIBLE_ERRORS, str(res)), msg
         return
     m = res.n_coarse
     # When no valid collapse is left the result is larger than asked (with a warning).

@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from meshes import SPOT, icosphere, tetrahedron
+from meshes import SHARED_DATA, SPOT, icosphere, tetrahedron
 
 from simplify import mesh_io
 from simplify.errors import MeshError
 from simplify.mesh_io import read_mesh, write_mesh
 
-ARMADILLO = Path("/work/shared/data/single/armadillo.obj")
+ARMADILLO = SHARED_DATA / "single" / "armadillo.obj"
 
 
 # --------------------------------------------------------------------------------------------
@@ -150,25 +149,23 @@ def test_bundled_spot_passes_validation():
     assert V.shape == (2930, 3) and F.shape == (5856, 3)
 
 
-@pytest.mark.skipif(not ARMADILLO.exists(), reason="shared research data not available")
-def test_armadillo_reads_fast():
-    read_mesh(ARMADILLO)  # warm up the JIT cache and the page cache
-    t0 = time.perf_counter()
+# Reading speed is measured by scripts/bench_io.py, not asserted here.
+
+
+@pytest.mark.skipif(not ARMADILLO.is_file(), reason=f"shared research data not at {ARMADILLO}")
+def test_armadillo_reads():
     V, F = read_mesh(ARMADILLO)
-    elapsed = time.perf_counter() - t0
     assert V.shape == (43243, 3) and F.shape == (86482, 3)
-    assert elapsed < 1.0, f"reading armadillo took {elapsed:.2f} s"
+    assert np.isfinite(V).all() and F.min() == 0 and F.max() == len(V) - 1
 
 
-def test_large_obj_reads_fast(tmp_path):
+def test_large_obj_round_trip(tmp_path):
     V, F = icosphere(6)  # 40962 vertices, 81920 faces
     path = tmp_path / "big.obj"
     write_mesh(path, V, F)
-    read_mesh(path)
-    t0 = time.perf_counter()
-    V2, _ = read_mesh(path)
-    assert time.perf_counter() - t0 < 1.5
+    V2, F2 = read_mesh(path)
     np.testing.assert_array_equal(V2, V)
+    np.testing.assert_array_equal(F2, F)
 
 
 # --------------------------------------------------------------------------------------------
@@ -231,7 +228,7 @@ def test_obj_line_continuation(tmp_path):
 def test_obj_quads_rejected(tmp_path):
     text = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1/1 2/2 3/3 4/4\n" \
            "f 1 2 3 4 5\nf 1 2 3 4\n"
-    with pytest.raises(MeshError) as info:
+    with pytest.raises(MeshError, match="polygons of size 4/5") as info:
         read_mesh(write_text(tmp_path / "q.obj", text))
     msg = str(info.value)
     assert "q.obj" in msg and "polygons of size 4/5" in msg
@@ -637,7 +634,7 @@ def test_failed_write_leaves_no_file(tmp_path, monkeypatch, ext):
     assert leftover_files(tmp_path) == []
 
 
-@pytest.mark.parametrize("exc", [OSError("fsync failed"), KeyboardInterrupt()])
+@pytest.mark.parametrize("exc", [OSError("fsync failed"), KeyboardInterrupt("simulated interrupt")])
 def test_failed_write_does_not_clobber_existing_file(tmp_path, monkeypatch, exc):
     V, F = tetrahedron()
     path = tmp_path / "keep.off"
@@ -648,7 +645,7 @@ def test_failed_write_does_not_clobber_existing_file(tmp_path, monkeypatch, exc)
         raise exc
 
     monkeypatch.setattr(mesh_io.os, "fsync", failing_fsync)
-    with pytest.raises(type(exc)):
+    with pytest.raises(type(exc), match=str(exc)):
         write_mesh(path, V * 2, F)
     assert path.read_bytes() == before
     assert leftover_files(tmp_path) == ["keep.off"]
@@ -661,7 +658,7 @@ def test_failed_replace_cleans_up(tmp_path, monkeypatch):
         raise PermissionError("denied")
 
     monkeypatch.setattr(mesh_io.os, "replace", failing_replace)
-    with pytest.raises(PermissionError):
+    with pytest.raises(PermissionError, match="denied"):
         write_mesh(tmp_path / "m.obj", V, F)
     assert leftover_files(tmp_path) == []
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from meshes import grid, icosphere, octahedron, tetrahedron, two_spheres
+from meshes import SPOT, grid, icosphere, octahedron, tetrahedron, two_spheres
 
 from simplify import simplify_mesh
 from simplify.errors import MeshError
+from simplify.mesh_io import read_mesh
 from simplify.repair import repair_mesh
 from simplify.validation import connected_components, validate_mesh
 
@@ -194,12 +196,17 @@ def test_component_selection():
         repair_mesh(V, F, min_component_vertices=100)
 
 
-@pytest.mark.parametrize("kwargs", [{"keep_components": 0}, {"keep_components": "big"},
-                                    {"nonmanifold_edges": "glue"},
-                                    {"min_component_vertices": -1}, {"max_rounds": 0}])
-def test_bad_options(kwargs):
+@pytest.mark.parametrize("kwargs, match", [
+    ({"keep_components": 0}, "keep_components must be 'all', 'largest' or a positive integer, "
+                             "got 0"),
+    ({"keep_components": "big"}, "keep_components must be .*, got 'big'"),
+    ({"nonmanifold_edges": "glue"}, r"nonmanifold_edges must be one of \('cut', 'remove'\), "
+                                    "got 'glue'"),
+    ({"min_component_vertices": -1}, "min_component_vertices must be an integer >= 0, got -1"),
+    ({"max_rounds": 0}, "max_rounds must be a positive integer, got 0")])
+def test_bad_options(kwargs, match):
     V, F = tetrahedron()
-    with pytest.raises(MeshError):
+    with pytest.raises(MeshError, match=match):
         repair_mesh(V, F, **kwargs)
 
 
@@ -230,7 +237,7 @@ def dirty_sphere():
 
 def test_dirty_sphere_repairs_and_simplifies():
     V, F = dirty_sphere()
-    with pytest.raises(MeshError):
+    with pytest.raises(MeshError, match=r"NaN or infinite coordinates in 1 of \d+ vertices"):
         validate_mesh(V, F)
     res = repair_mesh(V, F)
     check_maps(V, F, res)
@@ -261,27 +268,102 @@ def test_random_soups_end_valid_or_in_mesh_error(n, faces, seed, mode, orient, w
     check_maps(V, F, res)
 
 
-def test_dirty_stanford_bunny_from_pymeshfix():
-    """The 50K-vertex scan shipped in the pymeshfix wheel (70 boundary loops, 132 non-manifold
-    edges): repaired, it validates; skipped where pymeshfix is not installed (it is not a
-    dependency of the project)."""
-    from importlib.util import find_spec
-    from pathlib import Path
+def independent_manifold_check(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
+    """An oriented 2-manifold with boundary, checked in plain numpy (not with validate_mesh):
+    finite positions, every vertex used, no repeated vertex in a face, no duplicate face, every
+    directed edge once (consistent orientation, at most two faces per edge), one fan per vertex
+    (a vertex's boundary edges: at most one in and one out). Returns (Euler characteristic,
+    number of boundary loops)."""
+    n = len(V)
+    assert np.isfinite(V).all()
+    assert np.array_equal(np.unique(F), np.arange(n))  # every vertex used, nothing else
+    assert (F[:, 0] != F[:, 1]).all() and (F[:, 1] != F[:, 2]).all() and (F[:, 2] != F[:, 0]).all()
+    assert len(np.unique(np.sort(F, axis=1), axis=0)) == len(F)
+    directed = np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)
+    assert len(np.unique(directed, axis=0)) == len(directed)  # oriented, ≤ 2 faces per edge
+    undirected, count = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
+    # Boundary edges (one face), kept in their face's direction.
+    twin = {tuple(e) for e in directed.tolist()}
+    boundary = np.array([e for e in directed.tolist() if (e[1], e[0]) not in twin],
+                        dtype=np.int64).reshape(-1, 2)
+    assert len(boundary) == (count == 1).sum()
+    assert (np.bincount(boundary[:, 0], minlength=n) <= 1).all()  # no bowtie on the boundary
+    assert (np.bincount(boundary[:, 0], minlength=n)
+            == np.bincount(boundary[:, 1], minlength=n)).all()
+    # One fan around every interior vertex: its faces are connected through its edges.
+    for v in np.unique(F):
+        ring = F[(F == v).any(axis=1)]
+        spokes = [tuple(sorted(set(f.tolist()) - {v})) for f in ring]
+        parent = list(range(len(spokes)))
 
-    spec = find_spec("pymeshfix")
-    if spec is None or spec.origin is None:
-        pytest.skip("pymeshfix (benchmark-only data source) is not installed")
-    path = Path(spec.origin).parent / "examples" / "StanfordBunny.ply"
-    if not path.is_file():
-        pytest.skip("pymeshfix ships no StanfordBunny.ply here")
-    from simplify.mesh_io import read_mesh
-    from simplify.repair import repair_mesh
-    from simplify.validation import validate_mesh
+        def find(i, parent=parent):
+            while parent[i] != i:
+                i = parent[i]
+            return i
 
-    V, F = read_mesh(path, validate=False)
-    with pytest.raises(MeshError):
-        validate_mesh(V, F)
-    out = repair_mesh(V, F)
-    validate_mesh(out.V, out.F)
-    assert out.report.nonmanifold_edges == 132
-    assert out.report.n_faces_out >= F.shape[0] - 100  # only the flaps go
+        for i, a in enumerate(spokes):
+            for j in range(i):
+                if set(a) & set(spokes[j]):
+                    parent[find(i)] = find(j)
+        assert len({find(i) for i in range(len(spokes))}) == 1, f"vertex {v}: several fans"
+    nxt = dict(boundary.tolist())
+    loops, seen = 0, set()
+    for start in nxt:
+        if start not in seen:
+            loops += 1
+            v = start
+            while v not in seen:
+                seen.add(v)
+                v = nxt[v]
+    return n - len(undirected) + len(F), loops
+
+
+def dirty_scan(n_holes: int = 12, n_flaps: int = 40, seed: int = 0):
+    """The bundled Spot (genus 0) damaged like a raw scan: ``n_holes`` holes (a vertex star
+    removed; its centre then unreferenced) and ``n_flaps`` folded flaps (a face [a, b, c] over two
+    edges a-b, b-c of the surface: two non-manifold edges each, like the 66 flaps on 132 edges of
+    the pymeshfix Stanford bunny). Sites are at least four edges apart. Returns V, F, the indices of
+    the flap faces in F and the number of surface faces."""
+    V, F = read_mesh(SPOT)
+    n = len(V)
+    A = sp.coo_matrix((np.ones(3 * len(F)), (F.ravel(), np.roll(F, -1, axis=1).ravel())),
+                      shape=(n, n)).tocsr()
+    A = ((A + A.T) > 0).astype(int)
+    two_ring = ((A + sp.eye(n)) @ (A + sp.eye(n)) > 0).tocsr()
+    taken = np.zeros(n, bool)
+    holes, flaps = [], []
+    for v in np.random.default_rng(seed).permutation(n):
+        if len(holes) == n_holes and len(flaps) == n_flaps:
+            break
+        near = two_ring[v].indices
+        if taken[near].any():
+            continue
+        if len(holes) < n_holes:
+            holes.append(v)
+        else:
+            ring = A[v].indices
+            a, c = next((a, c) for a in ring for c in ring if a < c and not A[a, c])
+            flaps.append([a, v, c])
+        taken[A[v].indices] = taken[v] = True
+    assert len(holes) == n_holes and len(flaps) == n_flaps
+    F = F[~np.isin(F, holes).any(axis=1)]
+    return V, np.vstack([F, flaps]), np.arange(len(F), len(F) + n_flaps), len(F)
+
+
+def test_dirty_scan_is_repaired_to_a_valid_surface():
+    """Replaces a test on the pymeshfix bunny (pymeshfix is no dependency, so it never ran in
+    CI): the same kind of damage on the bundled mesh, the result checked independently."""
+    V, F, flaps, n_surface = dirty_scan()
+    with pytest.raises(MeshError, match=r"non-manifold edges.*: 80 "):
+        validate_mesh(V, F, drop_unreferenced=True)
+    res = repair_mesh(V, F)
+    check_maps(V, F, res)  # includes validate_mesh
+    r = res.report
+    assert r.nonmanifold_edges == 2 * len(flaps)
+    assert r.faces_removed_at_nonmanifold_edges == len(flaps)
+    # Exactly the flaps go (remove mode keeps the two faces best attached to the surface).
+    np.testing.assert_array_equal(res.face_map, np.arange(n_surface))
+    assert r.unreferenced_vertices_removed == 12  # the hole centres
+    assert r.faces_flipped == 0 and r.vertex_copies_added == 0 and r.components_out == 1
+    euler, loops = independent_manifold_check(res.V, res.F)
+    assert loops == 12 and euler == 2 - loops  # a sphere with 12 holes

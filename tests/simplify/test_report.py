@@ -106,7 +106,7 @@ def test_matches_direct_matrix_formulas() -> None:
 
 def test_report_is_frozen() -> None:
     rep = spectral_report(np.eye(2), np.array([0.0, 1.0]), np.array([0.0, 1.0]))
-    with pytest.raises(AttributeError):
+    with pytest.raises(AttributeError, match="cannot assign to field 'laplacian_norm'"):
         rep.laplacian_norm = 1.0  # type: ignore[misc]
 
 

@@ -69,6 +69,12 @@ def test_shapes_symmetry_and_sign_invariance(sphere):
     np.testing.assert_allclose(np.sqrt(D2), D, rtol=1e-12)
 
 
+#: Lowest Spearman correlation with the geodesic distance over the three sources, per kind;
+#: bound: 1 - ρ at most 1.5× the measured 1 - ρ.
+SPHERE_SPEARMAN = {"commute": 0.997,      # measured 0.9981 (2026-12-18)
+                   "biharmonic": 0.9994}  # measured 0.99962 (2026-12-18)
+
+
 @pytest.mark.parametrize("kind", ["commute", "biharmonic"])
 def test_increase_with_geodesic_distance_on_sphere(sphere, kind):
     Vu, _, _, evals, evecs = sphere
@@ -76,7 +82,7 @@ def test_increase_with_geodesic_distance_on_sphere(sphere, kind):
         u = Vu / np.linalg.norm(Vu, axis=1, keepdims=True)
         angle = np.arccos(np.clip(u @ u[src], -1.0, 1.0))  # geodesic distance / radius
         d = spectral_distances(evals, evecs, src, kind=kind)
-        assert spearmanr(d, angle)[0] > 0.99
+        assert spearmanr(d, angle)[0] > SPHERE_SPEARMAN[kind]
 
 
 @pytest.mark.parametrize("kind", ["commute", "biharmonic"])
@@ -86,9 +92,10 @@ def test_increase_with_distance_on_flat_grid(kind):
     src = 10 * 21 + 10  # the centre
     r = np.linalg.norm(Vu - Vu[src], axis=1)
     d = spectral_distances(evals, evecs, src, kind=kind)
-    # Not exactly radial: the free (Neumann) boundary bends the level sets near the corners
-    # (measured 0.998 commute, 0.969 biharmonic).
-    assert spearmanr(d, r)[0] > 0.95
+    # Not exactly radial: the free (Neumann) boundary bends the level sets near the corners.
+    # Bound: 1 - ρ at most 1.5× the measured 1 - ρ (0.9980 commute, 0.9694 biharmonic,
+    # 2026-12-18).
+    assert spearmanr(d, r)[0] > {"commute": 0.997, "biharmonic": 0.954}[kind]
     # Along a ray from the centre the distance grows strictly.
     ray = src + np.arange(0, 11)
     assert np.all(np.diff(d[ray]) > 0)
@@ -106,13 +113,13 @@ def test_diffusion_distance_is_local_at_small_times(small_sphere_full):
         d2 = spectral_distances(evals, evecs, src, kind="diffusion", t=t, squared=True)
         h = heat_kernel_signature(evals, evecs, times=[2 * t])[:, 0]
         return np.abs(d2 - h[src] - h)[far].max() / (h[src] + h[far]).min()
-    # Measured: 7e-5 at t = 1e-3 on this 42-vertex sphere (unit area, radius 0.28).
-    assert cross_term(1e-3) < 1e-3
-    assert cross_term(0.1) > 1e-1  # at large times far points still exchange heat
+    # Measured: 7.2e-5 at t = 1e-3 on this 42-vertex sphere (unit area, radius 0.28).
+    assert cross_term(1e-3) < 1.1e-4  # measured 7.21e-5 (2026-12-18)
+    assert cross_term(0.1) > 1e-1  # at large times far points still exchange heat (0.97)
     # ... and as t -> 0 the distance to every other vertex saturates to the same value.
     d = spectral_distances(evals, evecs, src, kind="diffusion", t=1e-3)
     others = np.delete(d, src)
-    assert others.std() / others.mean() < 0.05
+    assert others.std() / others.mean() < 0.033  # measured 0.0221 (2026-12-18)
 
 
 def test_hks_is_the_diagonal_of_the_dense_heat_kernel(small_sphere_full):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from meshes import grid, icosphere, octahedron, tetrahedron, two_tetrahedra
@@ -78,20 +76,27 @@ def test_unsigned_face_indices_accepted():
 def test_small_scale_mesh_is_not_degenerate():
     # The degenerate-area tolerance is relative to the bounding box: units must not matter.
     V, F = icosphere(2)
-    validate_mesh(V * 1e-9, F)
-    validate_mesh(V * 1e9, F)
+    for scale in (1e-9, 1e9):
+        V2, F2 = validate_mesh(V * scale, F)
+        np.testing.assert_array_equal(V2, V * scale)
+        np.testing.assert_array_equal(F2, F)
 
 
 def test_boundary_and_components_are_valid():
     V, F = grid(5)
     V2, F2 = two_tetrahedra()
-    validate_mesh(np.vstack([V, V2 + 10]), np.vstack([F, F2 + len(V)]))
+    V, F = np.vstack([V, V2 + 10]), np.vstack([F, F2 + len(V)])
+    V3, F3 = validate_mesh(V, F)
+    np.testing.assert_array_equal(V3, V)
+    np.testing.assert_array_equal(F3, F)
+    assert len(np.unique(connected_components(F3, len(V3)))) == 3  # the grid, two tetrahedra
+    assert boundary_vertices(F3, len(V3)).sum() == 16  # the grid's rim only
 
 
 def test_mesh_error_is_project_and_value_error():
-    with pytest.raises(FmapHierError):
+    with pytest.raises(FmapHierError, match=r"mesh is empty \(0 vertices, 0 faces\)"):
         validate_mesh(np.zeros((0, 3)), np.zeros((0, 3), int))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"mesh is empty \(0 vertices, 0 faces\)"):
         validate_mesh(np.zeros((0, 3)), np.zeros((0, 3), int))
 
 
@@ -213,7 +218,9 @@ def test_degenerate_tolerance_is_relative():
             with pytest.raises(MeshError, match="degenerate"):
                 validate_mesh(V2, F2)
         else:
-            with pytest.raises(MeshError) as info:  # passes area check, fails later
+            # Passes the area check; fails later, at the sliver's bowtie corners 0 and 6.
+            with pytest.raises(MeshError, match=r"non-manifold vertices.*\(vertices 0, 6 with "
+                                                r"2, 2 fans\)") as info:
                 validate_mesh(V2, F2)
             assert "degenerate" not in str(info.value)
 
@@ -289,7 +296,8 @@ def test_non_manifold_vertices_match_brute_force(seed, fraction):
     fans = _brute_force_fans(F, len(V))
     bad = np.flatnonzero(fans > 1)
     if len(bad) == 0:
-        validate_mesh(V, F, drop_unreferenced=True)
+        V2, F2 = validate_mesh(V, F, drop_unreferenced=True)
+        assert len(F2) == len(F) and len(V2) == len(np.unique(F))
     else:
         with pytest.raises(MeshError, match=r"non-manifold vertices") as info:
             validate_mesh(V, F, drop_unreferenced=True)
@@ -338,12 +346,12 @@ def test_error_lists_a_few_offenders():
         validate_mesh(V, F)
 
 
-def test_validation_is_fast_on_large_meshes():
+def test_large_mesh_validates():
+    # Its speed is measured by scripts/bench_io.py, not asserted here.
     V, F = icosphere(6)  # 40962 vertices, 81920 faces
-    validate_mesh(*icosphere(1))  # warm up (JIT cache)
-    t0 = time.perf_counter()
-    validate_mesh(V, F)
-    assert time.perf_counter() - t0 < 2.0
+    V2, F2 = validate_mesh(V, F)
+    np.testing.assert_array_equal(V2, V)
+    np.testing.assert_array_equal(F2, F)
 
 
 # --------------------------------------------------------------------------------------------
@@ -361,7 +369,7 @@ def test_connected_components():
 
 def test_connected_components_checks_indices():
     _, F = tetrahedron()
-    with pytest.raises(MeshError):
+    with pytest.raises(MeshError, match=r"F has vertex indices outside \[0, 2\]"):
         connected_components(F, 3)
 
 

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+import textwrap
+from collections.abc import Callable, Iterable
+from pathlib import Path
 
 from fmap_hier.demo import example_mesh_path
+from simplify.errors import (
+    Fix,
+    FmapHierError,
+    SimplificationError,
+    StorageError,
+    describe_fixes,
+)
 
-__all__ = ["COSTS", "PROG", "HelpFormatter", "add_shape_pair_arguments", "example_mesh_path",
+__all__ = ["COSTS", "PROG", "HelpFormatter", "OptionSpelling", "add_cache_arguments",
+           "add_repair_arguments", "add_shape_pair_arguments", "check_output",
+           "components_arg", "example_mesh_path", "paragraphs",
            "fmt_seconds", "int_at_least", "non_negative_float", "non_negative_int", "open_ratio",
-           "positive_int"]
+           "positive_int", "repair_options", "write_vts"]
 
 PROG = "fmap-hier"
 #: The simplifier's collapse costs (``simplify.simplify_mesh(cost=...)``).
@@ -62,6 +73,25 @@ def open_ratio(text: str) -> float:
     return value
 
 
+def paragraphs(*texts: str, width: int = 88) -> str:
+    """``texts`` as paragraphs wrapped at ``width`` columns (never inside an option name), for
+    the raw descriptions of :class:`HelpFormatter`."""
+    return "\n\n".join(textwrap.fill(t, width, break_on_hyphens=False) for t in texts)
+
+
+def components_arg(text: str) -> str | int:
+    """An argparse type: 'all', 'largest' or a positive integer (``keep_components``)."""
+    if text in ("all", "largest"):
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected 'all', 'largest' or a positive integer, got {text!r}")
+    return value
+
 
 def fmt_seconds(seconds: float) -> str:
     """Seconds right-aligned in 9 columns (3 decimals; exponent form past 1e5)."""
@@ -103,3 +133,159 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
                    help="full-resolution ZoomOut iterations at the final size after the last "
                         "step, searching only nearby proxy cells (default: %(default)s; see "
                         "the README)")
+
+
+def check_output(path: Path, *inputs: Path) -> None:
+    """Refuse an output ``path`` whose folder is missing, that is a folder, or that is one of
+    the ``inputs``, before any work is done.
+
+    Raises:
+        StorageError: saying which.
+    """
+    if not path.parent.is_dir():
+        raise StorageError(f"output directory does not exist: {str(path.parent)!r}")
+    if path.is_dir():
+        raise StorageError(f"output is a directory: {str(path)!r}")
+    for src in inputs:
+        if path.exists() and src.exists() and path.resolve() == src.resolve():
+            raise StorageError(f"output would overwrite the input {str(src)!r}")
+
+
+def write_vts(path: Path, indices: Iterable[int]) -> None:
+    """Write a ``.vts`` file atomically: the 0-based ``indices`` (n,), one 1-based index per
+    line (the ground-truth convention of :func:`matching.evaluation.read_vts`)."""
+    from fmap_hier.storage import write_text_atomic
+
+    write_text_atomic(path, "".join(f"{int(i) + 1}\n" for i in indices))
+
+
+def add_cache_arguments(p: argparse.ArgumentParser, *, default: str, none: str) -> None:
+    """``--cache-dir DIR`` or ``--no-cache`` (dest ``cache``, False: the keyword of
+    :func:`fmap_hier.pipeline.match` and :func:`fmap_hier.dataset.run_dataset`); ``default``
+    and ``none`` say where the cache goes by default and what ``--no-cache`` does."""
+    cache = p.add_mutually_exclusive_group()
+    cache.add_argument("--cache-dir", metavar="DIR",
+                       help=f"shape cache folder (default: {default})")
+    cache.add_argument("--no-cache", dest="cache", action="store_false", help=none)
+
+
+#: What ``--repair`` does (:func:`simplify.repair.repair_mesh`), for the help texts.
+REPAIR_STEPS = ("removes NaN/inf and unreferenced vertices, merges duplicate vertices, removes "
+                "collapsed, duplicate and zero-area faces, resolves non-manifold edges, orients "
+                "the faces consistently, splits non-manifold vertices and drops small "
+                "components")
+
+
+def add_repair_arguments(p: argparse.ArgumentParser, *, before: str | None,
+                         note: str = "") -> None:
+    """The options of :class:`simplify.repair.RepairOptions` the command line offers, with
+    their defaults; read them back with :func:`repair_options`.
+
+    ``before``: what the repaired mesh is used for ("simplifying it", "matching them"): the
+    group is opt-in, behind a ``--repair`` switch, and ``note`` ends its description. None
+    (the ``repair`` command, which always repairs): the options alone.
+    """
+    from simplify.repair import NONMANIFOLD_EDGE_MODES, RepairOptions
+
+    defaults = RepairOptions()
+    if before is None:
+        group = p.add_argument_group("repair options")
+        when = ""
+    else:
+        group = p.add_argument_group(
+            "repair (opt-in)", paragraphs(
+                f"--repair cleans a dirty mesh before {before} instead of rejecting it: "
+                f"{REPAIR_STEPS} (simplify.repair.repair_mesh){note}", width=76))
+        group.add_argument("--repair", action="store_true",
+                           help=f"repair the input mesh (see above) before {before}")
+        when = "with --repair, "
+    group.add_argument("--nonmanifold-edges", choices=NONMANIFOLD_EDGE_MODES,
+                       default=defaults.nonmanifold_edges,
+                       help=f"{when}an edge with 3+ faces: 'remove' keeps the two faces best "
+                            "attached to the surface and deletes the others (dangling flaps); "
+                            "'cut' separates all of them along the edge (default: %(default)s)")
+    group.add_argument("--min-component-vertices", type=non_negative_int,
+                       default=defaults.min_component_vertices, metavar="N",
+                       help=f"{when}drop connected pieces with fewer than N vertices "
+                            "(default: %(default)s, the simplifier's minimum)")
+    group.add_argument("--keep-components", type=components_arg,
+                       default=defaults.keep_components, metavar="WHICH",
+                       help=f"{when}'all', 'largest', or a number K: keep the K pieces with the "
+                            "most vertices (default: %(default)s)")
+
+
+def repair_options(args: argparse.Namespace):
+    """The :class:`simplify.repair.RepairOptions` of :func:`add_repair_arguments`'s options,
+    or None without ``--repair`` (a namespace without the switch always repairs).
+
+    Raises:
+        SimplificationError: a repair option given without ``--repair``.
+    """
+    from simplify.repair import RepairOptions
+
+    defaults = RepairOptions()
+    given = {"nonmanifold_edges": args.nonmanifold_edges,
+             "min_component_vertices": args.min_component_vertices,
+             "keep_components": args.keep_components}
+    if not getattr(args, "repair", True):
+        if any(given[name] != getattr(defaults, name) for name in given):
+            raise SimplificationError("--nonmanifold-edges, --min-component-vertices and "
+                                      "--keep-components only apply with --repair")
+        return None
+    return RepairOptions(**given)
+
+
+class OptionSpelling:
+    """Spells a :class:`simplify.errors.Fix` as an option of one subcommand: the option whose
+    argparse ``dest`` is the fix's keyword, so the argparse declarations are the one source
+    of the keyword → option mapping. Called with a fix: ``"--flag"`` (a switch that sets the
+    fix's value), ``"--flag VALUE"``, or None when the subcommand has no such option.
+
+    Args:
+        parser: the subcommand's parser. command: its name (for messages).
+    """
+
+    def __init__(self, parser: argparse.ArgumentParser, command: str):
+        self.command = command
+        self._actions: dict[str, list[argparse.Action]] = {}
+        for action in parser._actions:
+            if action.option_strings:
+                self._actions.setdefault(action.dest, []).append(action)
+
+    def __call__(self, fix: Fix) -> str | None:
+        for action in self._actions.get(fix.keyword, ()):
+            flag = max(action.option_strings, key=len)
+            if action.nargs == 0:  # a switch: store_true / store_false / store_const
+                if action.const == fix.value:
+                    return flag
+            elif (fix.value is not None and not isinstance(fix.value, bool)
+                  and (action.choices is None or fix.value in action.choices)):
+                return f"{flag} {fix.value}"
+        return None
+
+    def explain(self, message: str, fixes: Iterable[Fix], *, repairable: bool = False) -> str:
+        """``message``, then what to do on the command line: the fixes this subcommand can
+        spell ("rerun with --x (...)"); else, for a mesh the repair would fix, the ``repair``
+        command; else the fixes that only the Python API offers, in words."""
+        fixes = tuple(fixes)
+        todo = describe_fixes(fixes, self, verb="rerun with")
+        if not todo and repairable:
+            todo = (f"repair the mesh first with '{PROG} repair MESH -o REPAIRED.ply' (it "
+                    "reports what it changes) and use REPAIRED.ply")
+        elif not todo and fixes:
+            todo = (f"no option of '{PROG} {self.command}' changes this; through the Python "
+                    "API: " + " or ".join(_in_words(f) for f in fixes))
+        return "; ".join(part for part in (message, todo) if part)
+
+    def error_text(self, exc: BaseException) -> str:
+        """The command-line form of an error: a project error's message and fixes (never its
+        Python-only hint); any other error's text."""
+        if not isinstance(exc, FmapHierError):
+            return str(exc)
+        return self.explain(exc.message, exc.fixes, repairable=getattr(exc, "repairable", False))
+
+
+def _in_words(fix: Fix) -> str:
+    """``keyword VALUE (effect)``: a Python-only fix, named without Python syntax."""
+    text = f"{fix.keyword} {fix.value!r}"
+    return f"{text} ({fix.effect})" if fix.effect else text

@@ -7,9 +7,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-import numpy as np
-
-from fmap_hier.commands._common import HelpFormatter
+from fmap_hier.commands._common import HelpFormatter, write_vts
 from fmap_hier.commands.match import add_pair_arguments, report, run_match
 from simplify.errors import StorageError
 
@@ -38,13 +36,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _write_vts(path: Path, indices: np.ndarray) -> None:
-    """A ``.vts`` file: one 1-based vertex index per line."""
-    from fmap_hier.storage import write_text_atomic
-
-    write_text_atomic(path, "".join(f"{i + 1}\n" for i in np.asarray(indices, dtype=np.int64)))
-
-
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from fmap_hier.demo import demo_pair
     from fmap_hier.pipeline import match
@@ -59,8 +50,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     pair = demo_pair()
     write_mesh(folder / "source.obj", pair.V1, pair.F1)
     write_mesh(folder / "target.obj", pair.V2, pair.F2)
-    _write_vts(folder / "source.vts", pair.gt_source)
-    _write_vts(folder / "target.vts", pair.gt_target)
+    write_vts(folder / "source.vts", pair.gt_source)
+    write_vts(folder / "target.vts", pair.gt_target)
     args.gt = (pair.gt_source, pair.gt_target)
     corr = run_match(match, (pair.V1, pair.F1), (pair.V2, pair.F2), args, err,
                      source_name="spot", target_name="spot_bent_remeshed")

@@ -113,7 +113,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         print("no pair file has an evaluation: pass --gt (and --dataset) to evaluate them",
               file=out)
     for r in failed:
-        print(f"failed {r.source} -> {r.target}: {r.reason}", file=err)
+        print(f"failed {r.source} -> {r.target}: "
+              f"{args.option_spelling.explain(r.reason, r.fixes)}", file=err)
     if curve is not None:
         print(f"curve      {curve}", file=out)
     return 1 if failed else 0

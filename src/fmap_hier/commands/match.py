@@ -12,12 +12,16 @@ from typing import Any, TextIO
 from fmap_hier.commands._common import (
     PROG,
     HelpFormatter,
+    add_cache_arguments,
+    add_repair_arguments,
     add_shape_pair_arguments,
+    check_output,
     fmt_seconds,
     non_negative_float,
     positive_int,
+    repair_options,
 )
-from simplify.errors import MeshError, StorageError
+from simplify.errors import MeshError
 
 
 def gt_spec(text: str) -> Any:
@@ -49,12 +53,9 @@ def add_pair_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--regularization", type=non_negative_float, default=0.0, metavar="A",
                    help="weight of the lift's Laplacian-commutativity regulariser "
                         "(default: %(default)s)")
-    cache = p.add_mutually_exclusive_group()
-    cache.add_argument("--cache-dir", metavar="DIR",
-                       help="shape cache folder (default: $FMAP_HIER_CACHE_DIR, else "
-                            "$XDG_CACHE_HOME/fmap-hier, else ~/.cache/fmap-hier)")
-    cache.add_argument("--no-cache", action="store_true",
-                       help="neither read nor write the shape cache")
+    add_cache_arguments(p, default="$FMAP_HIER_CACHE_DIR, else $XDG_CACHE_HOME/fmap-hier, "
+                                   "else ~/.cache/fmap-hier",
+                        none="neither read nor write the shape cache")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object instead of the text summary")
     p.add_argument("--quiet", "-q", action="store_true",
@@ -78,7 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "examples:\n"
             "  fmap-hier match cat0.off cat3.off -o cat0_cat3.h5 --gt identity\n"
             "  fmap-hier match a.obj b.obj -o ab.h5 --gt a.vts,b.vts --json\n"
-            "  fmap-hier match a.obj b.obj -o direct.h5 --coarse 0   # the baseline"
+            "  fmap-hier match a.obj b.obj -o direct.h5 --coarse 0   # the baseline\n"
+            "  fmap-hier match scan1.ply scan2.ply -o scans.h5 --repair   # dirty scans"
         ),
         formatter_class=HelpFormatter,
     )
@@ -90,17 +92,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="evaluate against ground truth: 'identity' (same vertex order) or "
                         "SOURCE.vts,TARGET.vts[,SOURCE.sym.vts] (1-based rows, row j <-> row j)")
     add_pair_arguments(p)
+    add_repair_arguments(p, before="matching them",
+                         note="; the options and what changed are recorded in OUT.h5")
     p.set_defaults(func=run)
-
-
-def check_output(path: Path, *inputs: Path) -> None:
-    if not path.parent.is_dir():
-        raise StorageError(f"output directory does not exist: {str(path.parent)!r}")
-    if path.is_dir():
-        raise StorageError(f"output is a directory: {str(path)!r}")
-    for src in inputs:
-        if path.exists() and src.exists() and path.resolve() == src.resolve():
-            raise StorageError(f"output would overwrite the input {str(src)!r}")
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
@@ -112,8 +106,9 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         if not path.is_file():
             raise MeshError(f"input mesh not found (or not a file): {str(path)!r}")
     check_output(out_path, src, tgt)
+    repair = repair_options(args)
     t0 = time.perf_counter()
-    corr = run_match(match, src, tgt, args, err)
+    corr = run_match(match, src, tgt, args, err, repair=repair)
     corr.save(out_path)
     seconds = time.perf_counter() - t0
     report(corr, args, out, seconds=seconds, output=out_path)
@@ -132,7 +127,7 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
                         k_lift=args.k_lift, regularization=args.regularization,
                         zoomout_samples=args.zoomout_samples,
                         zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
-                        gt=getattr(args, "gt", None), cache=not args.no_cache,
+                        gt=getattr(args, "gt", None), cache=args.cache,
                         cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
                         **extra)
     for w in caught:
@@ -143,13 +138,22 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
     return corr
 
 
+def repair_summary(report: dict[str, Any]) -> str:
+    """One line of what a repair changed (a :class:`simplify.repair.RepairReport` as a dict,
+    as a result file records it)."""
+    from simplify.repair import RepairReport
+
+    return "; ".join(line.strip() for line in RepairReport(**report).lines()[1:-1])
+
+
 def summary_dict(corr, *, seconds: float, output: Path) -> dict[str, Any]:
     d: dict[str, Any] = {
         "seconds": seconds, "output": str(output), "source": corr.source_name,
         "target": corr.target_name, "n_source": corr.n_source, "n_target": corr.n_target,
         "n_coarse_target": None if corr.coarse_p2p is None else int(corr.coarse_p2p.shape[0]),
         "fmap_shape": list(corr.fmap.shape), "timings": corr.timings,
-        "parameters": corr.parameters,
+        "parameters": corr.parameters, "source_repair": corr.source_repair,
+        "target_repair": corr.target_repair,
     }
     if corr.evaluation is not None:
         d["mean_geodesic_error"] = corr.evaluation.mean_geodesic_error
@@ -178,6 +182,9 @@ def report(corr, args: argparse.Namespace, out: TextIO, *, seconds: float,
                      f"refine={refine}, lift={args.lift} (k={args.k_lift}), "
                      f"fine-refine={args.fine_refine}")
     lines.append(f"fmap:         {corr.fmap.shape[0]} x {corr.fmap.shape[1]}")
+    for role, rep in (("source", corr.source_repair), ("target", corr.target_repair)):
+        if rep is not None:
+            lines.append(f"repair:       {role}: {repair_summary(rep)}")
     if corr.evaluation is not None:
         ev = corr.evaluation
         text = f"error:        mean geodesic {ev.mean_geodesic_error:.4f}"

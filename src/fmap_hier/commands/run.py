@@ -9,9 +9,12 @@ from typing import TextIO
 
 from fmap_hier.commands._common import (
     HelpFormatter,
+    add_cache_arguments,
+    add_repair_arguments,
     add_shape_pair_arguments,
     fmt_seconds,
     positive_int,
+    repair_options,
 )
 
 
@@ -58,12 +61,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(DATASET_DIR/corres/NAME.vts and, when present, SOURCE.sym.vts for the "
                         "symmetric error)")
     add_shape_pair_arguments(p)
-    cache = p.add_mutually_exclusive_group()
-    cache.add_argument("--cache-dir", metavar="DIR",
-                       help="shape cache folder (default: RESULTS_DIR/cache, so the results "
-                            "folder is self-contained)")
-    cache.add_argument("--no-cache", action="store_true",
-                       help="keep no shape cache (a temporary one, deleted at the end)")
+    add_repair_arguments(p, before="matching them",
+                         note="; the options and what changed are recorded in each pair file")
+    add_cache_arguments(p, default="RESULTS_DIR/cache, so the results folder is self-contained",
+                        none="keep no shape cache (a temporary one, deleted at the end)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true",
                    help="print summary.json's content instead of the text summary")
@@ -79,8 +80,9 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
     result = run_dataset(
         args.dataset, args.output, pairs=args.pairs, all_pairs=args.all_pairs, gt=args.gt,
-        jobs=args.jobs, scheduler=args.scheduler, cache=not args.no_cache,
+        jobs=args.jobs, scheduler=args.scheduler, cache=args.cache,
         cache_dir=args.cache_dir, k=args.k, coarse=args.coarse, cost=args.cost,
+        repair=repair_options(args),
         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
         zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
         progress=not args.quiet)
@@ -115,7 +117,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         print(f"  {'per pair (mean)':<22}{fmt_seconds(summary['pair_seconds_mean'])}  "
               f"({c['ok']} matched)", file=out)
     for row in result.failures:
-        print(f"failed       {row.source} -> {row.target}: {row.reason}", file=err)
+        print(f"failed       {row.source} -> {row.target}: "
+              f"{args.option_spelling.explain(row.reason, row.fixes)}", file=err)
     print(f"results      {Path(result.results_dir) / 'pairs'}", file=out)
     print(f"summary      {result.summary_csv}, {result.summary_json.name}", file=out)
     return 1 if result.failures else 0

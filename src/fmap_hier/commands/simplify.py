@@ -12,12 +12,13 @@ from fmap_hier.commands._common import (
     COSTS,
     PROG,
     HelpFormatter,
+    add_repair_arguments,
     example_mesh_path,
     fmt_seconds,
     non_negative_float,
-    non_negative_int,
     open_ratio,
     positive_int,
+    repair_options,
 )
 from simplify.errors import MeshError, SimplificationError, SimplificationWarning, StorageError
 from simplify.report import spectral_report
@@ -91,25 +92,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "chosen from the extension by simplify.mesh_io.write_mesh)")
     p.add_argument("--drop-unreferenced", action="store_true",
                    help="drop input vertices that no triangle uses instead of rejecting the mesh")
-    rep = p.add_argument_group(
-        "repair (opt-in)",
-        "--repair cleans a dirty mesh before simplifying instead of rejecting it: removes NaN/inf "
-        "and unreferenced vertices, merges duplicate vertices, removes collapsed, duplicate and "
-        "zero-area faces, resolves non-manifold edges, orients the faces consistently, splits "
-        "non-manifold vertices and drops small components; the report of what changed is "
-        "printed (simplify.repair.repair_mesh)")
-    rep.add_argument("--repair", action="store_true",
-                     help="repair the input mesh (see above) before simplifying it")
-    rep.add_argument("--nonmanifold-edges", choices=("remove", "cut"), default="remove",
-                     help="with --repair, an edge with 3+ faces: 'remove' keeps the two faces "
-                          "best attached to the surface and deletes the others (dangling flaps); "
-                          "'cut' separates all of them along the edge (default: %(default)s)")
-    rep.add_argument("--min-component-vertices", type=non_negative_int, default=4, metavar="N",
-                     help="with --repair, drop connected pieces with fewer than N vertices "
-                          "(default: %(default)s, the simplifier's minimum)")
-    rep.add_argument("--keep-components", type=_components_arg, default="all", metavar="WHICH",
-                     help="with --repair, 'all', 'largest', or a number K: keep the K pieces "
-                          "with the most vertices (default: %(default)s)")
+    add_repair_arguments(p, before="simplifying it",
+                         note="; the report of what changed is printed")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no progress bars and no summary (errors and a warning when the target "
                         "size is not reached still go to stderr)")
@@ -126,19 +110,6 @@ def _prereduce_arg(text: str) -> str | int | None:
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(
             f"expected 'auto', 'none' or a positive vertex count, got {text!r}") from None
-
-
-def _components_arg(text: str) -> str | int:
-    if text in ("all", "largest"):
-        return text
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(
-            f"expected 'all', 'largest' or a positive integer, got {text!r}")
-    return value
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
@@ -166,32 +137,21 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
     # Lazy, and after the cheap checks: the CLI must import (and report usage errors) even where
     # the engine cannot be imported.
+    from fmap_hier.shape import load_mesh
     from simplify import mesh_io, simplify_mesh
 
-    timings: dict[str, float] = {}
+    repair = repair_options(args)
     t0 = time.perf_counter()
     digest = sha256_file(mesh_path)
-    repair = getattr(args, "repair", False)
-    if not repair and (args.nonmanifold_edges != "remove" or args.min_component_vertices != 4
-                       or args.keep_components != "all"):
-        raise SimplificationError("--nonmanifold-edges, --min-component-vertices and "
-                                  "--keep-components only apply with --repair")
-    # (Options passed only when used: keeps the call compatible with stand-ins in tests.)
-    V, F = mesh_io.read_mesh(mesh_path, drop_unreferenced=args.drop_unreferenced,
-                             **({"validate": False} if repair else {}))
-    timings["read"] = time.perf_counter() - t0
-    if repair:
-        from simplify.repair import repair_mesh
-
-        t0 = time.perf_counter()
-        fixed = repair_mesh(V, F, nonmanifold_edges=args.nonmanifold_edges,
-                            min_component_vertices=args.min_component_vertices,
-                            keep_components=args.keep_components)
-        V, F = fixed.V, fixed.F
-        timings["repair"] = time.perf_counter() - t0
-        if not args.quiet:
-            print("repair:", file=out)
-            print("\n".join("  " + line for line in fixed.report.lines()), file=out)
+    mesh = load_mesh(mesh_path, drop_unreferenced=args.drop_unreferenced, repair=repair)
+    V, F = mesh.vertices, mesh.faces
+    repair_seconds = mesh.timings.get("repair")
+    timings = {"read": time.perf_counter() - t0 - (repair_seconds or 0.0)}  # + the hash
+    if repair_seconds is not None:
+        timings["repair"] = repair_seconds
+    if mesh.report is not None and not args.quiet:
+        print("repair:", file=out)
+        print("\n".join("  " + line for line in mesh.report.lines()), file=out)
     n_fine = int(V.shape[0])
 
     if args.ratio is not None:
