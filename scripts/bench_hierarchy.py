@@ -46,6 +46,7 @@ from threadpoolctl import threadpool_limits
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data"
 VARIANTS = {
+    "symmetry=off": {"symmetry": False},
     "zoomout_samples=proxy": {"zoomout_samples": "proxy"},
     "lift=p2p": {"lift": "p2p"},
     "fine_refine=none": {"fine_refine": "none"},
@@ -110,6 +111,7 @@ def main(argv=None) -> int:
         cache = Path(tmp) / "cache"
         run("direct ZoomOut (fine, scratch)", coarse=0, cache_dir=cache)
         run("direct ZoomOut (fine, cached eigenpairs)", coarse=0, cache_dir=cache)
+        run("direct ZoomOut (cached), symmetry=off", coarse=0, cache_dir=cache, symmetry=False)
         run("hierarchy spectral (scratch)", coarse=args.coarse, cache_dir=cache)
         run("hierarchy spectral (cached)", coarse=args.coarse, cache_dir=cache)
         if not args.no_qem:

@@ -112,3 +112,41 @@ def write_off(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
     lines += [f"3 {a} {b} {c}" for a, b, c in F]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _bumps(P: np.ndarray, centres, heights, width: float = 0.08) -> np.ndarray:
+    """Points P (n, 3) of the unit sphere pushed out radially by Gaussian bumps."""
+    r = np.ones(len(P))
+    for c, h in zip(centres, heights, strict=True):
+        c = np.asarray(c, dtype=np.float64) / np.linalg.norm(c)
+        r += h * np.exp(-((P - c) ** 2).sum(axis=1) / width)
+    return P * r[:, None]
+
+
+def bilateral_creature(level: int = 3, bend: float = 0.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A left/right-symmetric blob with two pairs of "limbs" and a "head", different front and
+    back and top and bottom: (V, F, mirror) with mirror (n,) the exact x ↦ −x symmetry as a
+    vertex map (the icosphere's vertex set is symmetric). ``bend`` rotates each point about the
+    x axis by ``bend`` × its height: a near-isometric pose change that keeps the symmetry."""
+    V0, F = icosphere(level)
+    V = _bumps(V0, [(0.7, 0.3, -0.6), (-0.7, 0.3, -0.6), (0.6, -0.4, 0.5), (-0.6, -0.4, 0.5),
+                    (0, 0.8, 0.5)], [0.9, 0.9, 0.5, 0.5, 0.6])
+    V = V * np.array([1.0, 0.8, 1.4])
+    V[:, 1] += 0.25 * V[:, 2] ** 2
+    if bend:
+        a = bend * V[:, 2]
+        y, z = V[:, 1].copy(), V[:, 2].copy()
+        V[:, 1] = np.cos(a) * y - np.sin(a) * z
+        V[:, 2] = np.sin(a) * y + np.cos(a) * z
+    reflected = V0 * np.array([-1.0, 1.0, 1.0])
+    mirror = np.argmin(((reflected[:, None, :] - V0[None, :, :]) ** 2).sum(axis=2), axis=1)
+    return V, F, mirror
+
+
+def chiral_blob(level: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """An elongated blob with three bumps of different sizes on a helix: no mirror symmetry."""
+    V0, F = icosphere(level)
+    angles, heights = (0.0, 2.1, 4.2), (-0.6, 0.0, 0.6)
+    centres = [(np.cos(a), np.sin(a), z) for a, z in zip(angles, heights, strict=True)]
+    return _bumps(V0, centres, [0.9, 0.6, 0.4]) * np.array([1.0, 1.0, 1.8]), F

@@ -20,6 +20,10 @@ descriptors)::
     /simplification/...     the layout of :mod:`fmap_hier.storage` (only with a proxy)
     /coarse/mass            (m,)    float64  proxy lumped mass (only with a proxy)
     /descriptors            (m or n, d) float64
+    /symmetry               (m or n,) int64  the matched mesh's self-symmetry (vertex ↦ mirror
+                                             vertex; attributes ``score``, ``involution_error``,
+                                             ``displacement``, ``descriptor_residual``); absent
+                                             when the shape has none (PreparedShape.symmetry)
 
 Root attributes: ``format``, ``format_version``, ``key``, ``mesh_hash``, ``options`` (JSON),
 ``pipeline_version``, ``package_version``, ``name``, ``scale``, ``timing_<stage>`` and
@@ -52,9 +56,10 @@ from fmap_hier.storage import (
     write_hdf5_atomic,
     write_simplification,
 )
-from matching._checks import check_indices
+from matching._checks import check_indices, check_point_map
 from matching.api import Spectrum
 from matching.fmap_solve import DescriptorTerms, check_terms
+from matching.symmetry import SelfSymmetry
 from simplify.errors import Fix, StorageError
 
 FORMAT = "fmap-hier/shape"
@@ -157,6 +162,10 @@ def save_shape(folder: Path, shape) -> Path:
             write_simplification(fh.create_group("simplification"), shape.simplification)
             fh.create_dataset("coarse/mass", data=shape.coarse.mass)
         fh.create_dataset("descriptors", data=shape.descriptors)
+        if shape.symmetry is not None:
+            ds = fh.create_dataset("symmetry", data=np.asarray(shape.symmetry.p2p, np.int64))
+            for name in SYMMETRY_FIELDS:
+                ds.attrs[name] = np.float64(getattr(shape.symmetry, name))
         attrs = {"format": FORMAT, "format_version": np.int64(FORMAT_VERSION),
                  "key": shape.key, "mesh_hash": shape.mesh_hash,
                  "options": json.dumps(shape.options.as_dict(), sort_keys=True),
@@ -185,6 +194,20 @@ def _read_init_terms(fh: h5py.File, K: int) -> DescriptorTerms | None:
     if not 2 <= terms.k <= K:
         raise ValueError(f"fine/init_terms has k = {terms.k}, the shape {K} eigenpairs")
     return terms
+
+
+#: The measures of a stored self-symmetry (attributes of ``/symmetry``).
+SYMMETRY_FIELDS = ("score", "involution_error", "displacement", "descriptor_residual")
+
+
+def _read_symmetry(fh: h5py.File, n: int) -> SelfSymmetry | None:
+    """The stored self-symmetry, or None when the shape has none; a bad array or missing
+    measure makes the file a miss (ValueError / KeyError)."""
+    ds = fh.get("symmetry")
+    if ds is None:
+        return None
+    p2p = check_point_map(ds[()], n, n)
+    return SelfSymmetry(p2p=p2p, **{name: float(ds.attrs[name]) for name in SYMMETRY_FIELDS})
 
 
 def load_shape(folder: Path, key: str, *, name: str | None = None):
@@ -246,7 +269,8 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
                 options=options, key=key, scale=float(attrs["scale"]), fine=fine,
                 simplification=simp, coarse=coarse, descriptors=fh["descriptors"][()],
                 timings=timings, from_cache=True, fine_samples=samples,
-                init_terms=_read_init_terms(fh, fine.evecs.shape[1]))
+                init_terms=_read_init_terms(fh, fine.evecs.shape[1]),
+                symmetry=_read_symmetry(fh, fh["descriptors"].shape[0]))
     except (OSError, KeyError, ValueError, TypeError, StorageError) as exc:
         warnings.warn(f"ignoring unreadable cache file {str(path)!r}: {exc}; recomputing",
                       CacheWarning, stacklevel=2)

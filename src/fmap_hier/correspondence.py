@@ -17,7 +17,9 @@ Root attributes: ``format``, ``format_version``, ``source_name``, ``target_name`
 ``source_hash``, ``target_hash`` (hex SHA-256 of each mesh's content), ``n_source``,
 ``n_target``, ``parameters`` (JSON object of every option of the run), ``package_version``,
 ``timing_<stage>`` (seconds), ``source_repair`` / ``target_repair`` (JSON: what the repair of
-each input changed, only for repaired inputs), and with an evaluation ``mean_geodesic_error``,
+each input changed, only for repaired inputs), ``orientation`` (JSON: the map's orientation
+score, the ``suspect`` flag and the orientation search's candidates and choice;
+:func:`fmap_hier.pipeline.orientation_record`), and with an evaluation ``mean_geodesic_error``,
 ``mean_symmetric_geodesic_error`` (when a mirrored truth was given), ``n_evaluated`` and
 ``geodesic_method``. Written atomically (temporary file + rename).
 """
@@ -79,6 +81,9 @@ class Correspondence:
         source_repair, target_repair: what the repair of each input changed (the fields of
             :class:`simplify.repair.RepairReport`), None when it was not repaired; the repair
             options are in ``parameters["shape"]["repair"]``.
+        orientation: the map's orientation record (``score``, ``suspect``,
+            ``source_symmetry``, ``search``; :func:`fmap_hier.pipeline.orientation_record`),
+            None for files written before it existed.
     """
 
     fmap: np.ndarray
@@ -96,6 +101,7 @@ class Correspondence:
     package_version: str = field(default_factory=_package_version)
     source_repair: dict[str, Any] | None = None
     target_repair: dict[str, Any] | None = None
+    orientation: dict[str, Any] | None = None
 
     @property
     def n_target(self) -> int:
@@ -129,6 +135,8 @@ class Correspondence:
             for role, report in (("source", self.source_repair), ("target", self.target_repair)):
                 if report is not None:
                     attrs[f"{role}_repair"] = json.dumps(report, sort_keys=True)
+            if self.orientation is not None:
+                attrs["orientation"] = json.dumps(self.orientation, sort_keys=True)
             ev = self.evaluation
             if ev is not None:
                 fh.create_dataset("errors", data=np.asarray(ev.errors, dtype=np.float64))
@@ -190,7 +198,8 @@ def _load(fh: h5py.File) -> Correspondence:
         timings={k[len(TIMING_PREFIX):]: float(v) for k, v in a.items()
                  if k.startswith(TIMING_PREFIX)},
         evaluation=evaluation, package_version=attr_text(a.get("package_version", "unknown")),
-        source_repair=_json_attr(a, "source_repair"), target_repair=_json_attr(a, "target_repair"))
+        source_repair=_json_attr(a, "source_repair"), target_repair=_json_attr(a, "target_repair"),
+        orientation=_json_attr(a, "orientation"))
 
 
 def _json_attr(attrs: h5py.AttributeManager, name: str) -> Any:

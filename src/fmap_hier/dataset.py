@@ -71,7 +71,7 @@ import numpy as np
 from fmap_hier.cache import NO_CACHE
 from fmap_hier.pipeline import PairOptions, pair_parameters
 from fmap_hier.shape import ShapeOptions
-from fmap_hier.storage import file_lock, write_text_atomic
+from fmap_hier.storage import attr_text, file_lock, write_text_atomic
 from simplify.errors import Fix, FmapHierError, StorageError, describe_fixes, python_spelling
 from simplify.repair import RepairOptions
 
@@ -94,8 +94,8 @@ MESH_EXTENSIONS = (".off", ".obj", ".ply")
 GT_MODES = ("identity", "vts")
 #: Columns of ``summary.csv`` (and keys of each pair of ``summary.json``).
 SUMMARY_FIELDS = ("source", "target", "status", "reason", "mean_geodesic_error",
-                  "mean_symmetric_geodesic_error", "seconds", "n_source", "n_target",
-                  "result_file")
+                  "mean_symmetric_geodesic_error", "orientation_score", "suspect", "seconds",
+                  "n_source", "n_target", "result_file")
 #: A pair counts as *flipped* (matched to the mirror image) when its direct mean error exceeds
 #: this many times its symmetric mean error.
 FLIP_RATIO = 2.0
@@ -136,6 +136,9 @@ class PairRow:
             them after it in Python (the command line spells its own options).
         mean_geodesic_error, mean_symmetric_geodesic_error: the evaluation (None without
             ground truth, or without a mirrored truth for the symmetric one).
+        orientation_score, suspect: the map's orientation test and whether it flags the map
+            as probably mirrored in part (``Correspondence.orientation``; None for files
+            without it).
         seconds: wall time of the pair task (for skipped pairs: the match and evaluation times
             recorded in the file when it was computed).
         n_source, n_target: vertex counts (None when the mesh could not be read).
@@ -149,6 +152,8 @@ class PairRow:
     reason: str = ""
     mean_geodesic_error: float | None = None
     mean_symmetric_geodesic_error: float | None = None
+    orientation_score: float | None = None
+    suspect: bool | None = None
     seconds: float = 0.0
     n_source: int | None = None
     n_target: int | None = None
@@ -256,6 +261,11 @@ class DatasetRun:
     def n_flipped(self) -> int:
         return sum(r.flipped for r in self.pairs)
 
+    @property
+    def n_suspect(self) -> int:
+        """Pairs whose map the orientation test flags as probably mirrored in part."""
+        return sum(bool(r.suspect) for r in self.pairs)
+
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``."""
         computed_shapes = [s.seconds for s in self.shapes if s.status == "computed"]
@@ -270,6 +280,7 @@ class DatasetRun:
             "mean_geodesic_error": self.mean_geodesic_error,
             "mean_symmetric_geodesic_error": self.mean_symmetric_geodesic_error,
             "n_flipped": self.n_flipped,
+            "n_suspect": self.n_suspect,
             "flip_rule": f"mean_geodesic_error > {FLIP_RATIO:g} x mean_symmetric_geodesic_error",
             "shape_seconds_mean": _mean(computed_shapes),
             "pair_seconds_mean": _mean(computed_pairs),
@@ -452,6 +463,13 @@ def _is_current(path: Path, expected: dict[str, Any], source_hash: str, target_h
     return gt_tag is None or stored_gt == gt_tag
 
 
+def orientation_fields(record: dict[str, Any] | None) -> dict[str, Any]:
+    """The summary's orientation columns from a correspondence's orientation record."""
+    if record is None:
+        return {"orientation_score": None, "suspect": None}
+    return {"orientation_score": record.get("score"), "suspect": record.get("suspect")}
+
+
 def _existing_row(path: Path, source: str, target: str, results_dir: Path) -> PairRow:
     import h5py
 
@@ -465,6 +483,9 @@ def _existing_row(path: Path, source: str, target: str, results_dir: Path) -> Pa
         return PairRow(source=source, target=target, status="skipped-existing",
                        mean_geodesic_error=num("mean_geodesic_error"),
                        mean_symmetric_geodesic_error=num("mean_symmetric_geodesic_error"),
+                       **orientation_fields(
+                           json.loads(attr_text(a["orientation"])) if "orientation" in a
+                           else None),
                        seconds=seconds, n_source=int(a["n_source"]),
                        n_target=int(a["n_target"]),
                        result_file=str(path.relative_to(results_dir)))
@@ -559,7 +580,7 @@ def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
     return {**row, "status": "ok", "reason": "",
             "mean_geodesic_error": None if ev is None else ev.mean_geodesic_error,
             "mean_symmetric_geodesic_error": None if ev is None
-            else ev.mean_symmetric_geodesic_error,
+            else ev.mean_symmetric_geodesic_error, **orientation_fields(corr.orientation),
             "seconds": time.perf_counter() - t0, "n_source": corr.n_source,
             "n_target": corr.n_target, "result_file": str(out.relative_to(spec["results_dir"])),
             "warnings": _warning_texts(caught)}
@@ -796,6 +817,7 @@ def run_dataset(
     zoomout_samples: int | None = _PAIR["zoomout_samples"],
     zoomout_final_iterations: int = _PAIR["zoomout_final_iterations"],
     init: str = _PAIR["init"],
+    symmetry: bool = _PAIR["symmetry"],
     progress: bool = True,
 ) -> DatasetRun:
     """Match the pairs of a dataset folder (module docstring: stages, files, guarantees).
@@ -816,7 +838,7 @@ def run_dataset(
             (:func:`fmap_hier.shape.prepare_shape`); with ``repair`` every mesh is repaired
             before use (recorded in each pair file's parameters, and in the cache key).
         refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
-            zoomout_final_iterations, init: per-pair
+            zoomout_final_iterations, init, symmetry: per-pair
             options (:class:`fmap_hier.pipeline.PairOptions`; one BLAS thread per task).
             Every default is the pipeline's (``ShapeOptions`` / ``PairOptions``).
         progress: tqdm bars on stderr for each stage.
@@ -843,7 +865,7 @@ def run_dataset(
                             regularization=regularization, fine_refine=fine_refine,
                             zoomout_samples=zoomout_samples,
                             zoomout_final_iterations=zoomout_final_iterations, init=init,
-                            threads=1)
+                            symmetry=symmetry, threads=1)
     pair_list = _normalise_pairs(pairs, all_pairs, dataset)
 
     results = Path(results_dir)
@@ -1135,7 +1157,7 @@ def evaluate_results(results_dir: str | os.PathLike[str], *, gt: str | None = No
                     source, target, status,
                     mean_geodesic_error=None if ev is None else ev.mean_geodesic_error,
                     mean_symmetric_geodesic_error=None if ev is None
-                    else ev.mean_symmetric_geodesic_error,
+                    else ev.mean_symmetric_geodesic_error, **orientation_fields(corr.orientation),
                     seconds=time.perf_counter() - t0, n_source=corr.n_source,
                     n_target=corr.n_target, result_file=rel))
             except Exception as exc:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from numbers import Integral
 from typing import Any
@@ -43,6 +44,8 @@ from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.knn import MatchingError
+from matching.orientation_search import OrientationSearch
+from matching.symmetry import SUSPECT_SCORE, MirroredMapWarning, orientation_score
 from matching.zoomout import zoomout
 from simplify.repair import RepairOptions, RepairReport
 from simplify.threads import blas_threads
@@ -92,6 +95,11 @@ class PairOptions:
         init: where the initial map is fitted with proxies: "fine" (then restricted to the
             proxies) or "proxy" (module docstring).
         orientation: orientation-preserving term in the initial map.
+        symmetry: search the map's orientation with the source's self-symmetry
+            (:mod:`matching.orientation_search`: the initial map and its compositions with the
+            symmetry, refined by ZoomOut, and a mirrored map replaced by a direct one), on the
+            proxies or, for direct matching, on the fine meshes; no effect when the source has
+            no symmetry.
         threads: BLAS threads (threadpoolctl) for the pair stage.
     """
 
@@ -108,6 +116,7 @@ class PairOptions:
     n_probe: int = 16
     init: str = "fine"
     orientation: bool = True
+    symmetry: bool = True
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -220,17 +229,22 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                        zoomout_final_iterations=options.zoomout_final_iterations,
                        descriptors1=x.descriptors if cached_descr else None,
                        descriptors2=y.descriptors if cached_descr else None,
-                       fmap_init=fmap_init, threads=options.threads, progress=progress)
+                       fmap_init=fmap_init, symmetry1=_symmetry(x, options),
+                       threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
     if fmap_init is None:
         timings[f"{'' if direct else 'coarse_'}init"] = res.timings.get("init", 0.0)
     timings[f"{'' if direct else 'coarse_'}refine"] = res.timings.get("refine", 0.0)
+    if "orientation_search" in res.timings:
+        timings[f"{'' if direct else 'coarse_'}orientation_search"] = \
+            res.timings["orientation_search"]
 
     coarse_fmap = coarse_p2p = None
     if direct:
         fmap, p2p = res.fmap_12, res.p2p_21
     else:
         fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, options, timings)
+    orientation = orientation_record(x, y, p2p, res.orientation)
     timings["total"] = time.perf_counter() - t_start
 
     params = pair_parameters(x.options, options)
@@ -238,12 +252,35 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                           source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
                           target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
                           timings=timings, source_repair=_report_dict(x.repair_report),
-                          target_repair=_report_dict(y.repair_report))
+                          target_repair=_report_dict(y.repair_report), orientation=orientation)
     if gt is not None:
         t0 = time.perf_counter()
         corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
         corr.timings["evaluate"] = time.perf_counter() - t0
     return corr
+
+
+def _symmetry(x: PreparedShape, options: PairOptions) -> np.ndarray | None:
+    """The source's self-symmetry for the orientation search, or None (off, or none)."""
+    return x.symmetry.p2p if options.symmetry and x.symmetry is not None else None
+
+
+def orientation_record(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
+                       search: OrientationSearch | None) -> dict[str, Any]:
+    """What a :class:`Correspondence` records of the map's orientation (JSON types):
+    ``score`` (:func:`matching.symmetry.orientation_score` of the fine map), ``suspect``
+    (score < :data:`matching.symmetry.SUSPECT_SCORE`; warns :class:`MirroredMapWarning`),
+    ``source_symmetry`` (whether the source has one) and ``search`` (the orientation search's
+    record, None when it did not run)."""
+    score = orientation_score(x.vertices, x.faces, y.vertices, y.faces, p2p).score
+    suspect = bool(score < SUSPECT_SCORE)  # (NaN: every image degenerate → not suspect)
+    if suspect:
+        warnings.warn(f"{x.name} → {y.name}: the map keeps the orientation on only "
+                      f"{score:.0%} of {y.name}'s surface; it is probably mirrored in part "
+                      "(left and right swapped)", MirroredMapWarning, stacklevel=3)
+    return {"score": float(score), "suspect": suspect,
+            "source_symmetry": x.symmetry is not None,
+            "search": None if search is None else search.as_dict()}
 
 
 def _report_dict(report: RepairReport | None) -> dict[str, Any] | None:
@@ -432,7 +469,8 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
           refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
           k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
           zoomout_samples: int | None = 2500, zoomout_final_iterations: int = 0,
-          init: str = "fine", gt: Any = None, repair: bool | RepairOptions | None = None,
+          init: str = "fine", symmetry: bool = True, gt: Any = None,
+          repair: bool | RepairOptions | None = None,
           cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
           target_name: str | None = None, threads: int = 1, jobs: int = 2,
@@ -444,7 +482,7 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
         coarse: proxy size (0: match the fine meshes directly, the baseline). k: eigenpairs.
         cost: the simplifier's cost ("spectral", or "qem" / "edge_length" for comparison).
         refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
-            zoomout_final_iterations, init, threads: :class:`PairOptions`.
+            zoomout_final_iterations, init, symmetry, threads: :class:`PairOptions`.
         gt: ground truth for an evaluation (:func:`ground_truth`), or None.
         repair: repair both meshes first instead of rejecting an invalid one (True, or
             :class:`simplify.repair.RepairOptions`; :func:`fmap_hier.shape.load_mesh`); recorded
@@ -464,7 +502,7 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
                           regularization=regularization, fine_refine=fine_refine,
                           zoomout_samples=zoomout_samples,
                           zoomout_final_iterations=zoomout_final_iterations, init=init,
-                          threads=threads)
+                          symmetry=symmetry, threads=threads)
     t_start = time.perf_counter()
     shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
                                         jobs=jobs, k=k, coarse=coarse, cost=cost, cache=cache,

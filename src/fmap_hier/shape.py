@@ -30,6 +30,7 @@ import numpy as np
 from matching.api import Spectrum, initial_map_terms, mesh_spectrum
 from matching.descriptors import KINDS, descriptors
 from matching.fmap_solve import DescriptorTerms
+from matching.symmetry import SelfSymmetry, self_symmetry
 from matching.zoomout import farthest_point_sampling
 from simplify.errors import Fix, MeshError, SimplificationError
 from simplify.operators import normalize_area, vertex_masses
@@ -44,7 +45,7 @@ __all__ = ["REPAIR", "LoadedMesh", "PreparedShape", "ShapeOptions", "load_mesh",
 #: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
 #: the descriptors, ``orientation_operators``, ``multiplicative_operators`` or the descriptor
 #: normalisation of ``matching`` must bump it.)
-PIPELINE_VERSION = 2
+PIPELINE_VERSION = 3
 
 #: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
 #: stage's defaults (``PairOptions``: a k_lift = k_init = 20 start, 2,500 samples, seed 0):
@@ -65,6 +66,9 @@ FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage
 #: reductions round differently, and the two paths would not give the same bits.
 FINE_INIT_K = 20
 FINE_INIT_THREADS = 1
+#: Size of the reversing map that :func:`matching.symmetry.self_symmetry` fits (the initial
+#: map's default size; fewer when the shape has fewer eigenpairs).
+SYMMETRY_K_INIT = 20
 
 #: The fix of a repairable mesh error (:attr:`simplify.errors.MeshError.repairable`), offered
 #: by every loader with a ``repair`` option (:func:`load_mesh`).
@@ -150,8 +154,8 @@ class PreparedShape:
         coarse: :class:`matching.Spectrum` of the proxy (None without a proxy).
         descriptors: (m, d) descriptors of the proxy, or (n, d) of the fine mesh without one.
         timings: seconds of each stage when it was computed ("read", "repair", "eigensolve",
-            "simplify", "coarse_eigensolve", "descriptors", "zoomout_samples", "init_terms",
-            "total").
+            "simplify", "coarse_eigensolve", "descriptors", "symmetry", "zoomout_samples",
+            "init_terms", "total").
         from_cache: whether this object was read from the cache.
         fine_samples: (FINE_SAMPLES_COUNT,) farthest-point samples of the fine vertices in
             Φ[:, :FINE_SAMPLES_DIM] (seed 0), or None when the mesh is not larger than that
@@ -160,6 +164,10 @@ class PreparedShape:
         init_terms: the fine init's :class:`matching.DescriptorTerms` at k = FINE_INIT_K with
             orientation operators (shapes with a proxy and ≥ FINE_INIT_K eigenpairs), or None;
             see :meth:`fine_init_terms`.
+        symmetry: the intrinsic left/right symmetry of the matched mesh (the proxy, or the fine
+            mesh without one; :func:`matching.symmetry.self_symmetry`), or None when the shape
+            has none that passes its tests; the pair stage searches the map's orientation with
+            it (:mod:`matching.orientation_search`).
         repair_report: what the repair of the input changed
             (:class:`simplify.repair.RepairReport`; None without ``options.repair``).
         vertex_map: (n,) the input's vertex of each vertex when the repair renumbered them,
@@ -182,6 +190,7 @@ class PreparedShape:
     from_cache: bool = False
     fine_samples: np.ndarray | None = None
     init_terms: DescriptorTerms | None = None
+    symmetry: SelfSymmetry | None = None
     repair_report: RepairReport | None = None
     vertex_map: np.ndarray | None = None
 
@@ -388,6 +397,12 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
     descr = descriptors(matched.evals, matched.evecs, matched.mass, kind=options.descriptor,
                         n_descr=options.n_descr, subsample=options.descr_subsample)
     timings["descriptors"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
+    symmetry = self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
+                             k_init=min(SYMMETRY_K_INIT, matched.evals.size),
+                             threads=FINE_INIT_THREADS)
+    timings["symmetry"] = time.perf_counter() - t0
     samples = None
     if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
         t0 = time.perf_counter()
@@ -406,7 +421,7 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
                          key=shape_key(digest, options), scale=scale, fine=fine,
                          simplification=simp, coarse=coarse, descriptors=descr,
                          timings=timings, from_cache=False, fine_samples=samples,
-                         init_terms=terms)
+                         init_terms=terms, symmetry=symmetry)
 
 
 def _without_fine_basis(s: Simplification) -> Simplification:

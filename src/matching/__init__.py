@@ -35,7 +35,15 @@ from matching.fmap_solve import DescriptorTerms, FmapFit, fit_fmap
 from matching.geodesics import geodesic_distances, geodesic_matrix
 from matching.icp import RefineResult, icp_refine
 from matching.knn import MatchingError, nearest_neighbors
+from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import PMFResult, pmf
+from matching.symmetry import (
+    OrientationScore,
+    SelfSymmetry,
+    orientation_score,
+    self_symmetry,
+    symmetry_quality,
+)
 from matching.zoomout import zoomout
 
 __all__ = [
@@ -46,8 +54,11 @@ __all__ = [
     "MatchEvaluation",
     "MatchResult",
     "MatchingError",
+    "OrientationScore",
+    "OrientationSearch",
     "PMFResult",
     "RefineResult",
+    "SelfSymmetry",
     "Spectrum",
     "bcicp_refine",
     "bijectivity",
@@ -67,10 +78,14 @@ __all__ = [
     "match_meshes",
     "mesh_spectrum",
     "nearest_neighbors",
+    "orientation_score",
     "p2p_to_fmap",
     "pmf",
     "read_vts",
+    "search_orientation",
+    "self_symmetry",
     "symmetric_geodesic_errors",
+    "symmetry_quality",
     "wks",
     "zoomout",
 ]

@@ -13,9 +13,16 @@ from numbers import Integral
 
 import numpy as np
 
-from matching._checks import blas_threads, check_count, check_fmap, check_matrix, check_mesh
+from matching._checks import (
+    blas_threads,
+    check_count,
+    check_fmap,
+    check_matrix,
+    check_mesh,
+    check_point_map,
+)
 from matching.bcicp import bcicp_refine
-from matching.conversions import fmap_to_p2p
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors
 from matching.fmap_solve import (
     DescriptorTerms,
@@ -26,6 +33,7 @@ from matching.fmap_solve import (
 )
 from matching.icp import icp_refine
 from matching.knn import MatchingError, check_precision
+from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import pmf
 from matching.zoomout import zoomout
 from simplify.eigen import laplacian_eigenpairs
@@ -57,6 +65,7 @@ class MatchResult:
         refine: the refinement used.
         timings: seconds per stage ("eigensolve", "descriptors", "init", "refine", "total").
         p2p_12: (n1,) the reverse point map when the refinement provides one (BCICP), else None.
+        orientation: the orientation search's record (with ``symmetry1``), else None.
     """
 
     fmap_12: np.ndarray
@@ -65,6 +74,7 @@ class MatchResult:
     refine: str
     timings: dict[str, float] = field(default_factory=dict)
     p2p_12: np.ndarray | None = None
+    orientation: OrientationSearch | None = None
 
 
 def mesh_spectrum(V: np.ndarray, F: np.ndarray, k: int) -> tuple[np.ndarray, Spectrum]:
@@ -224,6 +234,7 @@ def match_meshes(
     descriptors1: np.ndarray | None = None,
     descriptors2: np.ndarray | None = None,
     fmap_init: np.ndarray | None = None,
+    symmetry1: np.ndarray | None = None,
     threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
@@ -276,6 +287,12 @@ def match_meshes(
             one (no descriptors are computed; e.g. a map estimated on other meshes and
             transported, as the hierarchical pipeline does; :func:`fit_initial_map` is the
             default init on its own).
+        symmetry1: (n1,) shape 1's intrinsic self-symmetry (vertex ↦ mirror vertex;
+            :func:`matching.symmetry.self_symmetry`), or None. With it the orientation is
+            searched (:mod:`matching.orientation_search`): the initial map and its
+            compositions with the symmetry are refined by ZoomOut, one is chosen by its rule,
+            and ``refine`` then starts from it (``"zoomout"``: the winner is the result).
+            ``MatchResult.orientation`` records the search.
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -289,12 +306,12 @@ def match_meshes(
                       zoomout_final_iterations=zoomout_final_iterations,
                       zoomout_search_precision=zoomout_search_precision,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
-                      progress=progress)
+                      symmetry1=symmetry1, progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
-           zoomout_search_precision, given, fmap_init,
+           zoomout_search_precision, given, fmap_init, symmetry1,
            progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
@@ -341,23 +358,40 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         C0 = check_fmap(fmap_init, name="fmap_init", shape=(k_init, k_init))
         timings["descriptors"] = timings["init"] = 0.0
 
-    t0 = time.perf_counter()
-    p2p_12 = None
-    if refine == "none":
-        C, p2p = C0, fmap_to_p2p(C0, phi1, phi2)
-    elif refine == "icp":
-        res = icp_refine(C0, phi1[:, :k_init], phi2[:, :k_init])
-        C, p2p = res.fmap_12, res.p2p_21
-    elif refine == "zoomout":
-        samples = zoomout_samples
-        if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
-            samples = None
-        res = zoomout(C0, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples,
+    samples = zoomout_samples
+    if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
+        samples = None
+
+    def zoomout_from(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        res = zoomout(C, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples,
                       final_iterations=zoomout_final_iterations,
                       search_precision=zoomout_search_precision)
+        return res.fmap_12, res.p2p_21
+
+    search = None
+    if symmetry1 is not None:
+        t0 = time.perf_counter()
+        symmetry1 = check_point_map(symmetry1, n1, n1)
+        search = search_orientation(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
+                                    zoomout_from)
+        timings["orientation_search"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    p2p_12 = None
+    # A search that keeps the fitted map leaves the refinement exactly as without it.
+    kept = search is None or search.choice == "fitted"
+    start = C0 if kept else p2p_to_fmap(search.p2p_21, phi1[:, :k_init], phi2[:, :k_init], m2)
+    if refine == "zoomout" and search is not None:
+        C, p2p = search.fmap_12, search.p2p_21  # the candidates are ZoomOut's own results
+    elif refine == "zoomout":
+        C, p2p = zoomout_from(C0)
+    elif refine == "none":
+        C, p2p = start, fmap_to_p2p(start, phi1, phi2)
+    elif refine == "icp":
+        res = icp_refine(start, phi1[:, :k_init], phi2[:, :k_init])
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "bcicp":
-        res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=C0,
+        res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=start,
                            k=k_init, progress=progress)
         C, p2p, p2p_12 = res.fmap_12, res.p2p_21, res.p2p_12
     else:  # pmf
@@ -365,9 +399,9 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
             raise MatchingError(f"the Product Manifold Filter needs shapes of equal size, got "
                                 f"{n1} and {n2} vertices",
                                 fixes=[Fix("refine", "bcicp"), Fix("refine", "zoomout")])
-        res = pmf(ev1, phi1, m1, ev2, phi2, m2, p2p_init_21=fmap_to_p2p(C0, phi1, phi2), k=k)
+        res = pmf(ev1, phi1, m1, ev2, phi2, m2, p2p_init_21=fmap_to_p2p(start, phi1, phi2), k=k)
         C, p2p = res.fmap_12, res.p2p_21
     timings["refine"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return MatchResult(fmap_12=C, p2p_21=p2p, fmap_init=C0, refine=refine, timings=timings,
-                       p2p_12=p2p_12)
+                       p2p_12=p2p_12, orientation=search)

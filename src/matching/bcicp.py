@@ -130,6 +130,7 @@ from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
 from matching.knn import MatchingError, nearest_neighbors
+from matching.orientation import image_orientation, vertex_normals
 
 __all__ = [
     "BCICPIteration",
@@ -288,11 +289,7 @@ def _make_side(V: np.ndarray, F: np.ndarray, D: np.ndarray, mass: np.ndarray) ->
     A2.setdiag(0.0)
     A2.eliminate_zeros()
     A2.data[:] = 1.0
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area-weighted face normals
-    N = np.zeros((n, 3))
-    for c in range(3):
-        np.add.at(N, F[:, c], fn)
-    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    N = vertex_normals(V, F)
     edge_len = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     return _Side(V=V, F=F, D=D, Dsq=D * D, edges=E, edge_len=edge_len, ring1=A, ring2=A2,
                  normals=N, v_cross_n=np.cross(V, N), h=float(edge_len.mean()),
@@ -330,18 +327,6 @@ def _stress_cost(rows: np.ndarray, anchors: np.ndarray, p2p: np.ndarray, src: _S
     count = np.bincount(i, minlength=rows.size)
     cost /= (np.maximum(count, 1) * tgt.h ** 2)[:, None]
     return cost, count
-
-
-def _image_orientation(p2p: np.ndarray, src: _Side, tgt: _Side) -> np.ndarray:
-    """(f,) signed orientation of each source triangle's image w.r.t. the target normals.
-
-    o_f = ((P_b − P_a) × (P_c − P_a)) · (N_a + N_b + N_c) with P = V_t[p2p[F_s]]; 0 when the
-    image is degenerate (two corners on one vertex).
-    """
-    T = p2p[src.F]
-    P = tgt.V[T]
-    nrm = tgt.normals[T].sum(axis=1)
-    return np.einsum("ij,ij->i", np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), nrm)
 
 
 def _dominant_sign(orient: np.ndarray) -> float:
@@ -400,7 +385,7 @@ def _bad_vertices(p2p: np.ndarray, src: _Side, tgt: _Side, scale: float, thresho
     deg = np.bincount(src.edges.ravel(), minlength=n)
     n_disc = np.bincount(src.edges[disc].ravel(), minlength=n)
     bad |= 2 * n_disc > deg
-    orient = _image_orientation(p2p, src, tgt)
+    orient = image_orientation(tgt.V, tgt.normals, src.F, p2p)
     sign = _dominant_sign(orient)
     flipped = sign * orient < 0
     flipped_fraction = float(flipped.mean())
@@ -896,5 +881,5 @@ def _iteration_stats(it: int, p2p_21: np.ndarray, p2p_12: np.ndarray, S1: _Side,
 
 
 def _flip_fraction(p2p: np.ndarray, src: _Side, tgt: _Side) -> float:
-    orient = _image_orientation(p2p, src, tgt)
+    orient = image_orientation(tgt.V, tgt.normals, src.F, p2p)
     return float(np.mean(_dominant_sign(orient) * orient < 0))

@@ -36,9 +36,11 @@ __all__ = [
     "face_normals_and_areas",
     "gradient_operator",
     "hat_gradients",
+    "image_orientation",
     "orientation_operator",
     "orientation_operators",
     "rotated_gradients",
+    "vertex_normals",
 ]
 
 
@@ -52,6 +54,34 @@ def face_normals_and_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np
     norm = np.linalg.norm(cross, axis=1)
     normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
     return normals, 0.5 * norm
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (n, 3): the normalised sum of the (area-scaled) normals
+    of the faces around each vertex; zero for a vertex in no face or only in degenerate ones."""
+    V, F = check_mesh(V, F)
+    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # 2 a_t n_t
+    N = np.zeros_like(V)
+    for c in range(3):
+        np.add.at(N, F[:, c], cross)
+    norm = np.linalg.norm(N, axis=1, keepdims=True)
+    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
+
+
+def image_orientation(V1: np.ndarray, normals1: np.ndarray, F2: np.ndarray,
+                      p2p_21: np.ndarray) -> np.ndarray:
+    """(f2,) signed orientation of the image of each triangle of shape 2 on shape 1.
+
+    For a face (a, b, c) of F2 with images P = V1[p2p_21[(a, b, c)]]:
+    o = ((P_b − P_a) × (P_c − P_a)) · (N_a + N_b + N_c), N = ``normals1`` at the images. With
+    both meshes consistently oriented (outward normals, say), o > 0 where the map keeps the
+    orientation, o < 0 where it mirrors it, 0 where the image is degenerate (two corners on one
+    vertex). Arrays are trusted (callers validate: ``p2p_21`` indexes V1's rows).
+    """
+    T = p2p_21[F2]
+    P = V1[T]
+    return np.einsum("ij,ij->i", np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]),
+                     normals1[T].sum(axis=1))
 
 
 def hat_gradients(V: np.ndarray, F: np.ndarray) -> np.ndarray:

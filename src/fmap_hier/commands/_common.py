@@ -133,6 +133,10 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
                    help="full-resolution ZoomOut iterations at the final size after the last "
                         "step, searching only nearby proxy cells (default: %(default)s; see "
                         "the README)")
+    p.add_argument("--no-symmetry", dest="symmetry", action="store_false",
+                   help="skip the orientation search: by default the initial map and its "
+                        "compositions with the source's left/right self-symmetry are refined "
+                        "and a mirrored one is replaced by a direct one (against mirror flips)")
 
 
 def check_output(path: Path, *inputs: Path) -> None:

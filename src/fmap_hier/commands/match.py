@@ -127,7 +127,7 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
                         k_lift=args.k_lift, regularization=args.regularization,
                         zoomout_samples=args.zoomout_samples,
                         zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
-                        gt=getattr(args, "gt", None), cache=args.cache,
+                        symmetry=args.symmetry, gt=getattr(args, "gt", None), cache=args.cache,
                         cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
                         **extra)
     for w in caught:
@@ -153,13 +153,28 @@ def summary_dict(corr, *, seconds: float, output: Path) -> dict[str, Any]:
         "n_coarse_target": None if corr.coarse_p2p is None else int(corr.coarse_p2p.shape[0]),
         "fmap_shape": list(corr.fmap.shape), "timings": corr.timings,
         "parameters": corr.parameters, "source_repair": corr.source_repair,
-        "target_repair": corr.target_repair,
+        "target_repair": corr.target_repair, "orientation": corr.orientation,
     }
     if corr.evaluation is not None:
         d["mean_geodesic_error"] = corr.evaluation.mean_geodesic_error
         d["mean_symmetric_geodesic_error"] = corr.evaluation.mean_symmetric_geodesic_error
         d["n_evaluated"] = int(corr.evaluation.errors.size)
     return d
+
+
+def orientation_summary(record: dict[str, Any]) -> str:
+    """One line of a correspondence's orientation record (``Correspondence.orientation``)."""
+    text = f"score {record['score']:.3f} (share of the target whose image keeps its orientation)"
+    search = record.get("search")
+    if search is not None:
+        text += (f"; searched {len(search['scores'])} candidates with the source's symmetry, "
+                 f"chose {search['choice']} (reversed share {search['reversed_before']:.3f} -> "
+                 f"{search['reversed_after']:.3f})")
+    elif not record.get("source_symmetry"):
+        text += "; the source has no self-symmetry, no search"
+    if record.get("suspect"):
+        text += "; SUSPECT: probably mirrored in part"
+    return text
 
 
 def report(corr, args: argparse.Namespace, out: TextIO, *, seconds: float,
@@ -185,6 +200,8 @@ def report(corr, args: argparse.Namespace, out: TextIO, *, seconds: float,
     for role, rep in (("source", corr.source_repair), ("target", corr.target_repair)):
         if rep is not None:
             lines.append(f"repair:       {role}: {repair_summary(rep)}")
+    if corr.orientation is not None:
+        lines.append(f"orientation:  {orientation_summary(corr.orientation)}")
     if corr.evaluation is not None:
         ev = corr.evaluation
         text = f"error:        mean geodesic {ev.mean_geodesic_error:.4f}"

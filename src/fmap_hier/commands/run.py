@@ -85,7 +85,7 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         repair=repair_options(args),
         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
         zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
-        progress=not args.quiet)
+        symmetry=args.symmetry, progress=not args.quiet)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2), file=out)
@@ -104,6 +104,11 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             line += (f" (symmetric {result.mean_symmetric_geodesic_error:.4f}; "
                      f"{result.n_flipped} flipped: direct > 2x symmetric)")
         print(line, file=out)
+    suspects = [r for r in result.pairs if r.suspect]
+    if suspects:
+        print(f"suspect      {len(suspects)} pair(s) whose map the orientation test flags as "
+              "probably mirrored in part: "
+              + ", ".join(f"{r.source} -> {r.target}" for r in suspects), file=out)
     print("time (s)", file=out)
     st = result.stage_seconds
     for stage in ("read", "shapes", "pairs"):

@@ -1,0 +1,171 @@
+#!/usr/bin/env python
+"""Mirror flips: per-class tables of dataset runs, and the orientation test as a classifier.
+
+``--runs DIR ...``: for each ``fmap-hier run`` results folder (its ``summary.json``), one row
+per shape class (the name without its trailing digits) and the total: pairs, mean geodesic
+error, mean symmetric-aware error, flipped pairs (direct error > 2 × symmetric), pairs flagged
+``suspect`` by the orientation test, mean pair time. Run the folders to compare with the same
+pairs, e.g. the defaults and ``--no-symmetry``.
+
+``--classify``: on every pair of a pairs file (default: TOSCA-5K's 134 test pairs), the two
+candidates the orientation test must tell apart — the pipeline's fitted initial map and its
+composition with the source's self-symmetry — each refined on the proxies with the pipeline's
+proxy refinement, lifted and polished as the pipeline does; prints how often the candidate
+with the higher fine orientation score is the one with the lower geodesic error (per class and
+in all), and the scores of correct and mirrored maps. Shapes come from (and go to) the shape
+cache ``--cache-dir``. One BLAS thread.
+
+Examples::
+
+    python scripts/bench_orientation.py --runs /tmp/runs/hier_sym /tmp/runs/hier_nosym
+    python scripts/bench_orientation.py --classify --cache-dir /tmp/runs/cache --markdown
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
+FLIP_RATIO = 2.0
+
+
+def shape_class(name: str) -> str:
+    return re.sub(r"\d+$", "", name)
+
+
+def table(rows: list[list[str]], header: list[str], markdown: bool) -> str:
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    return "\n".join(fmt.format(*r) for r in [header, *rows])
+
+
+def summarise_runs(folders: list[Path], markdown: bool) -> None:
+    header = ["run", "class", "pairs", "error", "symmetric", "flipped", "suspect",
+              "s/pair"]
+    rows = []
+    for folder in folders:
+        summary = json.loads((folder / "summary.json").read_text())
+        pairs = [p for p in summary["pairs"] if p["status"] in ("ok", "skipped-existing")]
+        groups: dict[str, list[dict]] = {}
+        for p in pairs:
+            groups.setdefault(shape_class(p["source"]), []).append(p)
+        groups["all"] = pairs
+        for cls, ps in groups.items():
+            err = [p["mean_geodesic_error"] for p in ps]
+            sym = [p["mean_symmetric_geodesic_error"] for p in ps]
+            flipped = sum(e > FLIP_RATIO * s for e, s in zip(err, sym, strict=True))
+            suspect = sum(bool(p.get("suspect")) for p in ps)
+            rows.append([folder.name, cls, str(len(ps)), f"{np.mean(err):.4f}",
+                         f"{np.mean(sym):.4f}", str(flipped), str(suspect),
+                         f"{np.mean([p['seconds'] for p in ps]):.2f}"])
+    print(table(rows, header, markdown))
+
+
+def classify(args: argparse.Namespace) -> None:
+    from fmap_hier.pipeline import (
+        PairOptions,
+        _fine_initial_map,
+        _lift_and_polish,
+        evaluate_point_map,
+    )
+    from fmap_hier.shape import prepare_shape
+    from matching.api import match_meshes
+    from matching.conversions import p2p_to_fmap
+    from matching.symmetry import orientation_score
+
+    data = Path(args.data)
+    pairs = [line.split() for line in (Path(args.pairs) if args.pairs else
+                                       data / "test_pairs.txt").read_text().splitlines()
+             if line.strip() and not line.startswith("#")]
+    pairs = pairs[args.offset::args.stride]
+    options = PairOptions()
+    shapes = {}
+    results = []
+    for a, b in pairs:
+        for name in (a, b):
+            if name not in shapes:
+                shapes[name] = prepare_shape(data / f"{name}.off", cache_dir=args.cache_dir)
+        x, y = shapes[a], shapes[b]
+        if x.symmetry is None:
+            print(f"{a} -> {b}: the source has no self-symmetry; skipped", flush=True)
+            continue
+        gt = (data / "corres" / f"{a}.vts", data / "corres" / f"{b}.vts",
+              data / "corres" / f"{a}.sym.vts")
+        t0 = time.perf_counter()
+        C0 = _fine_initial_map(x, y, options, {})
+        k = options.k_init
+        mirror = p2p_to_fmap(x.symmetry.p2p, x.coarse.evecs[:, :k], x.coarse.evecs[:, :k],
+                             x.coarse.mass)
+        out = {"pair": (a, b)}
+        for label, start in (("fitted", C0), ("fitted∘S", C0 @ mirror)):
+            res = match_meshes(*x.matched_mesh, *y.matched_mesh, refine="bcicp",
+                               k=min(x.coarse.evecs.shape[1], y.coarse.evecs.shape[1],
+                                     x.options.k),
+                               k_init=k, spectrum1=x.coarse, spectrum2=y.coarse,
+                               fmap_init=start, zoomout_final_iterations=0)
+            _, p2p, _, _ = _lift_and_polish(x, y, res.p2p_21, options, {})
+            ev = evaluate_point_map(p2p, x.vertices, x.faces, gt, y.n_vertices,
+                                    max_evaluated=args.evaluated)
+            score = orientation_score(x.vertices, x.faces, y.vertices, y.faces, p2p).score
+            out[label] = (ev.mean_error, ev.mean_symmetric_error, score)
+        out["seconds"] = time.perf_counter() - t0
+        (ea, _, sa), (eb, _, sb) = out["fitted"], out["fitted∘S"]
+        out["right"] = (sa > sb) == (ea < eb)
+        results.append(out)
+        print(f"{a} -> {b}: fitted err {ea:.4f} score {sa:.3f} | fitted∘S err {eb:.4f} "
+              f"score {sb:.3f} | test {'right' if out['right'] else 'WRONG'}", flush=True)
+    groups: dict[str, list[dict]] = {}
+    for r in results:
+        groups.setdefault(shape_class(r["pair"][0]), []).append(r)
+    groups["all"] = results
+    rows = []
+    for cls, rs in groups.items():
+        direct = [max(r["fitted"][2], r["fitted∘S"][2]) for r in rs]
+        mirrored = [min(r["fitted"][2], r["fitted∘S"][2]) for r in rs]
+        rows.append([cls, str(len(rs)), f"{sum(r['right'] for r in rs)}",
+                     f"{100 * np.mean([r['right'] for r in rs]):.1f} %",
+                     f"{np.min(direct):.3f}–{np.max(direct):.3f}",
+                     f"{np.min(mirrored):.3f}–{np.max(mirrored):.3f}"])
+    print(table(rows, ["class", "pairs", "test right", "share", "higher score",
+                       "lower score"], args.markdown))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", nargs="+", type=Path, help="results folders of fmap-hier run")
+    p.add_argument("--classify", action="store_true", help="the classifier benchmark")
+    p.add_argument("--data", default=str(DEFAULT_DATA), help="TOSCA-5K folder")
+    p.add_argument("--pairs", help="pairs file (default: DATA/test_pairs.txt)")
+    p.add_argument("--cache-dir", help="shape cache (default: fmap-hier's)")
+    p.add_argument("--stride", type=int, default=1, help="every STRIDE-th pair")
+    p.add_argument("--offset", type=int, default=0, help="starting at this pair")
+    p.add_argument("--evaluated", type=int, default=300,
+                   help="ground-truth points evaluated per map (a fixed seeded subset; enough "
+                        "to rank two maps whose errors differ ~10x)")
+    p.add_argument("--markdown", action="store_true", help="markdown tables")
+    args = p.parse_args()
+    if not args.runs and not args.classify:
+        p.error("give --runs DIR ... and/or --classify")
+    if args.runs:
+        summarise_runs(args.runs, args.markdown)
+    if args.classify:
+        if not Path(args.data).is_dir():
+            raise SystemExit(f"no data at {args.data}; pass --data")
+        with threadpool_limits(1):
+            classify(args)
+
+
+if __name__ == "__main__":
+    main()

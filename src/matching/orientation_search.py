@@ -1,0 +1,186 @@
+r"""Choosing a map's orientation: candidates built with the source's symmetry, two tests to pick.
+
+A descriptor-based initial map C0 (k × k, shape 1 → shape 2) of a left/right-symmetric pair
+may land in the basin of the mirrored map, or of a map that mirrors some parts only. With the
+source's intrinsic symmetry S1 (:func:`matching.symmetry.self_symmetry`; C_S = Φ1ᵀ M1 Φ1[S1]
+its functional map) the search refines, with the caller's refinement (ZoomOut, say):
+
+* ``fitted``: C0;
+* ``fitted∘S``: C0 C_S, the mirrored start;
+* ``S∘fitted``, ``S∘(fitted∘S)``: each refined map sent through S1 (p ↦ S1[p]) and refined
+  again, so that both orientation classes get two independent starts;
+* ``repaired <c>`` for each of those four: the regions where candidate c agrees with its
+  partner of the other class (:func:`matching.symmetry.mirrored_regions`) sent through S1,
+  refined.
+
+The choice uses two ground-truth-free tests, each for what it can see:
+
+1. **orientation** (:func:`matching.symmetry.orientation_score`): candidates that reverse more
+   of the surface than they keep (score < ½) are mirror images and leave the race (unless all
+   do: then the best score wins). This test tells a map from its mirror image almost without
+   fail, but ranks two maps of the same class poorly.
+2. **spectral consistency**: the residual ‖Φ2 C − Φ1[p2p]‖²_{M2} of the point map against its
+   own k × k functional map C = Φ2ᵀ M2 Φ1[p2p]. A map that mirrors only a part (which keeps
+   its orientation, a twisted limb) is not smooth in the low-frequency basis, so its residual
+   is higher than a consistent map's, while a map and its global mirror image have the same
+   residual (which is why the orientation test comes first).
+
+A direct-class fitted map is kept unless candidates beat it on *both* tests (a higher score
+and a lower residual); then the one of those with the lowest residual wins. Each test alone
+can be fooled (the residual also favours maps that are smooth but wrong elsewhere: choosing the
+lowest residual outright made 25 of the 134 TOSCA-5K pairs worse for 27 better,
+docs/benchmarks.md), a candidate better on both is better by every measure the search has.
+When the fitted map is a mirror image, the direct-class candidate with the lowest residual
+wins.
+
+The record (every candidate's score and residual, the choice, the reversed share before and
+after, the repaired share) goes with the result. When the choice is the fitted map, the
+caller's final refinement starts from C0 itself, so the result is the one without the search.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from matching.conversions import p2p_to_fmap
+from matching.symmetry import flip_regions, mirrored_regions, orientation_score
+
+__all__ = ["OrientationSearch", "search_orientation", "spectral_residual"]
+
+#: The four refined starts (module docstring) and, for each, its partner of the other class.
+PARTNERS = {"fitted": "S∘fitted", "fitted∘S": "S∘(fitted∘S)", "S∘fitted": "fitted",
+            "S∘(fitted∘S)": "fitted∘S"}
+#: Candidates scoring below this keep less of the surface's orientation than they reverse:
+#: mirror images, out of the race (module docstring).
+MIN_DIRECT_SCORE = 0.5
+
+#: (k × k) start → (refined map (k2 × k1), point map (n2,)).
+Refinement = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class OrientationSearch:
+    """The outcome of :func:`search_orientation`.
+
+    Attributes:
+        choice: the chosen candidate's name (module docstring).
+        fmap_12: (k2, k1) its refined map. p2p_21: (n2,) its point map.
+        scores: candidate name → orientation score of its refined point map.
+        residuals: candidate name → spectral residual (:func:`spectral_residual`).
+        reversed_before: reversed share (1 − score) of the refined fitted map.
+        reversed_after: reversed share of the chosen map.
+        repaired_share: area share of shape 2 re-mapped through the symmetry by the region
+            repair (0 when no region was found).
+    """
+
+    choice: str
+    fmap_12: np.ndarray
+    p2p_21: np.ndarray
+    scores: dict[str, float] = field(default_factory=dict)
+    residuals: dict[str, float] = field(default_factory=dict)
+    reversed_before: float = 0.0
+    reversed_after: float = 0.0
+    repaired_share: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        """The record without the arrays (JSON types)."""
+        return {"choice": self.choice, "scores": {k: float(v) for k, v in self.scores.items()},
+                "residuals": {k: float(v) for k, v in self.residuals.items()},
+                "reversed_before": float(self.reversed_before),
+                "reversed_after": float(self.reversed_after),
+                "repaired_share": float(self.repaired_share)}
+
+
+def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray,
+                       basis1: np.ndarray, mass1: np.ndarray, basis2: np.ndarray,
+                       mass2: np.ndarray, fmap_init: np.ndarray, symmetry1: np.ndarray,
+                       refine: Refinement) -> OrientationSearch:
+    """Refine the candidates of the module docstring and choose one by its rule.
+
+    Args:
+        V1, F1, V2, F2: the two meshes (oriented alike), as matched.
+        basis1: (n1, ≥k) M1-orthonormal Φ1, mass1: (n1,); basis2, mass2 likewise.
+        fmap_init: (k, k) the initial C_12.
+        symmetry1: (n1,) shape 1's self-symmetry (vertex ↦ mirror vertex), checked by the
+            caller.
+        refine: the refinement applied to every candidate's (k × k) start.
+
+    Returns:
+        :class:`OrientationSearch`.
+    """
+    k = fmap_init.shape[0]
+    phi1, phi2 = basis1[:, :k], basis2[:, :k]
+    mirror = p2p_to_fmap(symmetry1, phi1, phi1, mass1)  # C_S: f ↦ f∘S1 on shape 1
+
+    def start(p2p_21: np.ndarray) -> np.ndarray:
+        return p2p_to_fmap(p2p_21, phi1, phi2, mass2)
+
+    refined: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    scores: dict[str, float] = {}
+    residuals: dict[str, float] = {}
+
+    def add(name: str, C: np.ndarray) -> None:
+        refined[name] = refine(C)
+        p2p = refined[name][1]
+        scores[name] = orientation_score(V1, F1, V2, F2, p2p).score
+        residuals[name] = spectral_residual(p2p, phi1, phi2, mass2)
+
+    add("fitted", fmap_init)
+    add("fitted∘S", fmap_init @ mirror)
+    add("S∘fitted", start(symmetry1[refined["fitted"][1]]))
+    add("S∘(fitted∘S)", start(symmetry1[refined["fitted∘S"][1]]))
+    shares = {}
+    for name, partner in PARTNERS.items():
+        p2p = refined[name][1]
+        region = mirrored_regions(V1, V2, F2, mass2, p2p, refined[partner][1], symmetry1)
+        if region.any():
+            shares[f"repaired {name}"] = float(mass2[region].sum() / mass2.sum())
+            add(f"repaired {name}", start(flip_regions(p2p, symmetry1, region)))
+    choice = _choose(scores, residuals)
+    C, p2p = refined[choice]
+    return OrientationSearch(choice=choice, fmap_12=C, p2p_21=p2p, scores=scores,
+                             residuals=residuals, reversed_before=1.0 - scores["fitted"],
+                             reversed_after=1.0 - scores[choice],
+                             repaired_share=shares.get(choice, 0.0))
+
+
+def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
+                      mass2: np.ndarray) -> float:
+    """‖Φ2 C − Φ1[p2p]‖²_{M2} with C = Φ2ᵀ M2 Φ1[p2p] (k2 × k1): how far the point map is from
+    a map of the k-dimensional bases (0: every image row lies in the span; unit-area bases).
+
+    Args:
+        p2p_21: (n2,) into shape 1. basis1: (n1, k1), basis2: (n2, k2) M-orthonormal.
+        mass2: (n2,) lumped masses of shape 2.
+    """
+    C = p2p_to_fmap(p2p_21, basis1, basis2, mass2)
+    R = basis2 @ C - basis1[p2p_21]
+    return float(mass2 @ np.einsum("ij,ij->i", R, R))
+
+
+def _choose(scores: dict[str, float], residuals: dict[str, float]) -> str:
+    """The module docstring's rule (the first candidate is the fitted map): a direct-class
+    fitted map stays unless candidates have both a higher score and a lower residual (then the
+    lowest residual among those); a mirror-image fitted map gives way to the direct-class
+    candidate with the lowest residual; when no candidate is of the direct class, the best
+    score (ties keep the earlier candidate)."""
+    fitted = next(iter(scores))
+    direct = [name for name, s in scores.items() if s >= MIN_DIRECT_SCORE]
+    if not direct:
+        return _best(scores)
+    if fitted in direct:
+        direct = [name for name in direct if name == fitted or (
+            scores[name] > scores[fitted] and residuals[name] < residuals[fitted])]
+    return min(direct, key=lambda name: residuals[name])
+
+
+def _best(scores: dict[str, float]) -> str:
+    """The highest-scoring candidate; ties (and NaN scores) keep the earlier one."""
+    best = next(iter(scores))
+    for name, value in scores.items():
+        if value > scores[best]:
+            best = name
+    return best

@@ -1,0 +1,313 @@
+r"""Mirror flips: a ground-truth-free orientation test, intrinsic self-symmetry, region repair.
+
+Conventions: a point map ``p2p_21`` (n2,) gives for each vertex of shape 2 a vertex of shape 1
+(as everywhere in :mod:`matching`); a self-map ``symmetry`` (n,) gives each vertex of a shape its
+mirror vertex on the same shape. Both meshes must be consistently oriented the same way
+(outward normals, say): the tests below compare orientations across the two.
+
+Orientation score
+    A continuous map between two consistently oriented surfaces either keeps or reverses the
+    orientation everywhere; a left/right-symmetric shape has one of each that fit intrinsic
+    descriptors equally well. For each triangle (a, b, c) of shape 2 the sign of
+    ((P_b − P_a) × (P_c − P_a)) · (N_a + N_b + N_c), with P the images on shape 1 and N shape
+    1's vertex normals there (:func:`matching.orientation.image_orientation`), says which one
+    the map does locally. The score is the area share of shape 2 (among non-degenerate images)
+    whose image keeps the orientation: near 1 for a direct map, near 0 for its mirror image, in
+    between for a map that swaps some parts only (an arm, a leg).
+
+Self-symmetry
+    The intrinsic left/right symmetry of a shape is an orientation-*reversing* isometry S of the
+    shape to itself, an involution (S∘S = id). It is fitted like any functional map (descriptor
+    preservation, Laplacian commutativity) from the shape to itself with the orientation term's
+    reversing sign (:func:`matching.fmap_solve.fit_fmap`, ``orient_reversing=True``), which
+    rules out the identity, then refined by ZoomOut. It is accepted only when it behaves like a
+    symmetry: it reverses the orientation of most of the surface (score ≤ ½), is close to an
+    involution (S(S(x)) lands nearer to x than half the distance S moves points) and keeps the
+    intrinsic descriptors (residual ≤ ¼ of an arbitrary map's). A shape without such a symmetry
+    gets ``None``.
+
+Repair
+    Given a map and the source's symmetry S1, the composition S1 ∘ p2p (first the map, then the
+    mirror on shape 1) is the other candidate of a globally mirrored map; for a map that
+    mirrors only some parts, those parts are found as the places where it agrees with its
+    mirrored counterpart (:func:`mirrored_regions`), and only they are sent through S1
+    (:func:`flip_regions`), after which the caller refines the map again
+    (:mod:`matching.orientation_search`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from matching._checks import check_count, check_matrix, check_mesh, check_point_map
+from matching.fmap_solve import fit_fmap
+from matching.knn import MatchingError
+from matching.orientation import face_normals_and_areas, image_orientation, vertex_normals
+from matching.zoomout import zoomout
+
+__all__ = [
+    "SUSPECT_SCORE",
+    "MirroredMapWarning",
+    "OrientationScore",
+    "SelfSymmetry",
+    "flip_regions",
+    "mirrored_regions",
+    "orientation_score",
+    "self_symmetry",
+    "symmetry_quality",
+]
+
+#: Below this orientation score a point map is reported as suspect (probably mirrored in part):
+#: less than three quarters of the surface keeps its orientation, i.e. a mirrored region
+#: larger than a limb's share (correct maps keep 0.84–0.93 on the 134 TOSCA-5K pairs; a global
+#: mirror ~0.1; docs/benchmarks.md has the classification counts).
+SUSPECT_SCORE = 0.75
+
+#: Largest orientation score of an accepted self-symmetry: it must reverse more of the surface
+#: than it keeps (a mirror reverses all of it).
+MAX_SYMMETRY_SCORE = 0.5
+#: Largest involution error of an accepted self-symmetry, relative to its mean displacement:
+#: S(S(x)) must land nearer to x than half the distance that S moves points.
+MAX_INVOLUTION_RATIO = 0.5
+#: Largest descriptor residual of an accepted self-symmetry, relative to an arbitrary map's: an
+#: isometry keeps intrinsic descriptors up to discretisation noise (an arbitrary map: 1).
+MAX_DESCRIPTOR_RATIO = 0.25
+
+
+class MirroredMapWarning(UserWarning):
+    """A point map's orientation test says it is probably mirrored in part (left/right
+    swapped); the result is delivered, flagged ``suspect``."""
+
+
+@dataclass(frozen=True)
+class OrientationScore:
+    """How a point map p2p_21 treats the orientation of shape 2's triangles.
+
+    Attributes:
+        score: area share of shape 2 (non-degenerate images only) whose image on shape 1 keeps
+            the orientation, in [0, 1]; NaN when every image is degenerate.
+        face_signs: (f2,) int8: +1 kept, −1 reversed, 0 degenerate image.
+        degenerate: area share of shape 2 whose image is degenerate (two corners on one vertex).
+    """
+
+    score: float
+    face_signs: np.ndarray
+    degenerate: float
+
+    @property
+    def reversed_share(self) -> float:
+        """Area share of the non-degenerate images that are reversed, 1 − score."""
+        return 1.0 - self.score
+
+
+def _score(face_signs: np.ndarray, areas2: np.ndarray) -> OrientationScore:
+    total = float(areas2.sum())
+    valid = float(areas2[face_signs != 0].sum())
+    kept = float(areas2[face_signs > 0].sum())
+    score = kept / valid if valid > 0 else float("nan")
+    degenerate = 1.0 - valid / total if total > 0 else 1.0
+    return OrientationScore(score=score, face_signs=face_signs, degenerate=degenerate)
+
+
+def orientation_score(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray,
+                      p2p_21: np.ndarray) -> OrientationScore:
+    """The orientation test of the module docstring for the map p2p_21 from shape 2 to shape 1.
+
+    Args:
+        V1: (n1, 3), F1: (f1, 3) shape 1 (the map's image side).
+        V2: (n2, 3), F2: (f2, 3) shape 2 (the map's domain), oriented like shape 1.
+        p2p_21: (n2,) for each vertex of shape 2 a vertex of shape 1.
+
+    Returns:
+        :class:`OrientationScore`; ``score`` ≈ 1 for an orientation-preserving map, ≈ 0 for a
+        mirrored one. Scale- and rigid-motion-invariant.
+    """
+    V1, F1 = check_mesh(V1, F1, "shape 1")
+    V2, F2 = check_mesh(V2, F2, "shape 2")
+    p2p_21 = check_point_map(p2p_21, V2.shape[0], V1.shape[0])
+    signs = np.sign(image_orientation(V1, vertex_normals(V1, F1), F2, p2p_21)).astype(np.int8)
+    return _score(signs, face_normals_and_areas(V2, F2)[1])
+
+
+@dataclass(frozen=True)
+class SelfSymmetry:
+    """An intrinsic orientation-reversing symmetry of a shape, as a vertex map.
+
+    Attributes:
+        p2p: (n,) int64: vertex i ↦ its mirror vertex ``p2p[i]``.
+        score: orientation score of ``p2p`` as a map of the shape to itself (≈ 0: a mirror).
+        involution_error: mean (mass-weighted) ‖x_{S(S(i))} − x_i‖ / √area.
+        displacement: mean (mass-weighted) ‖x_{S(i)} − x_i‖ / √area.
+        descriptor_residual: mean ‖d(S(i)) − d(i)‖ of the unit-norm descriptors, relative to
+            the same mean for a fixed random permutation of the vertices (0: preserved
+            exactly; about 1: no better than an arbitrary map).
+    """
+
+    p2p: np.ndarray
+    score: float
+    involution_error: float
+    displacement: float
+    descriptor_residual: float
+
+    @property
+    def accepted(self) -> bool:
+        """Whether the map behaves like a symmetry (the module docstring's rules)."""
+        return bool(self.score <= MAX_SYMMETRY_SCORE
+                    and self.involution_error <= MAX_INVOLUTION_RATIO * self.displacement
+                    and self.descriptor_residual <= MAX_DESCRIPTOR_RATIO)
+
+
+def symmetry_quality(V: np.ndarray, F: np.ndarray, p2p: np.ndarray, descr: np.ndarray,
+                     mass: np.ndarray | None = None) -> SelfSymmetry:
+    """Measure a self-map ``p2p`` (n,) of the mesh (V, F) as a candidate symmetry.
+
+    ``descr`` (n, d): intrinsic descriptors of the vertices; ``mass`` (n,): vertex weights of
+    the means (default: lumped masses from the face areas).
+    """
+    V, F = check_mesh(V, F)
+    n = V.shape[0]
+    p2p = check_point_map(p2p, n, n)
+    areas = face_normals_and_areas(V, F)[1]
+    if mass is None:
+        mass = np.bincount(F.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=n)
+    mass = np.asarray(mass, dtype=np.float64)
+    if mass.shape != (n,) or not np.all(np.isfinite(mass)) or mass.sum() <= 0:
+        raise MatchingError(f"mass must be ({n},) finite non-negative weights with a positive "
+                            "sum")
+    w = mass / mass.sum()
+    scale = np.sqrt(areas.sum())
+    displacement = float(w @ np.linalg.norm(V[p2p] - V, axis=1)) / scale
+    involution = float(w @ np.linalg.norm(V[p2p[p2p]] - V, axis=1)) / scale
+    score = orientation_score(V, F, V, F, p2p).score
+    d = check_matrix("descr", descr, n)
+    d = d / np.maximum(np.sqrt(mass @ d**2), 1e-300)  # unit M-norm columns
+    arbitrary = np.random.default_rng(0).permutation(n)
+    residual = float(w @ np.linalg.norm(d[p2p] - d, axis=1))
+    baseline = float(w @ np.linalg.norm(d[arbitrary] - d, axis=1))
+    return SelfSymmetry(p2p=p2p, score=score, involution_error=involution,
+                        displacement=displacement,
+                        descriptor_residual=residual / baseline if baseline > 0 else np.inf)
+
+
+#: Orientation weights ρ (``fit_fmap``'s ``orient_ratio``) of the reversing fits that
+#: :func:`self_symmetry` tries: the fit's basin varies with it from shape to shape, and a
+#: mirror's quality can be checked without the truth, so trying several costs little.
+SYMMETRY_ORIENT_RATIOS = (0.1, 0.5, 2.0)
+
+
+def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.ndarray,
+                  mass: np.ndarray, descr: np.ndarray, *, k_init: int = 20,
+                  k_final: int | None = None, threads: int | None = 1) -> SelfSymmetry | None:
+    """The shape's intrinsic orientation-reversing symmetry (module docstring), or None.
+
+    One reversing fit per ρ of :data:`SYMMETRY_ORIENT_RATIOS`, each refined by ZoomOut; the
+    accepted candidate (:attr:`SelfSymmetry.accepted`) with the lowest score + involution
+    ratio wins.
+
+    Args:
+        V: (n, 3), F: (f, 3) the mesh, consistently oriented.
+        evals: (≥k,), evecs: (n, ≥k) M-orthonormal eigenpairs at unit area, mass: (n,) lumped
+            masses.
+        descr: (n, d) intrinsic descriptors (WKS, say) of the shape.
+        k_init: size of the fitted reversing maps.
+        k_final: ZoomOut's final size (default: all eigenpairs given, at most 40: a symmetry is
+            a smooth map, and higher frequencies pull the map back towards the identity, which
+            fits them exactly).
+        threads: BLAS threads of the fits (None: unchanged).
+
+    Returns:
+        :class:`SelfSymmetry` of the winner, or None when no candidate is accepted.
+    """
+    V, F = check_mesh(V, F)
+    V = V / np.sqrt(face_normals_and_areas(V, F)[1].sum())  # unit area, as the spectrum
+    n = V.shape[0]
+    k_avail = min(np.shape(evecs)[1], np.shape(evals)[0])
+    k_init = check_count("k_init", k_init, 2, k_avail)
+    k_final = (min(k_avail, 40) if k_final is None
+               else check_count("k_final", k_final, k_init, k_avail))
+    best, best_cost = None, np.inf
+    for ratio in SYMMETRY_ORIENT_RATIOS:
+        fit = fit_fmap(descr, descr, evals, evecs, mass, evals, evecs, mass, k1=k_init,
+                       k2=k_init, orient_reversing=True, orient_ratio=ratio, V1=V, F1=F, V2=V,
+                       F2=F, threads=threads)
+        refined = zoomout(fit.fmap_12, evecs, evecs, mass, k_final=k_final, step=2,
+                          subsample=None if n <= 2500 else 2500)
+        quality = symmetry_quality(V, F, refined.p2p_21, descr, mass)
+        cost = quality.score + quality.involution_error / max(quality.displacement, 1e-300)
+        if quality.accepted and cost < best_cost:
+            best, best_cost = quality, cost
+    return best
+
+
+def _vertex_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) 0/1 adjacency of the mesh's edges."""
+    E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    A = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
+                      shape=(n, n))
+    A.data[:] = 1.0
+    return A
+
+
+def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,
+                     p2p_21: np.ndarray, mirrored_21: np.ndarray, symmetry1: np.ndarray, *,
+                     smoothing: int = 2, min_area: float = 0.02) -> np.ndarray:
+    """Vertices of shape 2 where ``p2p_21`` agrees with a mirrored map: (n2,) bool.
+
+    ``mirrored_21`` is a map of the other orientation class (for a direct ``p2p_21``, one whose
+    orientation score is low), e.g. the refined composition with the symmetry. Where the two
+    maps are both right up to the symmetry, p2p(j) ≈ S1(mirrored(j)); where ``p2p_21`` sends a
+    part to its mirror image, it lands near mirrored(j) instead. Per vertex the nearer of the
+    two (Euclidean, on shape 1) votes −1 (agrees with the mirror) or +1; the votes are averaged
+    with mass weights over each vertex's 1-ring ``smoothing`` times, negative averages form
+    regions by edge adjacency, and regions below ``min_area`` of shape 2's area are dropped.
+
+    Measured on TOSCA-5K proxies: the parts that a map sends to their mirror image mostly keep
+    their orientation (a left leg mapped onto the right leg with a twist), so the sign of the
+    orientation test alone does not find them (docs/benchmarks.md).
+    """
+    V1 = np.asarray(V1, dtype=np.float64)
+    V2, F2 = check_mesh(V2, F2, "shape 2")
+    n1, n2 = V1.shape[0], V2.shape[0]
+    p2p_21 = check_point_map(p2p_21, n2, n1)
+    mirrored_21 = check_point_map(mirrored_21, n2, n1)
+    symmetry1 = check_point_map(symmetry1, n1, n1)
+    check_count("smoothing", smoothing, 0)
+    if not 0 <= min_area < 1:
+        raise MatchingError(f"min_area must be a share of the area in [0, 1), got {min_area!r}")
+    mass2 = np.asarray(mass2, dtype=np.float64)
+    if mass2.shape != (n2,) or not np.all(mass2 >= 0) or mass2.sum() <= 0:
+        raise MatchingError(f"mass2 must be ({n2},) non-negative weights with a positive sum")
+    near_mirror = np.linalg.norm(V1[p2p_21] - V1[mirrored_21], axis=1)
+    near_direct = np.linalg.norm(V1[p2p_21] - V1[symmetry1[mirrored_21]], axis=1)
+    vote = np.where(near_mirror < near_direct, -1.0, 1.0)
+    A = _vertex_adjacency(F2, n2)
+    W = (A + sp.identity(n2, format="csr")).multiply(mass2[None, :]).tocsr()
+    norm = np.asarray(W.sum(axis=1)).ravel()
+    for _ in range(smoothing):
+        vote = np.divide(W @ vote, norm, out=np.zeros(n2), where=norm > 0)
+    region = vote < 0
+    if not region.any():
+        return region
+    n_comp, labels = connected_components(A[region][:, region], directed=False)
+    comp_area = np.bincount(labels, weights=mass2[region], minlength=n_comp)
+    keep = comp_area >= min_area * mass2.sum()
+    out = np.zeros(n2, dtype=bool)
+    out[np.flatnonzero(region)[keep[labels]]] = True
+    return out
+
+
+def flip_regions(p2p_21: np.ndarray, symmetry1: np.ndarray, region2: np.ndarray) -> np.ndarray:
+    """The point map with the images of ``region2``'s vertices sent through shape 1's
+    symmetry: (n2,) with p[j] = symmetry1[p2p_21[j]] where region2[j], else p2p_21[j]."""
+    symmetry1 = np.asarray(symmetry1, dtype=np.int64)
+    n1 = symmetry1.shape[0]
+    p2p_21 = check_point_map(p2p_21, np.shape(region2)[0], n1)
+    check_point_map(symmetry1, n1, n1)
+    region2 = np.asarray(region2, dtype=bool)
+    out = p2p_21.copy()
+    out[region2] = symmetry1[p2p_21[region2]]
+    return out

@@ -1,0 +1,236 @@
+"""Mirror flips: the orientation test, self-symmetry, region repair and the orientation search.
+
+The synthetic creature (tests/meshes.py) is exactly left/right symmetric (x ↦ −x maps its vertex
+set onto itself), so its symmetry, a mirrored map and a map with one side swapped are known.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from meshes import bilateral_creature, chiral_blob
+
+from matching.api import match_meshes, mesh_spectrum
+from matching.conversions import p2p_to_fmap
+from matching.descriptors import descriptors
+from matching.knn import MatchingError
+from matching.symmetry import (
+    SUSPECT_SCORE,
+    flip_regions,
+    mirrored_regions,
+    orientation_score,
+    self_symmetry,
+    symmetry_quality,
+)
+
+
+@pytest.fixture(scope="module")
+def creature_pair():
+    """Source, a bent copy (same vertex order: the truth is the identity) and the source's
+    exact mirror map, with K = 60 unit-area spectra."""
+    V1, F1, mirror = bilateral_creature()
+    V2, F2, _ = bilateral_creature(bend=0.35)
+    U1, s1 = mesh_spectrum(V1, F1, 60)
+    _, s2 = mesh_spectrum(V2, F2, 60)
+    return V1, F1, V2, F2, mirror, s1, s2, U1
+
+
+def _mean_error(U1: np.ndarray, p2p: np.ndarray) -> float:
+    """Mean Euclidean distance (unit area) of each image from the true (identity) one."""
+    return float(np.linalg.norm(U1[p2p] - U1, axis=1).mean())
+
+
+def test_orientation_score_of_identity_and_mirror(creature_pair):
+    V1, F1, V2, F2, mirror, *_ = creature_pair
+    n = len(V1)
+    assert orientation_score(V1, F1, V1, F1, np.arange(n)).score == 1.0
+    assert orientation_score(V1, F1, V1, F1, mirror).score == 0.0
+    direct = orientation_score(V1, F1, V2, F2, np.arange(n))
+    mirrored = orientation_score(V1, F1, V2, F2, mirror)
+    assert direct.score == 1.0 and mirrored.score == 0.0  # the bend keeps every triangle's side
+    assert direct.degenerate == 0.0 and direct.reversed_share == 0.0
+    assert set(np.unique(mirrored.face_signs)) == {-1}
+
+
+def test_orientation_score_measures_a_swapped_part(creature_pair):
+    V1, F1, V2, F2, mirror, *_ = creature_pair
+    n = len(V1)
+    side = np.linalg.norm(V1 - V1[np.argmax(V1[:, 0] * (V1[:, 2] < 0))], axis=1) < 1.8
+    partial = np.where(side, mirror, np.arange(n))
+    score = orientation_score(V1, F1, V2, F2, partial).score
+    # measured 0.701 for 28.5 % of the vertices swapped (2026-12-18)
+    assert abs(score - (1 - side.mean())) < 0.03
+    assert 0.0 < score < SUSPECT_SCORE
+
+
+def test_orientation_score_ignores_scale_and_rigid_motion(creature_pair):
+    V1, F1, V2, F2, mirror, *_ = creature_pair
+    c, s = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    partial = np.where(V1[:, 0] > 0.3, mirror, np.arange(len(V1)))
+    a = orientation_score(V1, F1, V2, F2, partial)
+    b = orientation_score(3.0 * V1 @ R.T + 1.0, F1, 0.5 * V2 - 2.0, F2, partial)
+    assert a.score == pytest.approx(b.score, abs=1e-12)
+    np.testing.assert_array_equal(a.face_signs, b.face_signs)
+
+
+def test_orientation_score_of_a_collapsed_map_is_nan(creature_pair):
+    V1, F1, V2, F2, *_ = creature_pair
+    s = orientation_score(V1, F1, V2, F2, np.zeros(len(V2), dtype=np.int64))
+    assert np.isnan(s.score) and s.degenerate == 1.0
+
+
+def test_orientation_score_rejects_bad_maps(creature_pair):
+    V1, F1, V2, F2, *_ = creature_pair
+    with pytest.raises(MatchingError, match="shape"):
+        orientation_score(V1, F1, V2, F2, np.arange(5))
+    with pytest.raises(MatchingError, match=r"values must lie in \[0, 642\)"):
+        orientation_score(V1, F1, V2, F2, np.full(len(V2), len(V1)))
+
+
+def test_self_symmetry_recovers_the_mirror(creature_pair):
+    V1, F1, _, _, mirror, s1, _, _ = creature_pair
+    d = descriptors(s1.evals, s1.evecs, s1.mass)
+    sym = self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d)
+    assert sym is not None and sym.accepted
+    np.testing.assert_array_equal(sym.p2p, mirror)  # measured: exact (2026-12-18)
+    assert sym.score == 0.0 and sym.involution_error == 0.0
+    assert sym.descriptor_residual < 1e-6 and sym.displacement > 0.2  # measured 0.275
+
+
+def test_self_symmetry_is_none_without_a_mirror_symmetry():
+    V, F = chiral_blob()
+    _, s = mesh_spectrum(V, F, 40)
+    d = descriptors(s.evals, s.evecs, s.mass)
+    assert self_symmetry(V, F, s.evals, s.evecs, s.mass, d) is None
+
+
+def test_symmetry_quality_refuses_the_identity_and_an_arbitrary_map(creature_pair):
+    V1, F1, _, _, _, s1, _, _ = creature_pair
+    d = descriptors(s1.evals, s1.evecs, s1.mass)
+    n = len(V1)
+    ident = symmetry_quality(V1, F1, np.arange(n), d, s1.mass)
+    assert ident.score == 1.0 and ident.displacement == 0.0 and not ident.accepted
+    arbitrary = symmetry_quality(V1, F1, np.random.default_rng(1).permutation(n), d, s1.mass)
+    assert arbitrary.descriptor_residual > 0.9 and not arbitrary.accepted  # measured ~1
+
+
+def test_self_symmetry_rejects_bad_sizes(creature_pair):
+    V1, F1, _, _, _, s1, _, _ = creature_pair
+    d = descriptors(s1.evals, s1.evecs, s1.mass)
+    with pytest.raises(MatchingError, match="k_init must be an integer in"):
+        self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d, k_init=100)
+    with pytest.raises(MatchingError, match="k_final must be an integer in"):
+        self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d, k_init=20, k_final=10)
+
+
+def test_mirrored_regions_find_the_swapped_side(creature_pair):
+    V1, F1, V2, F2, mirror, _, s2, _ = creature_pair
+    n = len(V1)
+    side = V1[:, 0] > 0.4
+    partial = np.where(side, mirror, np.arange(n))
+    # the mirrored counterpart of the true map is the mirror itself
+    region = mirrored_regions(V1, V2, F2, s2.mass, partial, mirror, mirror)
+    assert (region == side).mean() > 0.97  # measured on the smoothed boundary (2026-12-18)
+    np.testing.assert_array_equal(flip_regions(partial, mirror, region)[region & side],
+                                  np.flatnonzero(region & side))
+    with pytest.raises(MatchingError, match="min_area"):
+        mirrored_regions(V1, V2, F2, s2.mass, partial, mirror, mirror, min_area=1.5)
+    with pytest.raises(MatchingError, match="mass2"):
+        mirrored_regions(V1, V2, F2, s2.mass[:-1], partial, mirror, mirror)
+
+
+def test_search_recovers_the_direct_map_from_the_mirrored_start(creature_pair):
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    k0 = 10
+    start = p2p_to_fmap(mirror, s1.evecs[:, :k0], s2.evecs[:, :k0], s2.mass)
+    kw = {"k": 30, "k_init": k0, "spectrum1": s1, "spectrum2": s2, "fmap_init": start}
+    plain = match_meshes(V1, F1, V2, F2, **kw)
+    searched = match_meshes(V1, F1, V2, F2, symmetry1=mirror, **kw)
+    assert plain.orientation is None
+    assert _mean_error(U1, plain.p2p_21) > 0.2          # measured 0.245: stays mirrored
+    assert _mean_error(U1, searched.p2p_21) < 0.029     # measured 0.0193
+    record = searched.orientation
+    assert record.choice != "fitted" and record.scores[record.choice] > 0.99
+    assert record.reversed_before > 0.99 and record.reversed_after < 0.01
+    record_dict = record.as_dict()
+    assert set(record_dict["scores"]) >= {"fitted", "fitted∘S", "S∘fitted", "S∘(fitted∘S)"}
+    assert set(record_dict["residuals"]) == set(record_dict["scores"])
+
+
+def test_search_repairs_a_start_with_one_side_swapped(creature_pair):
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    side = np.linalg.norm(V1 - V1[np.argmax(V1[:, 0] * (V1[:, 2] < 0))], axis=1) < 1.8
+    start_p2p = np.where(side, mirror, np.arange(len(V1)))
+    k0 = 20
+    start = p2p_to_fmap(start_p2p, s1.evecs[:, :k0], s2.evecs[:, :k0], s2.mass)
+    kw = {"k": 40, "k_init": k0, "spectrum1": s1, "spectrum2": s2, "fmap_init": start}
+    plain = match_meshes(V1, F1, V2, F2, **kw)
+    searched = match_meshes(V1, F1, V2, F2, symmetry1=mirror, **kw)
+    assert _mean_error(U1, plain.p2p_21) > 0.035        # measured 0.0398: a part stays swapped
+    assert _mean_error(U1, searched.p2p_21) < 0.0255    # measured 0.0170
+    assert (orientation_score(V1, F1, V2, F2, searched.p2p_21).score
+            > orientation_score(V1, F1, V2, F2, plain.p2p_21).score)
+
+
+@pytest.mark.parametrize("refine", ["bcicp", "icp", "none"])
+def test_search_feeds_every_refinement(creature_pair, refine):
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    k0 = 10
+    start = p2p_to_fmap(mirror, s1.evecs[:, :k0], s2.evecs[:, :k0], s2.mass)
+    res = match_meshes(V1, F1, V2, F2, k=30, k_init=k0, spectrum1=s1, spectrum2=s2,
+                       fmap_init=start, symmetry1=mirror, refine=refine)
+    assert res.orientation is not None and res.orientation.reversed_after < 0.01
+    assert orientation_score(V1, F1, V2, F2, res.p2p_21).score > 0.9
+
+
+def test_spectral_residual_is_zero_for_a_map_of_the_basis_and_grows_with_a_swapped_part(
+        creature_pair):
+    from matching.orientation_search import spectral_residual
+
+    V1, F1, V2, F2, mirror, s1, s2, _ = creature_pair
+    n = len(V1)
+    # the identity between a mesh and itself: Φ[p2p] = Φ lies in the span exactly
+    assert spectral_residual(np.arange(n), s1.evecs[:, :20], s1.evecs[:, :20],
+                             s1.mass) == pytest.approx(0.0, abs=1e-20)
+    side = V1[:, 0] > 0.4
+    whole = spectral_residual(mirror, s1.evecs[:, :20], s2.evecs[:, :20], s2.mass)
+    direct = spectral_residual(np.arange(n), s1.evecs[:, :20], s2.evecs[:, :20], s2.mass)
+    partial = spectral_residual(np.where(side, mirror, np.arange(n)), s1.evecs[:, :20],
+                                s2.evecs[:, :20], s2.mass)
+    assert whole == pytest.approx(direct, rel=1e-6)  # a mirror image is as smooth as the map
+    assert partial > 2 * direct
+
+
+def test_search_rejects_a_bad_symmetry(creature_pair):
+    V1, F1, V2, F2, _, s1, s2, _ = creature_pair
+    with pytest.raises(MatchingError, match="shape"):
+        match_meshes(V1, F1, V2, F2, k=30, k_init=10, spectrum1=s1, spectrum2=s2,
+                     symmetry1=np.arange(7))
+
+
+def test_choice_rule_trusts_each_test_for_what_it_sees():
+    from matching.orientation_search import _choose
+
+    # a direct fitted map stays unless a candidate is better on both tests
+    assert _choose({"fitted": 0.9, "a": 0.95, "b": 0.1}, {"fitted": 2.0, "a": 2.5, "b": 0.5}) \
+        == "fitted"
+    assert _choose({"fitted": 0.9, "a": 0.85, "b": 0.1}, {"fitted": 2.0, "a": 1.0, "b": 0.5}) \
+        == "fitted"
+    assert _choose({"fitted": 0.9, "a": 0.95, "c": 0.97}, {"fitted": 2.0, "a": 1.0, "c": 1.5}) \
+        == "a"
+    # a mirrored fitted map gives way to the most consistent direct-class candidate
+    assert _choose({"fitted": 0.1, "a": 0.6, "c": 0.9}, {"fitted": 0.1, "a": 1.0, "c": 1.5}) \
+        == "a"
+    # no direct-class candidate at all: the best score
+    assert _choose({"fitted": 0.1, "a": 0.3}, {"fitted": 1.0, "a": 2.0}) == "a"
+
+
+def test_search_that_keeps_the_fitted_map_changes_nothing(creature_pair):
+    V1, F1, V2, F2, mirror, s1, s2, _ = creature_pair
+    kw = {"k": 30, "k_init": 10, "spectrum1": s1, "spectrum2": s2, "refine": "bcicp"}
+    searched = match_meshes(V1, F1, V2, F2, symmetry1=mirror, **kw)
+    assert searched.orientation.choice == "fitted"  # the descriptor fit is right here
+    plain = match_meshes(V1, F1, V2, F2, **kw)
+    np.testing.assert_array_equal(searched.p2p_21, plain.p2p_21)
+    np.testing.assert_array_equal(searched.fmap_12, plain.fmap_12)
