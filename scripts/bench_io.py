@@ -39,7 +39,7 @@ from simplify.mesh_io import write_mesh
 from simplify.validation import validate_mesh
 
 # The test suite's generated meshes (public domain by construction), as bench_scale uses them.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "helpers"))
 from meshes import icosphere  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

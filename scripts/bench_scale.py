@@ -39,7 +39,7 @@ def subdivided(data: Path, level: int):
         V, F = read_mesh(path)
         name = f"bunny.off, Loop x{level}"
     else:  # no research data: a generated sphere of similar sizes
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "helpers"))
         from meshes import icosphere
 
         V, F = icosphere(3)

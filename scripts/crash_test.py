@@ -123,8 +123,9 @@ def crash_loop(command, out: Path, *, kills: int = 10, window: tuple[float, floa
         attempt += 1
         delay = rng.uniform(*window)
         with tempfile.TemporaryFile() as err:
+            # (cwd outside the checkout: `python -m` imports from the working folder first)
             proc = subprocess.Popen(command(jobs), stdout=subprocess.DEVNULL, stderr=err,
-                                    start_new_session=True)
+                                    start_new_session=True, cwd=out.parent)
             try:
                 rc = proc.wait(timeout=delay)
             except subprocess.TimeoutExpired:
@@ -223,8 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         k, coarse = args.k or 100, args.coarse or 600
         label = f"{data} ({len(pairs)} pairs of test_pairs.txt)"
     else:
-        sys.path[:0] = [str(Path(__file__).resolve().parents[1] / "tests"),
-                        str(Path(__file__).resolve().parents[1] / "tests" / "fmap_hier")]
+        sys.path[:0] = [str(Path(__file__).resolve().parents[1] / "tests" / "helpers")]
         from dataset_maker import make_dataset
 
         data = work / "data"
@@ -249,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
                                                  options=options),
                         out, kills=args.kills, window=window, seed=args.seed, log=print)
     final = subprocess.run(run_command(data, pairs_file, out, jobs=2, options=options),
-                           capture_output=True, text=True)
+                           capture_output=True, text=True, cwd=out.parent)
     problems = list(report.problems)
     if final.returncode != 0:
         problems.append(f"final run: exit status {final.returncode}: {final.stderr[-2000:]}")

@@ -1,1 +1,2 @@
-"""Shared test configuration: makes ``tests/meshes.py`` importable as ``meshes``."""
+"""Shared test configuration. The helper modules (meshes, dataset_maker) live in
+``tests/helpers/``, which pytest puts on the path (``pythonpath`` in pyproject.toml)."""

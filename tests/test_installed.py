@@ -18,18 +18,17 @@ import matching
 import simplify
 
 REPO = Path(__file__).resolve().parents[1]
-SRC = REPO / "src"
 PACKAGES = ("fmap_hier", "matching", "simplify")
 
 
 def tree_files(suffixes: tuple[str, ...]) -> set[str]:
-    """Paths (relative to src/, '/'-separated) of the tree's files with these suffixes inside the
-    three import packages, caches excluded."""
+    """Paths (relative to the checkout, '/'-separated) of the tree's files with these suffixes
+    inside the three import packages, caches excluded."""
     found = set()
     for package in PACKAGES:
-        for path in (SRC / package).rglob("*"):
+        for path in (REPO / package).rglob("*"):
             if path.is_file() and path.suffix in suffixes and "__pycache__" not in path.parts:
-                found.add(path.relative_to(SRC).as_posix())
+                found.add(path.relative_to(REPO).as_posix())
     return found
 
 
@@ -40,8 +39,9 @@ def wheel_names(tmp_path_factory: pytest.TempPathFactory) -> set[str]:
         pytest.skip("not run from a source checkout")
     work = tmp_path_factory.mktemp("wheel")
     source = work / "source"
-    shutil.copytree(SRC, source / "src",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.egg-info", "*.nbi", "*.nbc"))
+    for package in PACKAGES:
+        shutil.copytree(REPO / package, source / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
     for name in ("pyproject.toml", "README.md"):
         shutil.copy2(REPO / name, source / name)
     # Build isolation, as `pip install .` does (the registry is reachable wherever CI runs).
@@ -61,7 +61,7 @@ def test_wheel_holds_every_module_of_the_tree(wheel_names: set[str]) -> None:
     assert in_wheel - in_tree == set(), "wheel modules that are not in the tree"
     # Every folder with modules is a regular package (discovery skips namespace folders).
     for name in in_tree:
-        folder = (SRC / name).parent
+        folder = (REPO / name).parent
         assert (folder / "__init__.py").is_file(), f"{folder} has no __init__.py"
 
 
@@ -84,7 +84,7 @@ def test_ci_imports_the_installed_package_not_the_checkout() -> None:
     for module in (fmap_hier, matching, simplify):
         location = Path(module.__file__).resolve()
         # (The README's venv may sit inside the checkout: what matters is site-packages.)
-        assert not location.is_relative_to(SRC), (
+        assert not any(location.is_relative_to(REPO / p) for p in PACKAGES), (
             f"{module.__name__} was imported from the checkout ({location}); CI must test the "
             "installed package (`pip install .`, not -e)")
         assert any(location.is_relative_to(folder) for folder in site), (

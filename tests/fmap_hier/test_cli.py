@@ -343,20 +343,21 @@ def test_missing_output_option_exits_2(sphere_off: Path,
     assert rc == 2 and "--output" in stderr
 
 
-def test_python_dash_m_help() -> None:
+def test_python_dash_m_help(tmp_path) -> None:
+    # (cwd outside the checkout: `python -m` imports from the working folder first)
     proc = subprocess.run([sys.executable, "-m", "fmap_hier", "--help"], capture_output=True,
-                          text=True, timeout=120, check=False)
+                          text=True, timeout=120, check=False, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "simplify" in proc.stdout
     proc = subprocess.run([sys.executable, "-m", "fmap_hier", "simplify", "--help"],
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "--vertices" in proc.stdout
 
 
-def test_python_dash_m_usage_error_exit_code() -> None:
+def test_python_dash_m_usage_error_exit_code(tmp_path) -> None:
     proc = subprocess.run([sys.executable, "-m", "fmap_hier", "simplify", "x.obj"],
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
 

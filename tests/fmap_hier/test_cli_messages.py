@@ -3,7 +3,7 @@
 The command line names its own options (``--repair``), never a Python keyword
 (``repair=True``); ``str()`` of the same error names the keyword. Every fixable input error is
 run through :func:`fmap_hier.cli.main`, and two scans keep a keyword-only message from coming
-back: one over the raise sites of ``src/``, one over every fix they register.
+back: one over the raise sites of the three packages, one over every fix they register.
 """
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ from simplify.errors import Fix, MeshError, SimplificationError
 from simplify.mesh_io import write_mesh
 from simplify.validation import validate_mesh
 
-SRC = Path(__file__).resolve().parents[2] / "src"
+REPO = Path(__file__).resolve().parents[2]
+#: The three packages' source folders.
+PACKAGE_DIRS = tuple(REPO / name for name in ("fmap_hier", "matching", "simplify"))
 #: A Python keyword argument in a message: ``name=`` (not ``==``, ``<=``, ``>=``, ``!=``).
 KEYWORD = re.compile(r"\b[A-Za-z_]\w*=(?!=)")
 
@@ -262,7 +264,8 @@ def test_errors_keep_their_fixes_through_pickle_and_prefixes():
 # scans: no new keyword-only message, no fix without a spelling
 # ---------------------------------------------------------------------------------------------
 
-#: Messages that may show ``name=``, with the reason (file relative to src/, start of message).
+#: Messages that may show ``name=``, with the reason (file relative to the checkout, start
+#: of message).
 KEYWORD_MESSAGES_ALLOWED = {
     ("matching/api.py", "{} was computed with orientation="):
         "reports the state of terms a Python caller passed (no command line path; "
@@ -293,13 +296,14 @@ def _text(node: ast.AST) -> str:
 
 
 def _calls(name_test):
-    """(path relative to src/, call node) of every call in src/ whose callee name passes."""
-    for path in sorted(SRC.rglob("*.py")):
+    """(path relative to the checkout, call node) of every call in the three packages whose
+    callee name passes."""
+    for path in sorted(p for d in PACKAGE_DIRS for p in d.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Call):
                 name = getattr(node.func, "id", getattr(node.func, "attr", ""))
                 if name_test(name):
-                    yield str(path.relative_to(SRC)), node
+                    yield path.relative_to(REPO).as_posix(), node
 
 
 def test_no_raise_site_spells_a_fix_as_a_keyword():
@@ -319,7 +323,7 @@ def test_no_raise_site_spells_a_fix_as_a_keyword():
 
 def _registered_fixes() -> list[tuple[str, str, Fix | None]]:
     """(file, keyword, the Fix when all its arguments are literals else None) of every
-    ``Fix("keyword", ...)`` call in src/; their effects name no keyword."""
+    ``Fix("keyword", ...)`` call in the packages; their effects name no keyword."""
     out = []
     for rel, call in _calls(lambda n: n == "Fix"):
         if not call.args or not isinstance(call.args[0], ast.Constant):

@@ -43,7 +43,7 @@ def test_killed_runs_resume_to_bit_identical_results(tmp_path_factory, tmp_path)
     assert report.orphans == 0 and report.problems == [], report.problems
 
     final = subprocess.run(crash.run_command(data, pairs, out, jobs=2, options=options),
-                           capture_output=True, text=True)
+                           capture_output=True, text=True, cwd=tmp_path)
     assert final.returncode == 0, final.stderr
     assert crash.compare_results(reference, out) == []
     assert len(list((out / "pairs").glob("*.h5"))) == 6

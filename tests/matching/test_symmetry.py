@@ -1,7 +1,8 @@
 """Mirror flips: the orientation test, self-symmetry, region repair and the orientation search.
 
-The synthetic creature (tests/meshes.py) is exactly left/right symmetric (x ↦ −x maps its vertex
-set onto itself), so its symmetry, a mirrored map and a map with one side swapped are known.
+The synthetic creature (tests/helpers/meshes.py) is exactly left/right symmetric (x ↦ −x maps
+its vertex set onto itself), so its symmetry, a mirrored map and a map with one side swapped are
+known.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ from fmap_hier.demo import example_mesh_path
 SPOT = example_mesh_path()
 #: The project's shared research data, beside the checkout (``../shared/data``); tests that use it
 #: skip when it is absent.
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
 def tetrahedron() -> tuple[np.ndarray, np.ndarray]:
