@@ -52,7 +52,7 @@ import scipy.sparse as sp
 
 from simplify.eigen import laplacian_eigenpairs
 from simplify.errors import FmapHierError
-from simplify.operators import laplacian_operators, surface_area
+from simplify.operators import edge_adjacency, laplacian_operators, surface_area
 from simplify.result import Simplification
 from simplify.spectral_distances import (
     DISTANCE_KINDS,
@@ -343,15 +343,7 @@ def _ring_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
     if F.size and F.max() >= n:
         raise FmapHierError(f"faces index vertex {F.max()} but the fields have {n} values each "
                             "(their last axis); pass one field per row, shape (s, n)")
-    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
-    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
-    A = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
-    A.sum_duplicates()
-    A.setdiag(0)
-    A.eliminate_zeros()
-    A.sort_indices()
-    A.data[:] = 1.0
-    return A
+    return edge_adjacency(F, n)
 
 
 def _fields(name: str, values, n: int | None = None) -> tuple[np.ndarray, bool]:

@@ -131,6 +131,7 @@ from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
 from matching.knn import MatchingError, nearest_neighbors
 from matching.orientation import image_orientation, vertex_normals
+from simplify.operators import edge_adjacency
 
 __all__ = [
     "BCICPIteration",
@@ -280,11 +281,8 @@ class _Side:
 
 def _make_side(V: np.ndarray, F: np.ndarray, D: np.ndarray, mass: np.ndarray) -> _Side:
     n = V.shape[0]
-    E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    E = np.unique(E, axis=0)
-    ones = np.ones(2 * len(E))
-    A = sp.csr_matrix((ones, (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
-    A.data[:] = 1.0
+    E = np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    A = edge_adjacency(F, n)
     A2 = (A + A @ A).tocsr()
     A2.setdiag(0.0)
     A2.eliminate_zeros()

@@ -48,6 +48,7 @@ from matching.fmap_solve import fit_fmap
 from matching.knn import MatchingError
 from matching.orientation import face_normals_and_areas, image_orientation, vertex_normals
 from matching.zoomout import zoomout
+from simplify.operators import edge_adjacency, vertex_masses
 
 __all__ = [
     "SUSPECT_SCORE",
@@ -172,9 +173,7 @@ def symmetry_quality(V: np.ndarray, F: np.ndarray, p2p: np.ndarray, descr: np.nd
     n = V.shape[0]
     p2p = check_point_map(p2p, n, n)
     areas = face_normals_and_areas(V, F)[1]
-    if mass is None:
-        mass = np.bincount(F.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=n)
-    mass = np.asarray(mass, dtype=np.float64)
+    mass = vertex_masses(V, F) if mass is None else np.asarray(mass, dtype=np.float64)
     if mass.shape != (n,) or not np.all(np.isfinite(mass)) or mass.sum() <= 0:
         raise MatchingError(f"mass must be ({n},) finite non-negative weights with a positive "
                             "sum")
@@ -243,15 +242,6 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
     return best
 
 
-def _vertex_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, n) 0/1 adjacency of the mesh's edges."""
-    E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    A = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
-                      shape=(n, n))
-    A.data[:] = 1.0
-    return A
-
-
 def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,
                      p2p_21: np.ndarray, mirrored_21: np.ndarray, symmetry1: np.ndarray, *,
                      smoothing: int = 2, min_area: float = 0.02) -> np.ndarray:
@@ -284,7 +274,7 @@ def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.n
     near_mirror = np.linalg.norm(V1[p2p_21] - V1[mirrored_21], axis=1)
     near_direct = np.linalg.norm(V1[p2p_21] - V1[symmetry1[mirrored_21]], axis=1)
     vote = np.where(near_mirror < near_direct, -1.0, 1.0)
-    A = _vertex_adjacency(F2, n2)
+    A = edge_adjacency(F2, n2)
     W = (A + sp.identity(n2, format="csr")).multiply(mass2[None, :]).tocsr()
     norm = np.asarray(W.sum(axis=1)).ravel()
     for _ in range(smoothing):

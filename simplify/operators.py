@@ -84,6 +84,23 @@ def vertex_masses(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
 
 
+def edge_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) 0/1 CSR adjacency of the mesh's edges: symmetric, sorted indices, no diagonal.
+
+    ``F`` (f, 3) is trusted to index ``range(n)`` (callers validate).
+    """
+    F = np.asarray(F)
+    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
+    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
+    A = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    A.sum_duplicates()
+    A.setdiag(0)
+    A.eliminate_zeros()
+    A.sort_indices()
+    A.data[:] = 1.0
+    return A
+
+
 def laplacian_operators(V: np.ndarray, F: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Stiffness ``L`` (n, n) CSR and the lumped mass diagonal ``m`` (n,) in one call."""
     return cotangent_stiffness(V, F), vertex_masses(V, F)
