@@ -82,7 +82,8 @@ class Correspondence:
             :class:`simplify.repair.RepairReport`), None when it was not repaired; the repair
             options are in ``parameters["shape"]["repair"]``.
         orientation: the map's orientation record (``score``, ``suspect``,
-            ``source_symmetry``, ``search``; :func:`fmap_hier.pipeline.orientation_record`),
+            ``source_symmetry``, ``target_symmetry``, ``search``;
+            :func:`fmap_hier.pipeline.orientation_record`),
             None for files written before it existed.
         isometry: how the pair was matched (``spectral_distortion``, ``kind``: "near-isometric"
             or "non-isometric", ``forced``; :func:`fmap_hier.pipeline.isometry_record`), None

@@ -113,9 +113,10 @@ class PairOptions:
         orientation: orientation-preserving term in the initial map.
         symmetry: search the map's orientation with the source's self-symmetry
             (:mod:`matching.orientation_search`: the initial map and its compositions with the
-            symmetry, refined by ZoomOut, and a mirrored map replaced by a direct one), on the
-            proxies or, for direct matching, on the fine meshes; no effect when the source has
-            no symmetry.
+            symmetry, refined by ZoomOut, and a mirrored map replaced by a direct one; with the
+            target's symmetry too, the parts that do not commute with the two are tried one by
+            one), on the proxies or, for direct matching, on the fine meshes; no effect when
+            the source has no symmetry.
         pair_kind: "auto" tells near-isometric from non-isometric pairs by their spectra
             (:func:`matching.isometry.spectral_distortion` above
             :data:`~matching.isometry.NONISOMETRIC_DISTORTION`: non-isometric); or force
@@ -262,12 +263,19 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
 
     Vx, Fx = x.matched_mesh
     Vy, Fy = y.matched_mesh
-    fmap_init = p2p_init = None
+    fmap_init = fmap_init_21 = p2p_init = None
+    symmetries = (None, None) if initial_map is not None else (_symmetry(x, options),
+                                                               _symmetry(y, options))
     if initial_map is not None:
         p2p_init = initial_map if direct else \
             x.simplification.assignment[initial_map[y.proxy_representatives()]]
     elif not direct and options.init == "fine":
         fmap_init = _fine_initial_map(x, y, options, init, timings)  # stage "fine_init"
+        if all(s is not None for s in symmetries):
+            # the reverse direction's, for the orientation search's reverse candidate
+            reverse_timings: dict[str, float] = {}
+            fmap_init_21 = _fine_initial_map(y, x, options, init, reverse_timings)
+            timings["fine_init"] += reverse_timings["fine_init"]
     t0 = time.perf_counter()
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
@@ -288,8 +296,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                        zoomout_final_iterations=options.zoomout_final_iterations,
                        descriptors1=x.descriptors if cached_descr else None,
                        descriptors2=y.descriptors if cached_descr else None,
-                       fmap_init=fmap_init, p2p_init=p2p_init,
-                       symmetry1=None if initial_map is not None else _symmetry(x, options),
+                       fmap_init=fmap_init, fmap_init_21=fmap_init_21, p2p_init=p2p_init,
+                       symmetry1=symmetries[0], symmetry2=symmetries[1],
                        threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
     if fmap_init is None:
@@ -396,7 +404,7 @@ def _fine_bcicp(x: PreparedShape, y: PreparedShape, p2p: np.ndarray
 
 
 def _symmetry(x: PreparedShape, options: PairOptions) -> np.ndarray | None:
-    """The source's self-symmetry for the orientation search, or None (off, or none)."""
+    """A shape's self-symmetry for the orientation search, or None (off, or none)."""
     return x.symmetry.p2p if options.symmetry and x.symmetry is not None else None
 
 
@@ -405,8 +413,8 @@ def orientation_record(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
     """What a :class:`Correspondence` records of the map's orientation (JSON types):
     ``score`` (:func:`matching.symmetry.orientation_score` of the fine map), ``suspect``
     (score < :data:`matching.symmetry.SUSPECT_SCORE`; warns :class:`MirroredMapWarning`),
-    ``source_symmetry`` (whether the source has one) and ``search`` (the orientation search's
-    record, None when it did not run)."""
+    ``source_symmetry``, ``target_symmetry`` (whether each shape has one) and ``search`` (the
+    orientation search's record, None when it did not run)."""
     score = orientation_score(x.vertices, x.faces, y.vertices, y.faces, p2p).score
     suspect = bool(score < SUSPECT_SCORE)  # (NaN: every image degenerate → not suspect)
     if suspect:
@@ -415,6 +423,7 @@ def orientation_record(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
                       "(left and right swapped)", MirroredMapWarning, stacklevel=3)
     return {"score": float(score), "suspect": suspect,
             "source_symmetry": x.symmetry is not None,
+            "target_symmetry": y.symmetry is not None,
             "search": None if search is None else search.as_dict()}
 
 

@@ -155,10 +155,11 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
                                   spectrum1.mass, spectrum2.evals, spectrum2.evecs,
                                   spectrum2.mass, w_orient=None if orientation else 0.0)
         return fit.fmap_12, {"descriptors": 0.0, "init": time.perf_counter() - t0}
-    return _initial_map(normalize_area(V1, F1)[0], F1, spectrum1, normalize_area(V2, F2)[0],
-                        F2, spectrum2, k_init=k_init, descriptor=descriptor, n_descr=n_descr,
-                        subsample=subsample, orientation=orientation,
-                        given=(descriptors1, descriptors2))
+    fmap_12, _, timings = _initial_map(
+        normalize_area(V1, F1)[0], F1, spectrum1, normalize_area(V2, F2)[0], F2, spectrum2,
+        k_init=k_init, descriptor=descriptor, n_descr=n_descr, subsample=subsample,
+        orientation=orientation, given=(descriptors1, descriptors2))
+    return fmap_12, timings
 
 
 def initial_map_terms(V: np.ndarray, F: np.ndarray, spectrum: Spectrum, *, k_init: int = 20,
@@ -184,8 +185,10 @@ def initial_map_terms(V: np.ndarray, F: np.ndarray, spectrum: Spectrum, *, k_ini
 
 
 def _initial_map(V1, F1, spectrum1, V2, F2, spectrum2, *, k_init, descriptor, n_descr,
-                 subsample, orientation, given) -> tuple[np.ndarray, dict[str, float]]:
-    """:func:`fit_initial_map` on checked spectra and unit-area meshes."""
+                 subsample, orientation, given, reverse: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, float]]:
+    """:func:`fit_initial_map` on checked spectra and unit-area meshes: (C_12, the reverse
+    direction's C_21 fitted from the same descriptors when ``reverse`` else None, timings)."""
     n1, n2 = V1.shape[0], V2.shape[0]
     ev1, phi1, m1 = spectrum1.evals, spectrum1.evecs, spectrum1.mass
     ev2, phi2, m2 = spectrum2.evals, spectrum2.evecs, spectrum2.mass
@@ -205,11 +208,17 @@ def _initial_map(V1, F1, spectrum1, V2, F2, spectrum2, *, k_init, descriptor, n_
     timings["descriptors"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    w_orient = None if orientation else 0.0
     mesh_kw = {"V1": V1, "F1": F1, "V2": V2, "F2": F2} if orientation else {}
     fit = fit_fmap(d1, d2, ev1, phi1, m1, ev2, phi2, m2, k1=k_init, k2=k_init,
-                   w_orient=None if orientation else 0.0, **mesh_kw)
+                   w_orient=w_orient, **mesh_kw)
+    fmap_21 = None
+    if reverse:
+        mesh_kw = {"V1": V2, "F1": F2, "V2": V1, "F2": F1} if orientation else {}
+        fmap_21 = fit_fmap(d2, d1, ev2, phi2, m2, ev1, phi1, m1, k1=k_init, k2=k_init,
+                           w_orient=w_orient, **mesh_kw).fmap_12
     timings["init"] = time.perf_counter() - t0
-    return fit.fmap_12, timings
+    return fit.fmap_12, fmap_21, timings
 
 
 def match_meshes(
@@ -234,8 +243,10 @@ def match_meshes(
     descriptors1: np.ndarray | None = None,
     descriptors2: np.ndarray | None = None,
     fmap_init: np.ndarray | None = None,
+    fmap_init_21: np.ndarray | None = None,
     p2p_init: np.ndarray | None = None,
     symmetry1: np.ndarray | None = None,
+    symmetry2: np.ndarray | None = None,
     threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
@@ -298,6 +309,14 @@ def match_meshes(
             compositions with the symmetry are refined by ZoomOut, one is chosen by its rule,
             and ``refine`` then starts from it (``"zoomout"``: the winner is the result).
             ``MatchResult.orientation`` records the search.
+        symmetry2: (n2,) shape 2's self-symmetry, or None (only with ``symmetry1``): the
+            search then also tries, part by part, the parts where the chosen map does not
+            commute with the two symmetries, and the reverse direction's search
+            (:mod:`matching.orientation_search`), whose initial map C_21 is fitted like the
+            forward one (from the descriptors) or given as ``fmap_init_21``.
+        fmap_init_21: the reverse direction's (k_init, k_init) initial C_21, with
+            ``fmap_init`` (e.g. transported from other meshes as the forward one); without it
+            and with ``fmap_init`` or ``p2p_init``, the search has no reverse candidate.
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -311,13 +330,14 @@ def match_meshes(
                       zoomout_final_iterations=zoomout_final_iterations,
                       zoomout_search_precision=zoomout_search_precision,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
-                      p2p_init=p2p_init, symmetry1=symmetry1, progress=progress)
+                      fmap_init_21=fmap_init_21, p2p_init=p2p_init, symmetry1=symmetry1,
+                      symmetry2=symmetry2, progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
-           zoomout_search_precision, given, fmap_init, p2p_init, symmetry1,
-           progress) -> MatchResult:
+           zoomout_search_precision, given, fmap_init, fmap_init_21, p2p_init, symmetry1,
+           symmetry2, progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
@@ -355,15 +375,23 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
 
     if fmap_init is not None and p2p_init is not None:
         raise MatchingError("pass fmap_init or p2p_init, not both")
+    # the reverse direction's initial map, for the orientation search's reverse candidate
+    both_symmetries = symmetry1 is not None and symmetry2 is not None
+    C0_21 = None
+    if fmap_init_21 is not None:
+        if fmap_init is None:
+            raise MatchingError("fmap_init_21 goes with fmap_init (the two directions' "
+                                "initial maps)")
+        C0_21 = check_fmap(fmap_init_21, name="fmap_init_21", shape=(k_init, k_init))
     if p2p_init is not None:
         p2p_init = check_point_map(p2p_init, n2, n1)
         C0 = p2p_to_fmap(p2p_init, phi1[:, :k_init], phi2[:, :k_init], m2)
         timings["descriptors"] = timings["init"] = 0.0
     elif fmap_init is None:
-        C0, t_init = _initial_map(V1, F1, Spectrum(ev1, phi1, m1), V2, F2,
-                                  Spectrum(ev2, phi2, m2), k_init=k_init,
-                                  descriptor=descriptor, n_descr=n_descr, subsample=subsample,
-                                  orientation=orientation, given=given)
+        C0, C0_21, t_init = _initial_map(
+            V1, F1, Spectrum(ev1, phi1, m1), V2, F2, Spectrum(ev2, phi2, m2), k_init=k_init,
+            descriptor=descriptor, n_descr=n_descr, subsample=subsample,
+            orientation=orientation, given=given, reverse=both_symmetries)
         timings.update(t_init)
     else:
         C0 = check_fmap(fmap_init, name="fmap_init", shape=(k_init, k_init))
@@ -379,12 +407,23 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
                       search_precision=zoomout_search_precision)
         return res.fmap_12, res.p2p_21
 
+    def zoomout_back(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """ZoomOut of a reverse map C_21, the same way."""
+        res = zoomout(C, phi2, phi1, m1, k_final=k, step=zoomout_step,
+                      subsample=samples[::-1] if isinstance(samples, tuple) else samples,
+                      final_iterations=zoomout_final_iterations,
+                      search_precision=zoomout_search_precision)
+        return res.fmap_12, res.p2p_21
+
     search = None
     if symmetry1 is not None:
         t0 = time.perf_counter()
         symmetry1 = check_point_map(symmetry1, n1, n1)
+        if symmetry2 is not None:
+            symmetry2 = check_point_map(symmetry2, n2, n2)
         search = search_orientation(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
-                                    zoomout_from)
+                                    zoomout_from, symmetry2=symmetry2, fmap_init_21=C0_21,
+                                    refine_21=zoomout_back)
         timings["orientation_search"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -13,6 +13,20 @@ its functional map) the search refines, with the caller's refinement (ZoomOut, s
   partner of the other class (:func:`matching.symmetry.mirrored_regions`) sent through S1,
   refined.
 
+With the target's symmetry S2 too, the chosen map is then tested part by part: where it does
+not commute with the two symmetries (:func:`matching.symmetry.commutation_regions`: one part
+sent to its mirror image, its partner not), each such part alone is sent through S1 and refined
+(``commuted part r.i``); a candidate that beats the chosen map on both tests below replaces it
+(the lowest residual of those), up to :data:`COMMUTATION_ROUNDS` times.
+
+Last, with the reverse direction's initial map C0' (k × k, shape 2 → shape 1) and its refinement
+as well, the whole search runs in the reverse direction (S2 as the source's symmetry), and its
+chosen point map, read back as a map 1 → 2 (the transpose of its functional map, which for a
+near-isometry is its inverse) and refined, is the candidate ``reverse``; it replaces the chosen
+map when it beats it on both tests. The two directions' initial maps are fitted separately and
+land in different basins as often as not: of the 17 TOSCA-5K pairs still flipped after the steps
+above, the reverse direction was right on 8 (docs/benchmarks.md).
+
 The choice uses two ground-truth-free tests, each for what it can see:
 
 1. **orientation** (:func:`matching.symmetry.orientation_score`): candidates that reverse more
@@ -46,7 +60,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from matching.conversions import p2p_to_fmap
-from matching.symmetry import flip_regions, mirrored_regions, orientation_score
+from matching.symmetry import (
+    commutation_regions,
+    flip_regions,
+    mirrored_regions,
+    orientation_score,
+)
 
 __all__ = ["OrientationSearch", "search_orientation", "spectral_residual"]
 
@@ -56,6 +75,10 @@ PARTNERS = {"fitted": "S∘fitted", "fitted∘S": "S∘(fitted∘S)", "S∘fitte
 #: Candidates scoring below this keep less of the surface's orientation than they reverse:
 #: mirror images, out of the race (module docstring).
 MIN_DIRECT_SCORE = 0.5
+#: Rounds of the part-by-part test with the target's symmetry (module docstring): a second round
+#: finds a part that the first one's repair uncovers; the third found nothing more on the
+#: 20 flipped TOSCA-5K pairs (docs/benchmarks.md).
+COMMUTATION_ROUNDS = 2
 
 #: (k × k) start → (refined map (k2 × k1), point map (n2,)).
 Refinement = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -73,7 +96,8 @@ class OrientationSearch:
         reversed_before: reversed share (1 − score) of the refined fitted map.
         reversed_after: reversed share of the chosen map.
         repaired_share: area share of shape 2 re-mapped through the symmetry by the region
-            repair (0 when no region was found).
+            repair that made the chosen candidate (0 for the others).
+        reverse_choice: the reverse direction's search's choice, None when it did not run.
     """
 
     choice: str
@@ -84,6 +108,7 @@ class OrientationSearch:
     reversed_before: float = 0.0
     reversed_after: float = 0.0
     repaired_share: float = 0.0
+    reverse_choice: str | None = None
 
     def as_dict(self) -> dict[str, object]:
         """The record without the arrays (JSON types)."""
@@ -91,13 +116,17 @@ class OrientationSearch:
                 "residuals": {k: float(v) for k, v in self.residuals.items()},
                 "reversed_before": float(self.reversed_before),
                 "reversed_after": float(self.reversed_after),
-                "repaired_share": float(self.repaired_share)}
+                "repaired_share": float(self.repaired_share),
+                "reverse_choice": self.reverse_choice}
 
 
 def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray,
                        basis1: np.ndarray, mass1: np.ndarray, basis2: np.ndarray,
                        mass2: np.ndarray, fmap_init: np.ndarray, symmetry1: np.ndarray,
-                       refine: Refinement) -> OrientationSearch:
+                       refine: Refinement, *,
+                       symmetry2: np.ndarray | None = None,
+                       fmap_init_21: np.ndarray | None = None,
+                       refine_21: Refinement | None = None) -> OrientationSearch:
     """Refine the candidates of the module docstring and choose one by its rule.
 
     Args:
@@ -107,6 +136,11 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
         symmetry1: (n1,) shape 1's self-symmetry (vertex ↦ mirror vertex), checked by the
             caller.
         refine: the refinement applied to every candidate's (k × k) start.
+        symmetry2: (n2,) shape 2's self-symmetry, or None: with it, the chosen map's parts
+            that do not commute with the symmetries are tried one by one (module docstring).
+        fmap_init_21: (k, k) the reverse direction's initial map C_21, and refine_21 its
+            refinement ((k × k) start → (refined C_21, point map (n1,) into shape 2)): with
+            both and ``symmetry2``, the ``reverse`` candidate (module docstring).
 
     Returns:
         :class:`OrientationSearch`.
@@ -140,11 +174,35 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
             shares[f"repaired {name}"] = float(mass2[region].sum() / mass2.sum())
             add(f"repaired {name}", start(flip_regions(p2p, symmetry1, region)))
     choice = _choose(scores, residuals)
+    for round_ in range(COMMUTATION_ROUNDS if symmetry2 is not None else 0):
+        p2p = refined[choice][1]
+        parts = commutation_regions(V1, V2, F2, mass2, p2p, symmetry1, symmetry2)
+        names = []
+        for i, part in enumerate(parts):
+            region = np.zeros(p2p.shape[0], dtype=bool)
+            region[part] = True
+            names.append(f"commuted part {round_ + 1}.{i + 1}")
+            shares[names[-1]] = float(mass2[part].sum() / mass2.sum())
+            add(names[-1], start(flip_regions(p2p, symmetry1, region)))
+        better = [name for name in names if scores[name] > scores[choice]
+                  and residuals[name] < residuals[choice]]
+        if not better:
+            break
+        choice = min(better, key=lambda name: residuals[name])
+    reverse = None
+    if symmetry2 is not None and fmap_init_21 is not None and refine_21 is not None:
+        reverse = search_orientation(V2, F2, V1, F1, basis2, mass2, basis1, mass1,
+                                     fmap_init_21, symmetry2, refine_21, symmetry2=symmetry1)
+        # its point map (n1,) into shape 2, read back 1 → 2: C_12 ≈ C_21ᵀ
+        add("reverse", p2p_to_fmap(reverse.p2p_21, phi2, phi1, mass1).T)
+        if scores["reverse"] > scores[choice] and residuals["reverse"] < residuals[choice]:
+            choice = "reverse"
     C, p2p = refined[choice]
     return OrientationSearch(choice=choice, fmap_12=C, p2p_21=p2p, scores=scores,
                              residuals=residuals, reversed_before=1.0 - scores["fitted"],
                              reversed_after=1.0 - scores[choice],
-                             repaired_share=shares.get(choice, 0.0))
+                             repaired_share=shares.get(choice, 0.0),
+                             reverse_choice=None if reverse is None else reverse.choice)
 
 
 def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,

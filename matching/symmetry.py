@@ -32,7 +32,10 @@ Repair
     mirrors only some parts, those parts are found as the places where it agrees with its
     mirrored counterpart (:func:`mirrored_regions`), and only they are sent through S1
     (:func:`flip_regions`), after which the caller refines the map again
-    (:mod:`matching.orientation_search`).
+    (:mod:`matching.orientation_search`). With the target's symmetry S2 as well, a correct map
+    T commutes with the two (S1 ∘ T = T ∘ S2); a map that sends one part to its mirror image
+    and the part's mirrored partner correctly does not, on both parts
+    (:func:`commutation_regions`), which gives one region per part to try.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ __all__ = [
     "MirroredMapWarning",
     "OrientationScore",
     "SelfSymmetry",
+    "commutation_regions",
     "flip_regions",
     "mirrored_regions",
     "orientation_score",
@@ -259,26 +263,14 @@ def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.n
     their orientation (a left leg mapped onto the right leg with a twist), so the sign of the
     orientation test alone does not find them (docs/benchmarks.md).
     """
-    V1 = np.asarray(V1, dtype=np.float64)
-    V2, F2 = check_mesh(V2, F2, "shape 2")
-    n1, n2 = V1.shape[0], V2.shape[0]
-    p2p_21 = check_point_map(p2p_21, n2, n1)
-    mirrored_21 = check_point_map(mirrored_21, n2, n1)
-    symmetry1 = check_point_map(symmetry1, n1, n1)
-    check_count("smoothing", smoothing, 0)
-    if not 0 <= min_area < 1:
-        raise MatchingError(f"min_area must be a share of the area in [0, 1), got {min_area!r}")
-    mass2 = np.asarray(mass2, dtype=np.float64)
-    if mass2.shape != (n2,) or not np.all(mass2 >= 0) or mass2.sum() <= 0:
-        raise MatchingError(f"mass2 must be ({n2},) non-negative weights with a positive sum")
+    V1, F2, mass2, p2p_21, symmetry1 = _region_inputs(V1, V2, F2, mass2, p2p_21, symmetry1,
+                                                      smoothing, min_area)
+    n2 = mass2.shape[0]
+    mirrored_21 = check_point_map(mirrored_21, n2, V1.shape[0])
     near_mirror = np.linalg.norm(V1[p2p_21] - V1[mirrored_21], axis=1)
     near_direct = np.linalg.norm(V1[p2p_21] - V1[symmetry1[mirrored_21]], axis=1)
     vote = np.where(near_mirror < near_direct, -1.0, 1.0)
-    A = edge_adjacency(F2, n2)
-    W = (A + sp.identity(n2, format="csr")).multiply(mass2[None, :]).tocsr()
-    norm = np.asarray(W.sum(axis=1)).ravel()
-    for _ in range(smoothing):
-        vote = np.divide(W @ vote, norm, out=np.zeros(n2), where=norm > 0)
+    A, vote = _smoothed_votes(F2, n2, mass2, vote, smoothing)
     region = vote < 0
     if not region.any():
         return region
@@ -288,6 +280,72 @@ def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.n
     out = np.zeros(n2, dtype=bool)
     out[np.flatnonzero(region)[keep[labels]]] = True
     return out
+
+
+def commutation_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,
+                        p2p_21: np.ndarray, symmetry1: np.ndarray, symmetry2: np.ndarray, *,
+                        smoothing: int = 2, min_area: float = 0.02) -> list[np.ndarray]:
+    """Parts of shape 2 where ``p2p_21`` does not commute with the two symmetries: a list of
+    (n_i,) vertex index arrays of shape 2, largest first.
+
+    A map T = ``p2p_21`` between two symmetric shapes sends mirror points to mirror points,
+    S1(T(j)) = T(S2(j)), whether it is the direct map or its global mirror image. Where T sends
+    a part R to its mirror image while R's mirrored partner S2(R) is mapped right, the two sides
+    differ by the symmetry's displacement, on R and on S2(R) alike: one of the two regions is
+    the flipped part (which one is for the caller's tests to tell, :func:`flip_regions` and a
+    refinement per region). Per vertex j the vote is −1 where |S1(T(j)) − T(S2(j))| exceeds
+    half of |T(j) − S1(T(j))| (Euclidean on shape 1; near the symmetry plane both vanish), +1
+    elsewhere; votes are averaged over 1-rings ``smoothing`` times with mass weights, negative
+    averages split into connected parts, parts under ``min_area`` of shape 2's area dropped.
+    A map that sends both parts of a pair to their mirror images commutes and is not found
+    here (:func:`mirrored_regions` looks for those).
+    """
+    V1, F2, mass2, p2p_21, symmetry1 = _region_inputs(V1, V2, F2, mass2, p2p_21, symmetry1,
+                                                      smoothing, min_area)
+    n2 = mass2.shape[0]
+    symmetry2 = check_point_map(symmetry2, n2, n2)
+    image = V1[p2p_21]
+    mirrored = V1[symmetry1[p2p_21]]
+    mismatch = np.linalg.norm(mirrored - V1[p2p_21[symmetry2]], axis=1)
+    vote = np.where(mismatch > 0.5 * np.linalg.norm(image - mirrored, axis=1), -1.0, 1.0)
+    A, vote = _smoothed_votes(F2, n2, mass2, vote, smoothing)
+    region = np.flatnonzero(vote < 0)
+    if region.size == 0:
+        return []
+    n_comp, labels = connected_components(A[region][:, region], directed=False)
+    comp_area = np.bincount(labels, weights=mass2[region], minlength=n_comp)
+    order = [c for c in np.argsort(-comp_area, kind="stable")
+             if comp_area[c] >= min_area * mass2.sum()]
+    return [region[labels == c] for c in order]
+
+
+def _region_inputs(V1, V2, F2, mass2, p2p_21, symmetry1, smoothing, min_area):
+    """The checked inputs that :func:`mirrored_regions` and :func:`commutation_regions` share:
+    (V1 float, F2, mass2 (n2,), p2p_21 (n2,), symmetry1 (n1,))."""
+    V1 = np.asarray(V1, dtype=np.float64)
+    V2, F2 = check_mesh(V2, F2, "shape 2")
+    n1, n2 = V1.shape[0], V2.shape[0]
+    p2p_21 = check_point_map(p2p_21, n2, n1)
+    symmetry1 = check_point_map(symmetry1, n1, n1)
+    check_count("smoothing", smoothing, 0)
+    if not 0 <= min_area < 1:
+        raise MatchingError(f"min_area must be a share of the area in [0, 1), got {min_area!r}")
+    mass2 = np.asarray(mass2, dtype=np.float64)
+    if mass2.shape != (n2,) or not np.all(mass2 >= 0) or mass2.sum() <= 0:
+        raise MatchingError(f"mass2 must be ({n2},) non-negative weights with a positive sum")
+    return V1, F2, mass2, p2p_21, symmetry1
+
+
+def _smoothed_votes(F2: np.ndarray, n2: int, mass2: np.ndarray, vote: np.ndarray,
+                    smoothing: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(edge adjacency of shape 2, the ±1 votes averaged over 1-rings ``smoothing`` times
+    with mass weights)."""
+    A = edge_adjacency(F2, n2)
+    W = (A + sp.identity(n2, format="csr")).multiply(mass2[None, :]).tocsr()
+    norm = np.asarray(W.sum(axis=1)).ravel()
+    for _ in range(smoothing):
+        vote = np.divide(W @ vote, norm, out=np.zeros(n2), where=norm > 0)
+    return A, vote
 
 
 def flip_regions(p2p_21: np.ndarray, symmetry1: np.ndarray, region2: np.ndarray) -> np.ndarray:

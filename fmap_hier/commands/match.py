@@ -184,7 +184,9 @@ def orientation_summary(record: dict[str, Any]) -> str:
     text = f"score {record['score']:.3f} (share of the target whose image keeps its orientation)"
     search = record.get("search")
     if search is not None:
-        text += (f"; searched {len(search['scores'])} candidates with the source's symmetry, "
+        which = ("both shapes' symmetries" if record.get("target_symmetry")
+                 else "the source's symmetry")
+        text += (f"; searched {len(search['scores'])} candidates with {which}, "
                  f"chose {search['choice']} (reversed share {search['reversed_before']:.3f} -> "
                  f"{search['reversed_after']:.3f})")
     elif not record.get("source_symmetry"):

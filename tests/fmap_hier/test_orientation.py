@@ -78,8 +78,9 @@ def test_the_pair_records_its_orientation_and_the_file_keeps_it(prepared, tmp_pa
     n = x.n_vertices
     corr = match_shapes(x, y, PairOptions(), gt=(np.arange(n), np.arange(n)))
     record = corr.orientation
-    assert set(record) == {"score", "suspect", "source_symmetry", "search"}
+    assert set(record) == {"score", "suspect", "source_symmetry", "target_symmetry", "search"}
     assert record["score"] > 0.9 and not record["suspect"]
+    assert record["source_symmetry"] and record["target_symmetry"]
     assert record["search"]["choice"] in record["search"]["scores"]
     assert "coarse_orientation_search" in corr.timings
     assert corr.parameters["pair"]["symmetry"] is True

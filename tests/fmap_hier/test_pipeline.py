@@ -271,7 +271,10 @@ def test_precomputed_init_terms_give_the_same_match(demo, monkeypatch):
                            dataclasses.replace(y, init_terms=None))
     other_k = match_shapes(x, y, PairOptions(k_init=16))     # terms are for k_init = 20
     threaded = match_shapes(x, y, PairOptions(threads=2))    # terms were made with 1 thread
-    assert given == [True, False, False, False]
+    # each match fits both directions (the reverse one for the orientation search: the demo's
+    # shapes both have a self-symmetry)
+    assert x.symmetry is not None and y.symmetry is not None
+    assert given == [True, True] + [False] * 6
     assert threaded.p2p.shape == with_terms.p2p.shape
     np.testing.assert_array_equal(with_terms.fmap, without.fmap)
     np.testing.assert_array_equal(with_terms.p2p, without.p2p)

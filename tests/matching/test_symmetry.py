@@ -17,6 +17,7 @@ from matching.descriptors import descriptors
 from matching.knn import MatchingError
 from matching.symmetry import (
     SUSPECT_SCORE,
+    commutation_regions,
     flip_regions,
     mirrored_regions,
     orientation_score,
@@ -141,6 +142,112 @@ def test_mirrored_regions_find_the_swapped_side(creature_pair):
         mirrored_regions(V1, V2, F2, s2.mass[:-1], partial, mirror, mirror)
 
 
+def _one_limb_swapped(V1: np.ndarray, mirror: np.ndarray, radius: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(the limb: (n,) bool, a point map that sends it to its mirror image while its mirrored
+    partner is mapped right) for the creature with the identity as the truth."""
+    limb = np.linalg.norm(V1 - V1[np.argmax(V1[:, 0] * (V1[:, 2] < 0))], axis=1) < radius
+    limb &= ~limb[mirror]
+    return limb, np.where(limb, mirror, np.arange(len(V1)))
+
+
+def test_commutation_regions_find_the_swapped_limb_and_its_partner(creature_pair):
+    V1, F1, V2, F2, mirror, _, s2, _ = creature_pair
+    limb, swapped = _one_limb_swapped(V1, mirror, 1.0)
+    parts = commutation_regions(V1, V2, F2, s2.mass, swapped, mirror, mirror)
+    assert len(parts) == 2
+    found = [np.isin(np.arange(len(V1)), part) for part in parts]
+    # one part is the limb, the other its partner (measured: all of each, and 81 % of each part
+    # is in it: the 1-ring smoothing widens them by a ring)
+    for side in (limb, limb[mirror]):
+        best = max(found, key=lambda region: (region & side).sum())
+        assert (best & side).sum() == side.sum() and (best & side).sum() > 0.75 * best.sum()
+    # a map that commutes with the symmetries has no such part: the truth and its mirror image
+    assert commutation_regions(V1, V2, F2, s2.mass, np.arange(len(V1)), mirror, mirror) == []
+    assert commutation_regions(V1, V2, F2, s2.mass, mirror, mirror, mirror) == []
+    with pytest.raises(MatchingError, match="values must lie in"):
+        commutation_regions(V1, V2, F2, s2.mass, swapped, mirror, mirror + len(V1))
+    with pytest.raises(MatchingError, match="min_area"):
+        commutation_regions(V1, V2, F2, s2.mass, swapped, mirror, mirror, min_area=-0.1)
+
+
+def test_search_with_both_symmetries_repairs_a_swapped_limb(creature_pair):
+    from matching.conversions import fmap_to_p2p
+    from matching.orientation_search import search_orientation
+
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    _, swapped = _one_limb_swapped(V1, mirror, 1.5)
+    k = 30
+    phi1, phi2 = s1.evecs[:, :k], s2.evecs[:, :k]
+
+    def convert(C):  # a refinement too weak to repair the limb alone
+        return C, fmap_to_p2p(C, phi1, phi2)
+
+    start = p2p_to_fmap(swapped, phi1, phi2, s2.mass)
+    one = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                             mirror, convert)
+    both = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                              mirror, convert, symmetry2=mirror)
+    assert not any(name.startswith("commuted") for name in one.scores)
+    assert both.choice.startswith("commuted part")
+    assert both.scores[both.choice] > one.scores[one.choice]
+    assert both.residuals[both.choice] < one.residuals[one.choice]
+    # measured 0.0362 against 0.0381 (2026-12-18)
+    assert _mean_error(U1, both.p2p_21) < _mean_error(U1, one.p2p_21) - 0.001
+    assert set(both.as_dict()["scores"]) > set(one.as_dict()["scores"])
+
+
+def test_search_takes_the_reverse_direction_when_it_is_right(creature_pair):
+    from matching.conversions import fmap_to_p2p
+    from matching.orientation_search import search_orientation
+
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    n = len(V1)
+    k = 30
+    phi1, phi2 = s1.evecs[:, :k], s2.evecs[:, :k]
+
+    def convert(C):  # a refinement too weak to repair anything alone
+        return C, fmap_to_p2p(C, phi1, phi2)
+
+    def convert_back(C):
+        return C, fmap_to_p2p(C, phi2, phi1)
+
+    # forward: a scrambled start in neither orientation class; reverse: the truth (identity)
+    scrambled = np.random.default_rng(1).permutation(n)
+    start = p2p_to_fmap(scrambled, phi1, phi2, s2.mass)
+    start_21 = p2p_to_fmap(np.arange(n), phi2, phi1, s1.mass)
+    kw = {"symmetry2": mirror}
+    forward = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                                 mirror, convert, **kw)
+    both = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                              mirror, convert, fmap_init_21=start_21, refine_21=convert_back,
+                              **kw)
+    assert forward.reverse_choice is None and "reverse" not in forward.scores
+    assert both.choice == "reverse" and both.reverse_choice == "fitted"
+    assert _mean_error(U1, forward.p2p_21) > 0.3
+    assert _mean_error(U1, both.p2p_21) < 0.01  # measured 0.0 (2026-12-18)
+    assert both.as_dict()["reverse_choice"] == "fitted"
+    # without the target's symmetry there is no reverse search
+    alone = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                               mirror, convert, fmap_init_21=start_21, refine_21=convert_back)
+    assert alone.reverse_choice is None
+
+
+def test_match_meshes_fits_the_reverse_map_with_both_symmetries(creature_pair):
+    V1, F1, V2, F2, mirror, s1, s2, _ = creature_pair
+    kw = {"k": 30, "k_init": 10, "spectrum1": s1, "spectrum2": s2, "symmetry1": mirror}
+    one = match_meshes(V1, F1, V2, F2, **kw)
+    both = match_meshes(V1, F1, V2, F2, symmetry2=mirror, **kw)
+    assert one.orientation.reverse_choice is None
+    assert both.orientation.reverse_choice is not None and "reverse" in both.orientation.scores
+    np.testing.assert_array_equal(one.fmap_init, both.fmap_init)  # the forward fit unchanged
+    C = np.eye(10)
+    with pytest.raises(MatchingError, match="fmap_init_21 goes with fmap_init"):
+        match_meshes(V1, F1, V2, F2, fmap_init_21=C, symmetry2=mirror, **kw)
+    with pytest.raises(MatchingError, match="fmap_init_21"):
+        match_meshes(V1, F1, V2, F2, fmap_init=C, fmap_init_21=np.eye(7), **kw)
+
+
 def test_search_recovers_the_direct_map_from_the_mirrored_start(creature_pair):
     V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
     k0 = 10
@@ -208,6 +315,9 @@ def test_search_rejects_a_bad_symmetry(creature_pair):
     with pytest.raises(MatchingError, match="shape"):
         match_meshes(V1, F1, V2, F2, k=30, k_init=10, spectrum1=s1, spectrum2=s2,
                      symmetry1=np.arange(7))
+    with pytest.raises(MatchingError, match="shape"):
+        match_meshes(V1, F1, V2, F2, k=30, k_init=10, spectrum1=s1, spectrum2=s2,
+                     symmetry1=np.arange(len(V1)), symmetry2=np.arange(7))
 
 
 def test_choice_rule_trusts_each_test_for_what_it_sees():
