@@ -117,6 +117,9 @@ class PairOptions:
             target's symmetry too, the parts that do not commute with the two are tried one by
             one), on the proxies or, for direct matching, on the fine meshes; no effect when
             the source has no symmetry.
+        k_init_search: a second initial map size whose fit the orientation search also
+            starts from (near-isometric pairs; None: k_init's only). A descriptor fit's basin
+            depends on its size; 14 keeps the modes that correspond most reliably.
         pair_kind: "auto" tells near-isometric from non-isometric pairs by their spectra
             (:func:`matching.isometry.spectral_distortion` above
             :data:`~matching.isometry.NONISOMETRIC_DISTORTION`: non-isometric); or force
@@ -147,6 +150,7 @@ class PairOptions:
     init: str = "fine"
     orientation: bool = True
     symmetry: bool = True
+    k_init_search: int | None = 14
     pair_kind: str = "auto"
     k_init_nonisometric: int = 30
     fine_refine_nonisometric: str = "bcicp"
@@ -182,6 +186,8 @@ class PairOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
                 raise MatchingError(f"{name} must be a positive integer, got {value!r}")
+        if self.k_init_search is not None:
+            check_count("k_init_search", self.k_init_search, 2)
         if not (np.isfinite(self.regularization) and self.regularization >= 0):
             raise MatchingError(f"regularization must be ≥ 0, got {self.regularization!r}")
 
@@ -287,6 +293,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = init.shape_descriptors and (
         k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
+    search_inits = () if symmetries[0] is None or (fmap_init is None and not direct) else \
+        _search_inits(x, y, options, init, cached_descr, timings)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
                        k_init=init.k, spectrum1=x.matched_spectrum,
                        spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
@@ -298,6 +306,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                        descriptors2=y.descriptors if cached_descr else None,
                        fmap_init=fmap_init, fmap_init_21=fmap_init_21, p2p_init=p2p_init,
                        symmetry1=symmetries[0], symmetry2=symmetries[1],
+                       search_inits=search_inits,
                        threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
     if fmap_init is None:
@@ -447,23 +456,52 @@ def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
 
 
 def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
-                      init: _InitSpec, timings: dict[str, float]) -> np.ndarray:
-    """The k × k initial map fitted on the fine meshes, restricted to the proxies."""
+                      init: _InitSpec, timings: dict[str, float], *,
+                      k: int | None = None) -> np.ndarray:
+    """The k × k initial map (default: ``init.k``) fitted on the fine meshes, restricted to
+    the proxies (none: the fine map itself). A smaller k than ``init.k`` takes the leading
+    blocks of the shapes' terms for ``init.k`` (:meth:`DescriptorTerms.truncated`)."""
     t0 = time.perf_counter()
-    k = init.k
+    k = init.k if k is None else k
     # The per-shape part of the energy, when both shapes hold it for these options (the same
     # fit, bit for bit: PreparedShape.fine_init_terms).
-    terms = tuple(s.fine_init_terms(k, options.orientation, threads=options.threads)
+    terms = tuple(s.fine_init_terms(init.k, options.orientation, threads=options.threads)
                   for s in (x, y)) if init.shape_descriptors else (None, None)
+    if k < init.k:
+        terms = tuple(None if t is None else t.truncated(k) for t in terms)
     with blas_threads(options.threads):
         C_fine, _ = fit_initial_map(
             x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine, k_init=k,
             descriptor=x.options.descriptor, n_descr=init.n_descr,
             subsample=init.subsample, orientation=options.orientation,
             terms=terms if all(t is not None for t in terms) else None)
-    C = restrict_fmap(C_fine, x.simplification.fmap, y.simplification.fmap, size=(k, k))
+    C = C_fine if x.simplification is None else restrict_fmap(
+        C_fine, x.simplification.fmap, y.simplification.fmap, size=(k, k))
     timings["fine_init"] = time.perf_counter() - t0
     return C
+
+
+def _search_inits(x: PreparedShape, y: PreparedShape, options: PairOptions, init: _InitSpec,
+                  cached_descr: bool, timings: dict[str, float]) -> tuple[np.ndarray, ...]:
+    """The orientation search's other initial map (``PairOptions.k_init_search``) of a
+    near-isometric pair: fitted on the fine meshes from the shapes' terms and restricted to the
+    proxies, or for direct matching from the shapes' cached descriptors; none otherwise."""
+    k = options.k_init_search
+    if k is None or k >= init.k or not init.shape_descriptors:
+        return ()
+    t0 = time.perf_counter()
+    if x.simplification is not None:
+        t: dict[str, float] = {}
+        C = _fine_initial_map(x, y, options, init, t, k=k)
+    elif cached_descr:
+        with blas_threads(options.threads):
+            C, _ = fit_initial_map(x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine,
+                                   k_init=k, orientation=options.orientation,
+                                   descriptors1=x.descriptors, descriptors2=y.descriptors)
+    else:
+        return ()
+    timings["search_init"] = time.perf_counter() - t0
+    return (C,)
 
 
 def _fine_zoomout_samples(x: PreparedShape, y: PreparedShape, k0: int, count: int

@@ -8,6 +8,7 @@ M-orthonormal eigenbases; p2p_21 gives, for each vertex of shape 2, a vertex of 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from numbers import Integral
 
@@ -247,6 +248,7 @@ def match_meshes(
     p2p_init: np.ndarray | None = None,
     symmetry1: np.ndarray | None = None,
     symmetry2: np.ndarray | None = None,
+    search_inits: Sequence[np.ndarray] = (),
     threads: int | None = 1,
     progress: bool = False,
 ) -> MatchResult:
@@ -317,6 +319,8 @@ def match_meshes(
         fmap_init_21: the reverse direction's (k_init, k_init) initial C_21, with
             ``fmap_init`` (e.g. transported from other meshes as the forward one); without it
             and with ``fmap_init`` or ``p2p_init``, the search has no reverse candidate.
+        search_inits: other square initial maps C_12 (each at most k × k, e.g. a smaller
+            fit) that the orientation search also starts from (with ``symmetry1``).
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -331,13 +335,13 @@ def match_meshes(
                       zoomout_search_precision=zoomout_search_precision,
                       given=(descriptors1, descriptors2), fmap_init=fmap_init,
                       fmap_init_21=fmap_init_21, p2p_init=p2p_init, symmetry1=symmetry1,
-                      symmetry2=symmetry2, progress=progress)
+                      symmetry2=symmetry2, search_inits=search_inits, progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
            zoomout_search_precision, given, fmap_init, fmap_init_21, p2p_init, symmetry1,
-           symmetry2, progress) -> MatchResult:
+           symmetry2, search_inits, progress) -> MatchResult:
     t_start = time.perf_counter()
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
@@ -421,9 +425,15 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         symmetry1 = check_point_map(symmetry1, n1, n1)
         if symmetry2 is not None:
             symmetry2 = check_point_map(symmetry2, n2, n2)
+        alternatives = [check_fmap(C, name=f"search_inits[{i}]", square=True)
+                        for i, C in enumerate(search_inits)]
+        for i, C in enumerate(alternatives):
+            if C.shape[0] > k:
+                raise MatchingError(f"search_inits[{i}] must be at most {k} x {k}, got "
+                                    f"{C.shape[0]} x {C.shape[1]}")
         search = search_orientation(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
                                     zoomout_from, symmetry2=symmetry2, fmap_init_21=C0_21,
-                                    refine_21=zoomout_back)
+                                    refine_21=zoomout_back, alternatives=alternatives)
         timings["orientation_search"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

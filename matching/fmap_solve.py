@@ -195,6 +195,15 @@ class DescriptorTerms:
     def k(self) -> int:
         return int(self.coefficients.shape[0])
 
+    def truncated(self, k: int) -> DescriptorTerms:
+        """The terms at a smaller basis size k ≤ :attr:`k`: their leading blocks (the bases
+        are nested, Φ_k = the first k columns, so every term is the same projection)."""
+        k = check_count("k", k, 1, self.k)
+        return DescriptorTerms(
+            coefficients=self.coefficients[:k],
+            multiplicative=None if self.multiplicative is None else self.multiplicative[:, :k, :k],
+            orientation=None if self.orientation is None else self.orientation[:, :k, :k])
+
 
 def descriptor_terms(descr: np.ndarray, evecs: np.ndarray, mass: np.ndarray, *, k: int,
                      V: np.ndarray | None = None, F: np.ndarray | None = None,

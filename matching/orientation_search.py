@@ -19,6 +19,11 @@ sent to its mirror image, its partner not), each such part alone is sent through
 (``commuted part r.i``); a candidate that beats the chosen map on both tests below replaces it
 (the lowest residual of those), up to :data:`COMMUTATION_ROUNDS` times.
 
+Other initial maps of the same direction (``alternatives``; the pipeline's is the 14 × 14 fit
+next to the 20 × 20 one) get the same search each, and their chosen point maps, refined from
+their k × k functional maps, are candidates ``init <k>×<k>`` that replace the chosen map when
+they beat it on both tests: a descriptor fit's basin depends on its size (docs/benchmarks.md).
+
 Last, with the reverse direction's initial map C0' (k × k, shape 2 → shape 1) and its refinement
 as well, the whole search runs in the reverse direction (S2 as the source's symmetry), and its
 chosen point map, read back as a map 1 → 2 (the transpose of its functional map, which for a
@@ -54,7 +59,7 @@ caller's final refinement starts from C0 itself, so the result is the one withou
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -126,7 +131,8 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
                        refine: Refinement, *,
                        symmetry2: np.ndarray | None = None,
                        fmap_init_21: np.ndarray | None = None,
-                       refine_21: Refinement | None = None) -> OrientationSearch:
+                       refine_21: Refinement | None = None,
+                       alternatives: Sequence[np.ndarray] = ()) -> OrientationSearch:
     """Refine the candidates of the module docstring and choose one by its rule.
 
     Args:
@@ -141,6 +147,8 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
         fmap_init_21: (k, k) the reverse direction's initial map C_21, and refine_21 its
             refinement ((k × k) start → (refined C_21, point map (n1,) into shape 2)): with
             both and ``symmetry2``, the ``reverse`` candidate (module docstring).
+        alternatives: other (k', k') initial maps C_12 (k' ≤ the refinement's final size),
+            each searched alike (module docstring).
 
     Returns:
         :class:`OrientationSearch`.
@@ -184,18 +192,24 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
             names.append(f"commuted part {round_ + 1}.{i + 1}")
             shares[names[-1]] = float(mass2[part].sum() / mass2.sum())
             add(names[-1], start(flip_regions(p2p, symmetry1, region)))
-        better = [name for name in names if scores[name] > scores[choice]
-                  and residuals[name] < residuals[choice]]
+        better = [name for name in names if _beats(name, choice, scores, residuals)]
         if not better:
             break
         choice = min(better, key=lambda name: residuals[name])
+    for other in alternatives:
+        found = search_orientation(V1, F1, V2, F2, basis1, mass1, basis2, mass2, other,
+                                   symmetry1, refine, symmetry2=symmetry2)
+        name = f"init {other.shape[0]}×{other.shape[1]}"
+        add(name, start(found.p2p_21))
+        if _beats(name, choice, scores, residuals):
+            choice = name
     reverse = None
     if symmetry2 is not None and fmap_init_21 is not None and refine_21 is not None:
         reverse = search_orientation(V2, F2, V1, F1, basis2, mass2, basis1, mass1,
                                      fmap_init_21, symmetry2, refine_21, symmetry2=symmetry1)
         # its point map (n1,) into shape 2, read back 1 → 2: C_12 ≈ C_21ᵀ
         add("reverse", p2p_to_fmap(reverse.p2p_21, phi2, phi1, mass1).T)
-        if scores["reverse"] > scores[choice] and residuals["reverse"] < residuals[choice]:
+        if _beats("reverse", choice, scores, residuals):
             choice = "reverse"
     C, p2p = refined[choice]
     return OrientationSearch(choice=choice, fmap_12=C, p2p_21=p2p, scores=scores,
@@ -217,6 +231,12 @@ def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray
     C = p2p_to_fmap(p2p_21, basis1, basis2, mass2)
     R = basis2 @ C - basis1[p2p_21]
     return float(mass2 @ np.einsum("ij,ij->i", R, R))
+
+
+def _beats(name: str, choice: str, scores: dict[str, float],
+           residuals: dict[str, float]) -> bool:
+    """Whether candidate ``name`` replaces the chosen one: better on both tests."""
+    return scores[name] > scores[choice] and residuals[name] < residuals[choice]
 
 
 def _choose(scores: dict[str, float], residuals: dict[str, float]) -> str:

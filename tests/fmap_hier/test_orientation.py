@@ -16,6 +16,7 @@ from fmap_hier.cli import main
 from fmap_hier.correspondence import Correspondence
 from fmap_hier.pipeline import PairOptions, match_shapes, orientation_record
 from fmap_hier.shape import prepare_shape
+from matching.knn import MatchingError
 from matching.symmetry import MirroredMapWarning
 
 SHAPE = {"k": 40, "coarse": 400}
@@ -86,6 +87,13 @@ def test_the_pair_records_its_orientation_and_the_file_keeps_it(prepared, tmp_pa
     assert corr.parameters["pair"]["symmetry"] is True
     loaded = Correspondence.load(corr.save(tmp_path / "pair.h5"))
     assert loaded.orientation == record
+    scores = record["search"]["scores"]
+    assert "init 14×14" in scores and "reverse" in scores  # both directions, two sizes
+    assert record["search"]["reverse_choice"] is not None
+    one_size = match_shapes(x, y, PairOptions(k_init_search=None)).orientation["search"]
+    assert not any(name.startswith("init") for name in one_size["scores"])
+    with pytest.raises(MatchingError, match="k_init_search"):
+        PairOptions(k_init_search=1)
     off = match_shapes(x, y, PairOptions(symmetry=False), gt=(np.arange(n), np.arange(n)))
     assert off.orientation["search"] is None and off.parameters["pair"]["symmetry"] is False
     # the search keeps the direct map here: measured 0.0773 against 0.0770 without it

@@ -361,6 +361,22 @@ def test_fit_from_precomputed_terms_is_the_same_fit(symmetric_pair, kwargs):
     assert terms[0].k == k and terms[0].coefficients.shape == (k, pair["descr"][0].shape[1])
 
 
+def test_truncated_terms_are_the_terms_of_the_smaller_basis(symmetric_pair):
+    pair = symmetric_pair
+    _, ph1, m1, *_ = pair["spectra"]
+    d1 = pair["descr"][0]
+    big = descriptor_terms(d1, ph1, m1, k=20, V=pair["V1"], F=pair["F1"])
+    small = descriptor_terms(d1, ph1, m1, k=12, V=pair["V1"], F=pair["F1"])
+    cut = big.truncated(12)
+    assert cut.k == 12
+    for name in ("coefficients", "multiplicative", "orientation"):
+        np.testing.assert_allclose(getattr(cut, name), getattr(small, name), rtol=1e-12,
+                                   atol=1e-12)
+    assert DescriptorTerms(big.coefficients).truncated(5).orientation is None
+    with pytest.raises(MatchingError, match="k"):
+        big.truncated(21)
+
+
 def test_fit_from_terms_rejects_inconsistent_terms(symmetric_pair):
     pair = symmetric_pair
     ev1, ph1, m1, ev2, ph2, m2 = pair["spectra"]

@@ -233,6 +233,42 @@ def test_search_takes_the_reverse_direction_when_it_is_right(creature_pair):
     assert alone.reverse_choice is None
 
 
+def test_search_takes_another_initial_map_when_it_is_right(creature_pair):
+    from matching.conversions import fmap_to_p2p
+    from matching.orientation_search import search_orientation
+
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    n = len(V1)
+    k = 30
+    phi1, phi2 = s1.evecs[:, :k], s2.evecs[:, :k]
+
+    def convert(C):  # a refinement too weak to repair anything alone (any size ≤ k)
+        m = C.shape[0]
+        return C, fmap_to_p2p(C, phi1[:, :m], phi2[:, :m])
+
+    scrambled = np.random.default_rng(1).permutation(n)
+    start = p2p_to_fmap(scrambled, phi1, phi2, s2.mass)
+    small = p2p_to_fmap(np.arange(n), phi1[:, :24], phi2[:, :24], s2.mass)  # the truth, 24 × 24
+    plain = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                               mirror, convert)
+    found = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                               mirror, convert, alternatives=[small])
+    assert found.choice == "init 24×24" and "init 24×24" not in plain.scores
+    assert _mean_error(U1, plain.p2p_21) > 0.3
+    assert _mean_error(U1, found.p2p_21) < 0.02  # measured 0.0106 (2026-12-18)
+
+
+def test_match_meshes_checks_the_search_inits(creature_pair):
+    V1, F1, V2, F2, mirror, s1, s2, _ = creature_pair
+    kw = {"k": 30, "k_init": 10, "spectrum1": s1, "spectrum2": s2, "symmetry1": mirror}
+    with pytest.raises(MatchingError, match="square"):
+        match_meshes(V1, F1, V2, F2, search_inits=[np.ones((6, 5))], **kw)
+    with pytest.raises(MatchingError, match="at most 30 x 30"):
+        match_meshes(V1, F1, V2, F2, search_inits=[np.eye(31)], **kw)
+    res = match_meshes(V1, F1, V2, F2, search_inits=[np.eye(6)], **kw)
+    assert "init 6×6" in res.orientation.scores
+
+
 def test_match_meshes_fits_the_reverse_map_with_both_symmetries(creature_pair):
     V1, F1, V2, F2, mirror, s1, s2, _ = creature_pair
     kw = {"k": 30, "k_init": 10, "spectrum1": s1, "spectrum2": s2, "symmetry1": mirror}
