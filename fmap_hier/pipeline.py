@@ -69,6 +69,12 @@ FINE_BCICP_K = 50
 #: searches are n_X · n_Y · 2k; ~20 s per pair at 5,000 vertices): the lifted map's nearest
 #: neighbours instead ("none"), recorded in the pair's ``isometry`` record.
 FINE_BCICP_MAX_VERTICES = 10_000
+#: Largest matched mesh (vertices) on which the orientation search also uses the target's
+#: symmetry, the reverse direction and the second initial map size (k_init_search): every
+#: candidate ends in a full n2 × n1 point-map search, and on the fine meshes of direct
+#: matching at 28K vertices those extras took minutes (docs/benchmarks.md). Proxies and 5K
+#: meshes are far below; above it the search uses the source's symmetry only.
+SEARCH_EXTRAS_MAX_VERTICES = 10_000
 LIFTS = ("fmap", "p2p")
 INITS = ("fine", "proxy")
 
@@ -115,8 +121,9 @@ class PairOptions:
             (:mod:`matching.orientation_search`: the initial map and its compositions with the
             symmetry, refined by ZoomOut, and a mirrored map replaced by a direct one; with the
             target's symmetry too, the parts that do not commute with the two are tried one by
-            one), on the proxies or, for direct matching, on the fine meshes; no effect when
-            the source has no symmetry.
+            one, and the search also runs in the reverse direction and from k_init_search;
+            :data:`SEARCH_EXTRAS_MAX_VERTICES`), on the proxies or, for direct matching, on
+            the fine meshes; no effect when the source has no symmetry.
         k_init_search: a second initial map size whose fit the orientation search also
             starts from (near-isometric pairs; None: k_init's only). A descriptor fit's basin
             depends on its size; 14 keeps the modes that correspond most reliably.
@@ -272,6 +279,9 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     fmap_init = fmap_init_21 = p2p_init = None
     symmetries = (None, None) if initial_map is not None else (_symmetry(x, options),
                                                                _symmetry(y, options))
+    extras = max(Vx.shape[0], Vy.shape[0]) <= SEARCH_EXTRAS_MAX_VERTICES
+    if not extras:
+        symmetries = (symmetries[0], None)
     if initial_map is not None:
         p2p_init = initial_map if direct else \
             x.simplification.assignment[initial_map[y.proxy_representatives()]]
@@ -293,8 +303,9 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = init.shape_descriptors and (
         k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
-    search_inits = () if symmetries[0] is None or (fmap_init is None and not direct) else \
-        _search_inits(x, y, options, init, cached_descr, timings)
+    search_inits = () if symmetries[0] is None or not extras or (
+        fmap_init is None and not direct) else _search_inits(x, y, options, init, cached_descr,
+                                                             timings)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
                        k_init=init.k, spectrum1=x.matched_spectrum,
                        spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,

@@ -100,6 +100,16 @@ def test_the_pair_records_its_orientation_and_the_file_keeps_it(prepared, tmp_pa
     assert corr.mean_geodesic_error <= 1.02 * off.mean_geodesic_error
 
 
+def test_large_matched_meshes_search_with_the_source_symmetry_only(prepared, monkeypatch):
+    import fmap_hier.pipeline as pipeline
+
+    x, y, _ = prepared
+    monkeypatch.setattr(pipeline, "SEARCH_EXTRAS_MAX_VERTICES", 10)  # below the proxies
+    search = match_shapes(x, y, PairOptions()).orientation["search"]
+    assert search["reverse_choice"] is None
+    assert not any(name.startswith(("init", "reverse", "commuted")) for name in search["scores"])
+
+
 def test_direct_matching_searches_on_the_fine_meshes(creatures):
     src, tgt, _ = creatures
     x = prepare_shape(src, cache=False, k=40, coarse=0)
