@@ -304,8 +304,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     cached_descr = init.shape_descriptors and (
         k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
     search_inits = () if symmetries[0] is None or not extras or (
-        fmap_init is None and not direct) else _search_inits(x, y, options, init, cached_descr,
-                                                             timings)
+        fmap_init is None and not direct) or init.k > k_match else _search_inits(
+        x, y, options, init, cached_descr, timings)  # (too large an init: match's error)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
                        k_init=init.k, spectrum1=x.matched_spectrum,
                        spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,

@@ -271,10 +271,10 @@ def test_precomputed_init_terms_give_the_same_match(demo, monkeypatch):
                            dataclasses.replace(y, init_terms=None))
     other_k = match_shapes(x, y, PairOptions(k_init=16))     # terms are for k_init = 20
     threaded = match_shapes(x, y, PairOptions(threads=2))    # terms were made with 1 thread
-    # each match fits both directions (the reverse one for the orientation search: the demo's
-    # shapes both have a self-symmetry)
+    # each match fits three maps for the orientation search (the demo's shapes both have a
+    # self-symmetry): X → Y, Y → X and the 14 × 14 X → Y (from the terms' leading blocks)
     assert x.symmetry is not None and y.symmetry is not None
-    assert given == [True, True] + [False] * 6
+    assert given == [True] * 3 + [False] * 9
     assert threaded.p2p.shape == with_terms.p2p.shape
     np.testing.assert_array_equal(with_terms.fmap, without.fmap)
     np.testing.assert_array_equal(with_terms.p2p, without.p2p)
