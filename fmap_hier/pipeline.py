@@ -73,7 +73,8 @@ FINE_BCICP_MAX_VERTICES = 10_000
 #: symmetry, the reverse direction and the second initial map size (k_init_search): every
 #: candidate ends in a full n2 × n1 point-map search, and on the fine meshes of direct
 #: matching at 28K vertices those extras took minutes (docs/benchmarks.md). Proxies and 5K
-#: meshes are far below; above it the search uses the source's symmetry only.
+#: meshes are far below; above it, and for non-isometric pairs, the search uses the source's
+#: symmetry only.
 SEARCH_EXTRAS_MAX_VERTICES = 10_000
 LIFTS = ("fmap", "p2p")
 INITS = ("fine", "proxy")
@@ -279,7 +280,10 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     fmap_init = fmap_init_21 = p2p_init = None
     symmetries = (None, None) if initial_map is not None else (_symmetry(x, options),
                                                                _symmetry(y, options))
-    extras = max(Vx.shape[0], Vy.shape[0]) <= SEARCH_EXTRAS_MAX_VERTICES
+    # The extras rest on near-isometry (a correct map commutes with the symmetries; the
+    # reverse map's transpose is its inverse): non-isometric pairs keep the source-only search.
+    extras = (isometry["kind"] == "near-isometric"
+              and max(Vx.shape[0], Vy.shape[0]) <= SEARCH_EXTRAS_MAX_VERTICES)
     if not extras:
         symmetries = (symmetries[0], None)
     if initial_map is not None:

@@ -110,6 +110,13 @@ def test_large_matched_meshes_search_with_the_source_symmetry_only(prepared, mon
     assert not any(name.startswith(("init", "reverse", "commuted")) for name in search["scores"])
 
 
+def test_non_isometric_pairs_search_with_the_source_symmetry_only(prepared):
+    x, y, _ = prepared
+    search = match_shapes(x, y, PairOptions(pair_kind="non-isometric")).orientation["search"]
+    assert search["reverse_choice"] is None
+    assert not any(name.startswith(("init", "reverse", "commuted")) for name in search["scores"])
+
+
 def test_direct_matching_searches_on_the_fine_meshes(creatures):
     src, tgt, _ = creatures
     x = prepare_shape(src, cache=False, k=40, coarse=0)
