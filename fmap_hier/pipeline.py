@@ -293,9 +293,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         fmap_init = _fine_initial_map(x, y, options, init, timings)  # stage "fine_init"
         if all(s is not None for s in symmetries):
             # the reverse direction's, for the orientation search's reverse candidate
-            reverse_timings: dict[str, float] = {}
-            fmap_init_21 = _fine_initial_map(y, x, options, init, reverse_timings)
-            timings["fine_init"] += reverse_timings["fine_init"]
+            fmap_init_21 = _fine_initial_map(y, x, options, init, timings)
     t0 = time.perf_counter()
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
@@ -307,9 +305,13 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = init.shape_descriptors and (
         k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
-    search_inits = () if symmetries[0] is None or not extras or (
-        fmap_init is None and not direct) or init.k > k_match else _search_inits(
-        x, y, options, init, cached_descr, timings)  # (too large an init: match's error)
+    # The orientation search's second start, with the extras, where the first one is fitted
+    # on the fine meshes (the hierarchy's "fine" init, direct matching); too large an init is
+    # left to match_meshes's error.
+    search_inits = ()
+    if (symmetries[0] is not None and extras and (fmap_init is not None or direct)
+            and init.k <= k_match):
+        search_inits = _search_inits(x, y, options, init, cached_descr, timings)
     res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
                        k_init=init.k, spectrum1=x.matched_spectrum,
                        spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
@@ -492,7 +494,7 @@ def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
             terms=terms if all(t is not None for t in terms) else None)
     C = C_fine if x.simplification is None else restrict_fmap(
         C_fine, x.simplification.fmap, y.simplification.fmap, size=(k, k))
-    timings["fine_init"] = time.perf_counter() - t0
+    timings["fine_init"] = timings.get("fine_init", 0.0) + time.perf_counter() - t0
     return C
 
 
@@ -506,8 +508,7 @@ def _search_inits(x: PreparedShape, y: PreparedShape, options: PairOptions, init
         return ()
     t0 = time.perf_counter()
     if x.simplification is not None:
-        t: dict[str, float] = {}
-        C = _fine_initial_map(x, y, options, init, t, k=k)
+        C = _fine_initial_map(x, y, options, init, {}, k=k)  # timed below as "search_init"
     elif cached_descr:
         with blas_threads(options.threads):
             C, _ = fit_initial_map(x.vertices, x.faces, x.fine, y.vertices, y.faces, y.fine,

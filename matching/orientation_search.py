@@ -250,8 +250,8 @@ def _choose(scores: dict[str, float], residuals: dict[str, float]) -> str:
     if not direct:
         return _best(scores)
     if fitted in direct:
-        direct = [name for name in direct if name == fitted or (
-            scores[name] > scores[fitted] and residuals[name] < residuals[fitted])]
+        direct = [name for name in direct
+                  if name == fitted or _beats(name, fitted, scores, residuals)]
     return min(direct, key=lambda name: residuals[name])
 
 

@@ -270,15 +270,9 @@ def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.n
     near_mirror = np.linalg.norm(V1[p2p_21] - V1[mirrored_21], axis=1)
     near_direct = np.linalg.norm(V1[p2p_21] - V1[symmetry1[mirrored_21]], axis=1)
     vote = np.where(near_mirror < near_direct, -1.0, 1.0)
-    A, vote = _smoothed_votes(F2, n2, mass2, vote, smoothing)
-    region = vote < 0
-    if not region.any():
-        return region
-    n_comp, labels = connected_components(A[region][:, region], directed=False)
-    comp_area = np.bincount(labels, weights=mass2[region], minlength=n_comp)
-    keep = comp_area >= min_area * mass2.sum()
     out = np.zeros(n2, dtype=bool)
-    out[np.flatnonzero(region)[keep[labels]]] = True
+    for part in _negative_parts(F2, mass2, vote, smoothing, min_area):
+        out[part] = True
     return out
 
 
@@ -308,15 +302,7 @@ def commutation_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: n
     mirrored = V1[symmetry1[p2p_21]]
     mismatch = np.linalg.norm(mirrored - V1[p2p_21[symmetry2]], axis=1)
     vote = np.where(mismatch > 0.5 * np.linalg.norm(image - mirrored, axis=1), -1.0, 1.0)
-    A, vote = _smoothed_votes(F2, n2, mass2, vote, smoothing)
-    region = np.flatnonzero(vote < 0)
-    if region.size == 0:
-        return []
-    n_comp, labels = connected_components(A[region][:, region], directed=False)
-    comp_area = np.bincount(labels, weights=mass2[region], minlength=n_comp)
-    order = [c for c in np.argsort(-comp_area, kind="stable")
-             if comp_area[c] >= min_area * mass2.sum()]
-    return [region[labels == c] for c in order]
+    return _negative_parts(F2, mass2, vote, smoothing, min_area)
 
 
 def _region_inputs(V1, V2, F2, mass2, p2p_21, symmetry1, smoothing, min_area):
@@ -336,16 +322,26 @@ def _region_inputs(V1, V2, F2, mass2, p2p_21, symmetry1, smoothing, min_area):
     return V1, F2, mass2, p2p_21, symmetry1
 
 
-def _smoothed_votes(F2: np.ndarray, n2: int, mass2: np.ndarray, vote: np.ndarray,
-                    smoothing: int) -> tuple[sp.csr_matrix, np.ndarray]:
-    """(edge adjacency of shape 2, the ±1 votes averaged over 1-rings ``smoothing`` times
-    with mass weights)."""
+def _negative_parts(F2: np.ndarray, mass2: np.ndarray, vote: np.ndarray, smoothing: int,
+                    min_area: float) -> list[np.ndarray]:
+    """The regions of shape 2 that the ±1 ``vote`` (n2,) marks, as :func:`mirrored_regions`
+    and :func:`commutation_regions` define them: votes averaged over 1-rings ``smoothing``
+    times with mass weights, negative averages split into connected parts by edge adjacency,
+    parts under ``min_area`` of the area dropped; (n_i,) vertex indices, largest first."""
+    n2 = mass2.shape[0]
     A = edge_adjacency(F2, n2)
     W = (A + sp.identity(n2, format="csr")).multiply(mass2[None, :]).tocsr()
     norm = np.asarray(W.sum(axis=1)).ravel()
     for _ in range(smoothing):
         vote = np.divide(W @ vote, norm, out=np.zeros(n2), where=norm > 0)
-    return A, vote
+    region = np.flatnonzero(vote < 0)
+    if region.size == 0:
+        return []
+    n_comp, labels = connected_components(A[region][:, region], directed=False)
+    comp_area = np.bincount(labels, weights=mass2[region], minlength=n_comp)
+    order = [c for c in np.argsort(-comp_area, kind="stable")
+             if comp_area[c] >= min_area * mass2.sum()]
+    return [region[labels == c] for c in order]
 
 
 def flip_regions(p2p_21: np.ndarray, symmetry1: np.ndarray, region2: np.ndarray) -> np.ndarray:
