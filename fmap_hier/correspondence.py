@@ -19,9 +19,11 @@ Root attributes: ``format``, ``format_version``, ``source_name``, ``target_name`
 ``timing_<stage>`` (seconds), ``source_repair`` / ``target_repair`` (JSON: what the repair of
 each input changed, only for repaired inputs), ``orientation`` (JSON: the map's orientation
 score, the ``suspect`` flag and the orientation search's candidates and choice;
-:func:`fmap_hier.pipeline.orientation_record`), and with an evaluation ``mean_geodesic_error``,
-``mean_symmetric_geodesic_error`` (when a mirrored truth was given), ``n_evaluated`` and
-``geodesic_method``. Written atomically (temporary file + rename).
+:func:`fmap_hier.pipeline.orientation_record`), ``collection`` (JSON, only for a map a dataset
+run's collection stage put in place of the pair's own: :mod:`fmap_hier.collection`), and
+with an evaluation ``mean_geodesic_error``, ``mean_symmetric_geodesic_error`` (when a mirrored
+truth was given), ``n_evaluated`` and ``geodesic_method``. Written atomically (temporary
+file + rename).
 """
 
 from __future__ import annotations
@@ -107,6 +109,7 @@ class Correspondence:
     target_repair: dict[str, Any] | None = None
     orientation: dict[str, Any] | None = None
     isometry: dict[str, Any] | None = None
+    collection: dict[str, Any] | None = None
 
     @property
     def n_target(self) -> int:
@@ -140,7 +143,7 @@ class Correspondence:
             for role, report in (("source", self.source_repair), ("target", self.target_repair)):
                 if report is not None:
                     attrs[f"{role}_repair"] = json.dumps(report, sort_keys=True)
-            for name in ("orientation", "isometry"):
+            for name in ("orientation", "isometry", "collection"):
                 if getattr(self, name) is not None:
                     attrs[name] = json.dumps(getattr(self, name), sort_keys=True)
             ev = self.evaluation
@@ -205,7 +208,8 @@ def _load(fh: h5py.File) -> Correspondence:
                  if k.startswith(TIMING_PREFIX)},
         evaluation=evaluation, package_version=attr_text(a.get("package_version", "unknown")),
         source_repair=_json_attr(a, "source_repair"), target_repair=_json_attr(a, "target_repair"),
-        orientation=_json_attr(a, "orientation"), isometry=_json_attr(a, "isometry"))
+        orientation=_json_attr(a, "orientation"), isometry=_json_attr(a, "isometry"),
+        collection=_json_attr(a, "collection"))
 
 
 def _json_attr(attrs: h5py.AttributeManager, name: str) -> Any:

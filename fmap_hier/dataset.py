@@ -94,8 +94,8 @@ MESH_EXTENSIONS = (".off", ".obj", ".ply")
 GT_MODES = ("identity", "vts")
 #: Columns of ``summary.csv`` (and keys of each pair of ``summary.json``).
 SUMMARY_FIELDS = ("source", "target", "status", "reason", "mean_geodesic_error",
-                  "mean_symmetric_geodesic_error", "orientation_score", "suspect", "seconds",
-                  "n_source", "n_target", "result_file")
+                  "mean_symmetric_geodesic_error", "orientation_score", "suspect", "collection",
+                  "seconds", "n_source", "n_target", "result_file")
 #: A pair counts as *flipped* (matched to the mirror image) when its direct mean error exceeds
 #: this many times its symmetric mean error.
 FLIP_RATIO = 2.0
@@ -139,8 +139,11 @@ class PairRow:
         orientation_score, suspect: the map's orientation test and whether it flags the map
             as probably mirrored in part (``Correspondence.orientation``; None for files
             without it).
-        seconds: wall time of the pair task (for skipped pairs: the match and evaluation times
-            recorded in the file when it was computed).
+        collection: what the collection stage did (:mod:`fmap_hier.collection`): "replaced"
+            (the file holds the map the collection chose over the pair's own), "kept", or ""
+            (not voted on: too few intermediates, or the stage was off).
+        seconds: wall time of the pair task and of its collection candidates (for skipped
+            pairs: the match and evaluation times recorded in the file when it was computed).
         n_source, n_target: vertex counts (None when the mesh could not be read).
         result_file: path of the pair file, relative to the results folder ("" if failed).
         warnings: warnings the task raised (only in ``summary.json``).
@@ -154,6 +157,7 @@ class PairRow:
     mean_symmetric_geodesic_error: float | None = None
     orientation_score: float | None = None
     suspect: bool | None = None
+    collection: str = ""
     seconds: float = 0.0
     n_source: int | None = None
     n_target: int | None = None
@@ -221,7 +225,8 @@ class DatasetRun:
     Attributes:
         pairs: one :class:`PairRow` per requested pair, in the requested order.
         shapes: one :class:`ShapeRow` per shape the pairs name.
-        seconds: total wall time. stage_seconds: wall time of "read", "shapes", "pairs".
+        seconds: total wall time. stage_seconds: wall time of "read", "shapes", "pairs" and
+            "collection".
         results_dir, cache_dir: folders used (``cache_dir`` None when it was a temporary one).
         summary_csv, summary_json: the summary files written.
         parameters: the run's options (as in ``summary.json``).
@@ -281,6 +286,7 @@ class DatasetRun:
             "mean_symmetric_geodesic_error": self.mean_symmetric_geodesic_error,
             "n_flipped": self.n_flipped,
             "n_suspect": self.n_suspect,
+            "n_replaced": sum(r.collection == "replaced" for r in self.pairs),
             "flip_rule": f"mean_geodesic_error > {FLIP_RATIO:g} x mean_symmetric_geodesic_error",
             "shape_seconds_mean": _mean(computed_shapes),
             "pair_seconds_mean": _mean(computed_pairs),
@@ -447,9 +453,10 @@ def remove_stale_temporaries(folder: str | os.PathLike[str], *,
 
 
 def _is_current(path: Path, expected: dict[str, Any], source_hash: str, target_hash: str,
-                gt_tag: str | None) -> bool:
+                gt_tag: str | None, collection: bool) -> bool:
     """Whether the pair file ``path`` holds the result of these parameters and meshes (and an
-    evaluation against ``gt_tag`` when one is asked for)."""
+    evaluation against ``gt_tag`` when one is asked for); a map the collection stage put there
+    counts only for a run with that stage."""
     from fmap_hier.correspondence import read_parameters
 
     found = read_parameters(path)
@@ -457,6 +464,8 @@ def _is_current(path: Path, expected: dict[str, Any], source_hash: str, target_h
         return False
     params = dict(found["parameters"])
     stored_gt = params.pop("ground_truth", None)
+    if params.pop("collection", False) and not collection:
+        return False
     if params != expected or found["source_hash"] != source_hash \
             or found["target_hash"] != target_hash:
         return False
@@ -486,8 +495,8 @@ def _existing_row(path: Path, source: str, target: str, results_dir: Path) -> Pa
                        **orientation_fields(
                            json.loads(attr_text(a["orientation"])) if "orientation" in a
                            else None),
-                       seconds=seconds, n_source=int(a["n_source"]),
-                       n_target=int(a["n_target"]),
+                       collection="replaced" if "collection" in a else "", seconds=seconds,
+                       n_source=int(a["n_source"]), n_target=int(a["n_target"]),
                        result_file=str(path.relative_to(results_dir)))
 
 
@@ -560,7 +569,8 @@ def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
         try:
             with file_lock(Path(spec["lock"])):
                 if _is_current(out, spec["expected"], spec["source_hash"], spec["target_hash"],
-                               spec["gt_tag"]):  # another process wrote it meanwhile
+                               spec["gt_tag"], spec["collection"]):
+                    # another process wrote it meanwhile
                     existing = _existing_row(out, spec["source"], spec["target"],
                                              Path(spec["results_dir"]))
                     return {**existing.as_dict(), "warnings": _warning_texts(caught)}
@@ -819,6 +829,7 @@ def run_dataset(
     init: str = _PAIR["init"],
     symmetry: bool = _PAIR["symmetry"],
     pair_kind: str = _PAIR["pair_kind"],
+    collection: bool = True,
     progress: bool = True,
 ) -> DatasetRun:
     """Match the pairs of a dataset folder (module docstring: stages, files, guarantees).
@@ -842,6 +853,9 @@ def run_dataset(
             zoomout_final_iterations, init, symmetry, pair_kind: per-pair
             options (:class:`fmap_hier.pipeline.PairOptions`; one BLAS thread per task).
             Every default is the pipeline's (``ShapeOptions`` / ``PairOptions``).
+        collection: after the pairs, repair the maps that the run's other maps outvote
+            (:mod:`fmap_hier.collection`; pairs with fewer than two intermediate shapes are
+            left alone).
         progress: tqdm bars on stderr for each stage.
 
     Returns:
@@ -860,6 +874,8 @@ def run_dataset(
         raise DatasetError(f"unknown ground truth {gt!r}; choose one of {GT_MODES} (or none)")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise DatasetError(f"jobs must be a positive integer, got {jobs!r}")
+    if not isinstance(collection, bool):
+        raise DatasetError(f"collection must be True or False, got {collection!r}")
     shape_opts = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
                               descriptor=descriptor, repair=repair)
     pair_opts = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
@@ -896,7 +912,7 @@ def run_dataset(
 
     parameters = {"dataset_dir": str(dataset.resolve()), "gt": gt, "jobs": jobs,
                   "scheduler": scheduler, "shape": shape_opts.as_dict(),
-                  "pair": asdict(pair_opts)}
+                  "pair": asdict(pair_opts), "collection": collection}
     expected = pair_parameters(shape_opts, pair_opts)
     shape_kwargs = {"k": k, "coarse": coarse, "cost": cost, "mass_weight": mass_weight,
                     "descriptor": descriptor, "repair": shape_opts.repair}
@@ -934,7 +950,7 @@ def run_dataset(
                 continue
             out = pairs_dir / pair_file_name(a, b)
             gt_tag = gt
-            if _is_current(out, expected, ia["hash"], ib["hash"], gt_tag):
+            if _is_current(out, expected, ia["hash"], ib["hash"], gt_tag, collection):
                 try:
                     rows[i] = _existing_row(out, a, b, results)
                     continue
@@ -950,12 +966,12 @@ def run_dataset(
                 "target_path": str(ib["path"]), "source_hash": ia["hash"],
                 "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
                 "shape": shape_kwargs, "pair": asdict(pair_opts), "expected": expected,
-                "gt": gt_arg, "gt_tag": gt_tag, "out": str(out),
+                "gt": gt_arg, "gt_tag": gt_tag, "out": str(out), "collection": collection,
                 "lock": str(locks_dir / f"{pair_file_name(a, b)[:-3]}.lock"),
                 "cache_dir": str(cache_path), "results_dir": str(results)}))
         stage_seconds["read"] = time.perf_counter() - t0
 
-        executor = _executor(jobs, scheduler) if todo else _InProcess()
+        executor = _executor(jobs, scheduler) if todo or collection else _InProcess()
         try:
             # --- stage 1: shapes ----------------------------------------------------------
             t0 = time.perf_counter()
@@ -1001,6 +1017,17 @@ def run_dataset(
                     rows[specs[j][0]] = PairRow(**rec)
                     bar.update()
             stage_seconds["pairs"] = time.perf_counter() - t0
+
+            # --- stage 3: collection --------------------------------------------------------
+            if collection:
+                t0 = time.perf_counter()
+                from fmap_hier.dataset_collection import collection_stage
+
+                rows = collection_stage(rows, {
+                    "info": info, "repair": shape_opts.repair, "shape": shape_kwargs,
+                    "pair": asdict(pair_opts), "gt": gt, "dataset": dataset, "results": results,
+                    "cache_dir": cache_path, "locks_dir": locks_dir}, executor, progress)
+                stage_seconds["collection"] = time.perf_counter() - t0
         finally:
             executor.close()
 

@@ -4,7 +4,8 @@
 ``--runs DIR ...``: for each ``fmap-hier run`` results folder (its ``summary.json``), one row
 per shape class (the name without its trailing digits) and the total: pairs, mean geodesic
 error, mean symmetric-aware error, flipped pairs (direct error > 2 × symmetric), pairs flagged
-``suspect`` by the orientation test, mean pair time. Run the folders to compare with the same
+``suspect`` by the orientation test, pairs whose map the collection stage replaced, mean pair
+time (with its collection candidates). Run the folders to compare with the same
 pairs, e.g. the defaults and ``--no-symmetry``.
 
 ``--classify``: on every pair of a pairs file (default: TOSCA-5K's 134 test pairs), the two
@@ -45,7 +46,7 @@ def shape_class(name: str) -> str:
 
 def summarise_runs(folders: list[Path], markdown: bool) -> None:
     header = ["run", "class", "pairs", "error", "symmetric", "flipped", "suspect",
-              "s/pair"]
+              "replaced", "s/pair"]
     rows = []
     for folder in folders:
         summary = json.loads((folder / "summary.json").read_text())
@@ -59,8 +60,9 @@ def summarise_runs(folders: list[Path], markdown: bool) -> None:
             sym = [p["mean_symmetric_geodesic_error"] for p in ps]
             flipped = sum(e > FLIP_RATIO * s for e, s in zip(err, sym, strict=True))
             suspect = sum(bool(p.get("suspect")) for p in ps)
+            replaced = sum(p.get("collection") == "replaced" for p in ps)
             rows.append([folder.name, cls, str(len(ps)), f"{np.mean(err):.4f}",
-                         f"{np.mean(sym):.4f}", str(flipped), str(suspect),
+                         f"{np.mean(sym):.4f}", str(flipped), str(suspect), str(replaced),
                          f"{np.mean([p['seconds'] for p in ps]):.2f}"])
     print(table(rows, header, markdown))
 

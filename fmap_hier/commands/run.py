@@ -61,6 +61,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(DATASET_DIR/corres/NAME.vts and, when present, SOURCE.sym.vts for the "
                         "symmetric error)")
     add_shape_pair_arguments(p)
+    p.add_argument("--no-collection", dest="collection", action="store_false",
+                   help="keep every pair's own map: by default, after the pairs, a map that the "
+                        "run's other maps outvote (its compositions through shapes matched to "
+                        "both of its shapes disagree with it) is replaced by the refined "
+                        "composition they agree on (needs two such shapes)")
     add_repair_arguments(p, before="matching them",
                          note="; the options and what changed are recorded in each pair file")
     add_cache_arguments(p, default="RESULTS_DIR/cache, so the results folder is self-contained",
@@ -85,7 +90,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         repair=repair_options(args),
         refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
         zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
-        symmetry=args.symmetry, pair_kind=args.pair_kind, progress=not args.quiet)
+        symmetry=args.symmetry, pair_kind=args.pair_kind, collection=args.collection,
+        progress=not args.quiet)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2), file=out)
@@ -104,6 +110,13 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             line += (f" (symmetric {result.mean_symmetric_geodesic_error:.4f}; "
                      f"{result.n_flipped} flipped: direct > 2x symmetric)")
         print(line, file=out)
+    voted = [r for r in result.pairs if r.collection]
+    if voted:
+        replaced = [r for r in voted if r.collection == "replaced"]
+        print(f"collection   {len(voted)} pair(s) checked against the others' maps, "
+              f"{len(replaced)} replaced by the map the collection agrees on"
+              + (": " + ", ".join(f"{r.source} -> {r.target}" for r in replaced[:8])
+                 + (", ..." if len(replaced) > 8 else "") if replaced else ""), file=out)
     suspects = [r for r in result.pairs if r.suspect]
     if suspects:
         print(f"suspect      {len(suspects)} pair(s) whose map the orientation test flags as "
@@ -111,7 +124,7 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
               + ", ".join(f"{r.source} -> {r.target}" for r in suspects), file=out)
     print("time (s)", file=out)
     st = result.stage_seconds
-    for stage in ("read", "shapes", "pairs"):
+    for stage in ("read", "shapes", "pairs", "collection"):
         if stage in st:
             print(f"  {stage:<22}{fmt_seconds(st[stage])}", file=out)
     print(f"  {'total':<22}{fmt_seconds(result.seconds)}", file=out)

@@ -60,6 +60,19 @@ def test_run_prints_a_summary_then_resumes(dataset, tmp_path, capsys) -> None:
     assert summary["parameters"]["pair"]["init"] == "proxy"
 
 
+def test_run_reports_the_collection_stage_and_turns_it_off(dataset, tmp_path, capsys) -> None:
+    data, cache = dataset
+    rc, text, err = _cli(_run_args(data, tmp_path / "on", cache), capsys)
+    assert rc == 0, err
+    assert "collection   6 pair(s) checked against the others' maps" in text
+    rc, text, err = _cli(_run_args(data, tmp_path / "off", cache, "--no-collection",
+                                   "--json"), capsys)
+    summary = json.loads(text)
+    assert rc == 0 and summary["parameters"]["collection"] is False
+    assert summary["n_replaced"] == 0 and "collection" not in summary["stage_seconds"]
+    assert {p["collection"] for p in summary["pairs"]} == {""}
+
+
 def test_run_with_a_bad_mesh_exits_1_and_names_it(dataset, tmp_path, capsys) -> None:
     data, cache = dataset
     bad = tmp_path / "data"

@@ -1,0 +1,185 @@
+"""The collection stage of a dataset run (:func:`fmap_hier.dataset.run_dataset`, stage 3).
+
+After the pair stage, the maps of the run vote on each other (:mod:`fmap_hier.collection`):
+the stage reads every pair's point map and the meshes, has the run's executor refine the
+composed maps that the collection prefers (:func:`_candidate_task`: like a pair task, from
+the composition as initial map, without evaluation, into a temporary file beside the pair
+file), and puts each chosen alternative in place of the pair's file (:func:`_promote_task`:
+evaluated against the run's ground truth, the choice recorded in its ``collection`` attribute
+and ``parameters["collection"]``, written atomically under the pair's lock). Candidates that
+were not chosen are deleted; a killed run leaves only temporaries, which the next run removes.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from fmap_hier.collection import MIN_INTERMEDIATES, collection_repair, intermediates
+from simplify.atomic import temporary_name
+
+__all__ = ["collection_stage"]
+
+
+def _candidate_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """Refine one composed initial map into a candidate file; returns its point map."""
+    from fmap_hier.dataset import PairOptions, _failure, _warning_texts
+    from fmap_hier.pipeline import match_shapes
+    from fmap_hier.shape import prepare_shape
+    from simplify.threads import blas_threads
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            with blas_threads(1):
+                x, y = (prepare_shape(spec[f"{role}_path"], name=spec[role], cache=True,
+                                      cache_dir=spec["cache_dir"], **spec["shape"])
+                        for role in ("source", "target"))
+                corr = match_shapes(x, y, PairOptions(**spec["pair"]),
+                                    initial_map=spec["initial_map"])
+            corr.save(spec["out"])
+        except Exception as exc:
+            return {"status": "failed", **_failure(exc), "seconds": time.perf_counter() - t0,
+                    "warnings": _warning_texts(caught)}
+    return {"status": "ok", "p2p": corr.p2p, "seconds": time.perf_counter() - t0,
+            "warnings": _warning_texts(caught)}
+
+
+def _promote_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """Evaluate a chosen candidate and put it in place of the pair file; returns its row."""
+    from fmap_hier.correspondence import Correspondence
+    from fmap_hier.dataset import _failure, orientation_fields
+    from fmap_hier.pipeline import evaluate_correspondence
+    from fmap_hier.shape import load_mesh
+    from fmap_hier.storage import file_lock
+    from simplify.threads import blas_threads
+
+    t0 = time.perf_counter()
+    try:
+        corr = Correspondence.load(spec["candidate"])
+        if spec["gt"] is not None:
+            t1 = time.perf_counter()
+            mesh = load_mesh(spec["source_path"], repair=spec["repair"])
+            with blas_threads(1):
+                corr = evaluate_correspondence(corr, mesh.vertices, mesh.faces, spec["gt"])
+            corr.timings["evaluate"] = time.perf_counter() - t1
+        corr = replace(corr, collection=spec["record"], parameters={
+            **corr.parameters, "ground_truth": spec["gt_tag"], "collection": True})
+        with file_lock(Path(spec["lock"])):
+            corr.save(spec["out"])
+    except Exception as exc:
+        return {"status": "failed", **_failure(exc), "seconds": time.perf_counter() - t0}
+    finally:
+        Path(spec["candidate"]).unlink(missing_ok=True)
+    ev = corr.evaluation
+    return {"status": "ok", "seconds": time.perf_counter() - t0,
+            "mean_geodesic_error": None if ev is None else ev.mean_geodesic_error,
+            "mean_symmetric_geodesic_error": None if ev is None
+            else ev.mean_symmetric_geodesic_error, **orientation_fields(corr.orientation)}
+
+
+def _read_map(path: Path) -> np.ndarray | None:
+    try:
+        with h5py.File(path, "r") as fh:
+            return fh["p2p"][()].astype(np.int64)
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+    return {"status": "failed", "reason": reason, "seconds": 0.0}
+
+
+def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: bool) -> list:
+    """Stage 3 of a dataset run: ``rows`` (the run's :class:`~fmap_hier.dataset.PairRow`
+    list, None for none) after the collection's repairs (module docstring).
+
+    ``run`` carries the run's settings: ``info`` (per shape: ``path``), ``repair``, ``shape``
+    (prepare_shape keywords), ``pair`` (PairOptions fields), ``gt``, ``dataset``, ``results``,
+    ``cache_dir``, ``locks_dir``.
+    """
+    from fmap_hier.dataset import (
+        _ground_truth_spec,
+        _progress,
+        pair_file_name,
+        remove_stale_temporaries,
+    )
+    from fmap_hier.shape import load_mesh
+
+    results: Path = run["results"]
+    done = {(r.source, r.target): i for i, r in enumerate(rows)
+            if r is not None and r.status in ("ok", "skipped-existing")}
+    maps = {p: m for p, i in done.items()
+            if (m := _read_map(results / rows[i].result_file)) is not None}
+    if not any(len(intermediates(p, list(maps))) >= MIN_INTERMEDIATES for p in maps):
+        return rows
+    info = run["info"]
+    meshes = {}
+    for name in {n for p in maps for n in p}:
+        mesh = load_mesh(info[name]["path"], repair=run["repair"])
+        meshes[name] = (mesh.vertices, mesh.faces)
+    files: dict[tuple[str, str], list[Path]] = {}
+    cost = dict.fromkeys(maps, 0.0)  # seconds of each pair's candidates
+
+    def refine(requests):
+        specs = []
+        for a, b, init in requests:
+            out = temporary_name(results / "pairs" / pair_file_name(a, b))
+            specs.append({"source": a, "target": b, "source_path": str(info[a]["path"]),
+                          "target_path": str(info[b]["path"]), "shape": run["shape"],
+                          "pair": run["pair"], "cache_dir": str(run["cache_dir"]),
+                          "initial_map": init, "out": str(out)})
+        refined: list[np.ndarray | None] = [None] * len(specs)
+        with _progress(len(specs), "collection", "pair", progress) as bar:
+            for j, rec in executor.map_unordered(_candidate_task, specs, _fail):
+                if rec["status"] == "ok":
+                    refined[j] = rec["p2p"]
+                cost[requests[j][:2]] += rec["seconds"]
+                bar.update()
+        for (a, b, _), spec, p2p in zip(requests, specs, refined, strict=True):
+            if p2p is not None:
+                files.setdefault((a, b), []).append(Path(spec["out"]))
+        return refined
+
+    try:
+        _, choices = collection_repair(maps, meshes, refine)
+        promote, targets = [], []
+        for p, choice in choices.items():
+            row = rows[done[p]]
+            rows[done[p]] = row = replace(row, collection=row.collection or "kept",
+                                          seconds=row.seconds + cost[p])
+            if not choice.replaced:
+                continue
+            a, b = p
+            gt_arg, _ = _ground_truth_spec(run["gt"], run["dataset"], a, b, row.n_source,
+                                           row.n_target)
+            name = pair_file_name(a, b)
+            promote.append({"candidate": str(files[p][choice.candidate - 1]),
+                            "out": str(results / "pairs" / name), "gt": gt_arg,
+                            "gt_tag": run["gt"], "source_path": str(info[a]["path"]),
+                            "repair": run["repair"], "record": choice.as_record(),
+                            "lock": str(run["locks_dir"] / f"{name[:-3]}.lock")})
+            targets.append(done[p])
+        for j, rec in executor.map_unordered(_promote_task, promote, _fail):
+            row = rows[targets[j]]
+            if rec["status"] == "ok":
+                fields = {k: rec[k] for k in ("mean_geodesic_error", "orientation_score",
+                                              "mean_symmetric_geodesic_error", "suspect")}
+                rows[targets[j]] = replace(row, status="ok", collection="replaced",
+                                           seconds=row.seconds + rec["seconds"], **fields)
+            else:
+                rows[targets[j]] = replace(row, warnings=(
+                    *row.warnings, f"collection: the chosen map was not saved: {rec['reason']}"))
+    finally:
+        for paths in files.values():
+            for path in paths:
+                path.unlink(missing_ok=True)
+        remove_stale_temporaries(results / "pairs", include_own=True)
+    return rows

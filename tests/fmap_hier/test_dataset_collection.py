@@ -1,0 +1,102 @@
+"""Tests of a dataset run's collection stage (:mod:`fmap_hier.dataset_collection`): a pair
+file whose map is mirrored is outvoted by the run's other maps, replaced by the refined
+composition (evaluated, recorded, atomically), and a run without the stage redoes it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dataset_maker import FAST, shared_dataset
+
+from fmap_hier.correspondence import Correspondence
+from fmap_hier.dataset import DatasetError, run_dataset
+from simplify.mesh_io import read_mesh
+
+VICTIM = "shape0__shape2.h5"
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> tuple[Path, Path]:
+    return shared_dataset(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def first(dataset, tmp_path_factory):
+    data, cache = dataset
+    out = tmp_path_factory.mktemp("collection")
+    return out, _run(data, out, cache)
+
+
+def _run(data: Path, out: Path, cache: Path, **kw):
+    return run_dataset(data, out, pairs=data / "pairs.txt", gt="vts", jobs=1, cache_dir=cache,
+                       progress=False, **{**FAST, **kw})
+
+
+def _mirror(V: np.ndarray) -> np.ndarray:
+    """The generated shapes' exact x -> -x symmetry as a vertex map."""
+    reflected = V * np.array([-1.0, 1.0, 1.0])
+    return ((reflected[:, None, :] - V[None, :, :]) ** 2).sum(-1).argmin(axis=1)
+
+
+def test_every_pair_is_voted_on_and_good_maps_are_kept(first) -> None:
+    out, run = first
+    # 4 shapes, all pairs: each pair has the 2 other shapes as intermediates
+    assert {r.collection for r in run.pairs} <= {"kept", "replaced"}
+    assert all(r.mean_geodesic_error < 0.02 for r in run.pairs)
+    assert "collection" in run.stage_seconds
+    summary = json.loads(run.summary_json.read_text())
+    assert summary["parameters"]["collection"] is True
+    assert summary["n_replaced"] == sum(r.collection == "replaced" for r in run.pairs)
+    assert all(p["collection"] in ("kept", "replaced") for p in summary["pairs"])
+
+
+def test_a_mirrored_pair_file_is_replaced_and_a_run_without_the_stage_redoes_it(
+        first, dataset, tmp_path) -> None:
+    data, cache = dataset
+    out = tmp_path / "res"
+    shutil.copytree(first[0], out)
+    victim = out / "pairs" / VICTIM
+    corr = Correspondence.load(victim)
+    V0 = np.asarray(read_mesh(data / "shape0.off")[0])
+    flipped = _mirror(V0)[corr.p2p]
+    replace(corr, p2p=flipped).save(victim)  # still "current": same parameters and meshes
+    others = {p.name: p.stat().st_mtime_ns for p in (out / "pairs").glob("*.h5")
+              if p.name != VICTIM}
+
+    run = _run(data, out, cache)
+    row = next(r for r in run.pairs if f"{r.source}__{r.target}.h5" == VICTIM)
+    assert row.status == "ok" and row.collection == "replaced"
+    assert row.mean_geodesic_error < 0.02  # the mirrored map had ~ the symmetric distance
+    repaired = Correspondence.load(victim)
+    assert repaired.collection["replaced"] is True
+    assert repaired.collection["via"] in ("shape1", "shape3")
+    assert repaired.collection["consensus_after"] < repaired.collection["consensus_before"]
+    assert repaired.parameters["collection"] is True
+    assert repaired.evaluation.mean_geodesic_error == pytest.approx(row.mean_geodesic_error)
+    # (measured: 88 % of the vertices map where the unflipped map sent them, 2026-12-18)
+    assert np.mean(repaired.p2p == corr.p2p) > 0.8 > 0.2 > np.mean(repaired.p2p == flipped)
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "pairs").glob("*.h5")
+            if p.name != VICTIM} == others
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]
+
+    # a rerun keeps the repaired file; a run without the stage does not accept it
+    again = _run(data, out, cache)
+    assert again.counts["skipped-existing"] == len(again.pairs)
+    off = _run(data, out, cache, collection=False)
+    redone = {f"{r.source}__{r.target}.h5" for r in off.pairs if r.status == "ok"}
+    assert redone == {VICTIM} | {r.result_file[len("pairs/"):] for r in first[1].pairs
+                                 if r.collection == "replaced"}
+    assert {r.collection for r in off.pairs} <= {"", "replaced"}
+    assert Correspondence.load(victim).collection is None
+    assert "collection" not in off.stage_seconds
+
+
+def test_collection_must_be_a_bool(dataset, tmp_path) -> None:
+    data, cache = dataset
+    with pytest.raises(DatasetError, match="collection must be True or False"):
+        _run(data, tmp_path / "x", cache, collection="yes")
