@@ -48,6 +48,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from fmap_hier.errors import CacheWarning
 from fmap_hier.storage import (
     _package_version,
     attr_text,
@@ -71,10 +72,6 @@ NO_CACHE = Fix("cache", False, "no shape cache")
 
 __all__ = ["CacheWarning", "default_cache_dir", "entry_lock", "load_shape", "resolve_cache_dir",
            "save_shape", "shape_path"]
-
-
-class CacheWarning(UserWarning):
-    """A cache file was found but not trusted (stale, corrupt, or of another version)."""
 
 
 def default_cache_dir() -> Path:

@@ -69,6 +69,7 @@ from typing import Any
 import numpy as np
 
 from fmap_hier.cache import NO_CACHE
+from fmap_hier.errors import DatasetError
 from fmap_hier.pipeline import PairOptions, pair_parameters
 from fmap_hier.shape import ShapeOptions
 from fmap_hier.storage import attr_text, file_lock, write_text_atomic
@@ -112,10 +113,6 @@ _PAIR = {f.name: f.default for f in fields(PairOptions)}
 _TEMP_FILE = re.compile(r"^\..+\.tmp-(\d+)-[0-9a-f]+$")
 _TEMP_DIR = re.compile(r"^\.tmp-cache-(\d+)-[0-9a-f]+$")
 _NAME = re.compile(r"^[^/\\\s]+$")
-
-
-class DatasetError(FmapHierError, ValueError):
-    """A dataset run cannot start: bad folder, pairs file, option or scheduler address."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -42,12 +42,12 @@ from matching._checks import check_count, check_point_map
 from matching.api import fit_initial_map, match_meshes
 from matching.bcicp_fine import bcicp_fine_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.errors import MatchingError, MirroredMapWarning
 from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.isometry import NONISOMETRIC_DISTORTION, SPECTRUM_SIZE, spectral_distortion
-from matching.knn import MatchingError
 from matching.orientation_search import OrientationSearch
-from matching.symmetry import SUSPECT_SCORE, MirroredMapWarning, orientation_score
+from matching.symmetry import SUSPECT_SCORE, orientation_score
 from matching.zoomout import zoomout
 from simplify.repair import RepairOptions, RepairReport
 from simplify.threads import blas_threads

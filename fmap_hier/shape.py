@@ -29,6 +29,7 @@ import numpy as np
 
 from matching.api import Spectrum, initial_map_terms, mesh_spectrum
 from matching.descriptors import KINDS, descriptors
+from matching.errors import MatchingError
 from matching.fmap_solve import DescriptorTerms
 from matching.symmetry import SelfSymmetry, self_symmetry
 from matching.zoomout import farthest_point_sampling
@@ -118,8 +119,7 @@ class ShapeOptions:
                 fixes=[Fix("coarse", 3 * self.k, "or more: a proxy that holds them"),
                        _DIRECT])
         if self.descriptor not in KINDS:
-            raise SimplificationError(f"unknown descriptor {self.descriptor!r}; choose one of "
-                                      f"{KINDS}")
+            raise MatchingError(f"unknown descriptor {self.descriptor!r}; choose one of {KINDS}")
         object.__setattr__(self, "repair", RepairOptions.coerce(self.repair))
 
     def as_dict(self) -> dict[str, Any]:

@@ -21,6 +21,7 @@ from matching.api import (
 from matching.bcicp import BCICPResult, bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors, hks, wks
+from matching.errors import MatchingError
 from matching.evaluation import (
     MatchEvaluation,
     bijectivity,
@@ -35,7 +36,7 @@ from matching.fmap_solve import DescriptorTerms, FmapFit, fit_fmap
 from matching.geodesics import geodesic_distances, geodesic_matrix
 from matching.icp import RefineResult, icp_refine
 from matching.isometry import is_near_isometric, spectral_distortion
-from matching.knn import MatchingError, nearest_neighbors
+from matching.knn import nearest_neighbors
 from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import PMFResult, pmf
 from matching.symmetry import (

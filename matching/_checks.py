@@ -12,7 +12,7 @@ from contextlib import AbstractContextManager
 
 import numpy as np
 
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from simplify.threads import blas_threads as _blas_threads
 
 __all__ = [

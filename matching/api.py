@@ -25,6 +25,7 @@ from matching._checks import (
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors
+from matching.errors import MatchingError
 from matching.fmap_solve import (
     DescriptorTerms,
     check_terms,
@@ -33,7 +34,7 @@ from matching.fmap_solve import (
     fit_fmap_from_terms,
 )
 from matching.icp import icp_refine
-from matching.knn import MatchingError, check_precision
+from matching.knn import check_precision
 from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import pmf
 from matching.zoomout import zoomout

@@ -127,9 +127,10 @@ from matching._checks import (
     check_weights,
 )
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.errors import MatchingError
 from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
-from matching.knn import MatchingError, nearest_neighbors
+from matching.knn import nearest_neighbors
 from matching.orientation import image_orientation, vertex_normals
 from simplify.operators import edge_adjacency, mesh_edges
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from matching._checks import check_basis, check_count, check_evals, check_indices, check_weights
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 
 __all__ = [
     "KINDS",

@@ -81,7 +81,7 @@ from matching._checks import (
     check_weights,
 )
 from matching.conversions import fmap_to_p2p
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from matching.orientation import orientation_operators
 from simplify.errors import Fix
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from matching._checks import check_indices
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 
 METHODS = ("heat", "exact")
 #: Largest mesh for which a dense (n × n) geodesic matrix is built (8 · n² bytes: 32 MB at 2,000).

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from matching._checks import check_count, check_evals
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 
 __all__ = ["NONISOMETRIC_DISTORTION", "SPECTRUM_SIZE", "is_near_isometric",
            "spectral_distortion"]

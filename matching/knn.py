@@ -9,12 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simplify.errors import FmapHierError
-
-
-class MatchingError(FmapHierError, ValueError):
-    """A matching request is malformed (shapes, NaNs, out-of-range indices, ...)."""
-
+from matching.errors import MatchingError
 
 _BLOCK_BYTES = 32 * 2**20
 #: The arithmetics :func:`nearest_neighbors` offers.

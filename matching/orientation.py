@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from matching._checks import check_count, check_matrix, check_mesh, check_weights
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 
 __all__ = [
     "face_gradients",

@@ -47,8 +47,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from matching._checks import check_count, check_matrix, check_mesh, check_point_map
+from matching.errors import MatchingError, MirroredMapWarning
 from matching.fmap_solve import fit_fmap
-from matching.knn import MatchingError
 from matching.orientation import face_normals_and_areas, image_orientation, vertex_normals
 from matching.zoomout import zoomout
 from simplify.operators import edge_adjacency, vertex_masses
@@ -81,11 +81,6 @@ MAX_INVOLUTION_RATIO = 0.5
 #: Largest descriptor residual of an accepted self-symmetry, relative to an arbitrary map's: an
 #: isometry keeps intrinsic descriptors up to discretisation noise (an arbitrary map: 1).
 MAX_DESCRIPTOR_RATIO = 0.25
-
-
-class MirroredMapWarning(UserWarning):
-    """A point map's orientation test says it is probably mirrored in part (left/right
-    swapped); the result is delivered, flagged ``suspect``."""
 
 
 @dataclass(frozen=True)

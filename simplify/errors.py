@@ -123,6 +123,10 @@ class EigenSolverError(FmapHierError, RuntimeError):
     """The generalized eigenproblem could not be solved to the requested accuracy."""
 
 
+class SpectralDistanceError(FmapHierError, ValueError):
+    """Invalid input to a spectral distance or signature."""
+
+
 class StorageError(FmapHierError, ValueError):
     """An HDF5 result file is missing, malformed or of an unknown layout."""
 

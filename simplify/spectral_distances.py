@@ -42,7 +42,7 @@ from numbers import Integral
 
 import numpy as np
 
-from simplify.errors import FmapHierError
+from simplify.errors import SpectralDistanceError
 
 __all__ = [
     "DISTANCE_KINDS",
@@ -65,10 +65,6 @@ DISTANCE_KINDS: tuple[str, ...] = ("diffusion", "commute", "biharmonic")
 #: Eigenvalues ≤ this fraction of the largest one are treated as exact zeros.
 ZERO_EIGENVALUE_RTOL = 1e-9
 _HKS_DECAY = 4.0 * np.log(10.0)
-
-
-class SpectralDistanceError(FmapHierError, ValueError):
-    """Invalid input to a spectral distance or signature."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -119,8 +119,8 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
     """Call :func:`fmap_hier.pipeline.match` with the command-line options; the cache's
     warnings (a stale or corrupt file being rebuilt) and a suspect map's warning go to ``err``
     as one line each."""
-    from fmap_hier.cache import CacheWarning
-    from matching.symmetry import MirroredMapWarning
+    from fmap_hier.errors import CacheWarning
+    from matching.errors import MirroredMapWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CacheWarning)

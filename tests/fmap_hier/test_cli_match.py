@@ -98,7 +98,7 @@ def test_a_suspect_map_is_one_warning_line_and_the_pair_kind_is_reported(monkeyp
     from io import StringIO
 
     from fmap_hier.commands import match as match_command
-    from matching.symmetry import MirroredMapWarning
+    from matching.errors import MirroredMapWarning
 
     def fake_match(source, target, **kwargs):
         warnings.warn("a → b: the map keeps the orientation on only 40% of b's surface",

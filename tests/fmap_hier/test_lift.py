@@ -8,7 +8,7 @@ import pytest
 from fmap_hier.lift import lift_fmap, lift_point_map, representative_vertices, restrict_fmap
 from fmap_hier.shape import prepare_shape
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from simplify.mesh_io import read_mesh
 
 

@@ -16,8 +16,7 @@ from fmap_hier.cli import main
 from fmap_hier.correspondence import Correspondence
 from fmap_hier.pipeline import PairOptions, match_shapes, orientation_record
 from fmap_hier.shape import prepare_shape
-from matching.knn import MatchingError
-from matching.symmetry import MirroredMapWarning
+from matching.errors import MatchingError, MirroredMapWarning
 
 SHAPE = {"k": 40, "coarse": 400}
 

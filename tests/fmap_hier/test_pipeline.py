@@ -11,7 +11,7 @@ from fmap_hier.correspondence import Correspondence, read_parameters
 from fmap_hier.demo import bend, demo_pair
 from fmap_hier.pipeline import PairOptions, evaluate_point_map, ground_truth, match_shapes
 from fmap_hier.shape import prepare_shape
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from simplify.errors import MeshError, SimplificationError, StorageError
 
 #: Mean geodesic error (× sqrt(area)) the demo pair must stay under: 1.5× the 0.0138 measured

@@ -13,9 +13,9 @@ from matching.bcicp import (
     repair_point_maps,
 )
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.errors import MatchingError
 from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
-from matching.knn import MatchingError
 from simplify.eigen import laplacian_eigenpairs
 from simplify.operators import cotangent_stiffness, normalize_area, vertex_masses
 

@@ -15,7 +15,7 @@ from matching.bcicp_fine import (
     _outlier_copy,
     bcicp_fine_refine,
 )
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from simplify import read_mesh, simplify_mesh
 
 

@@ -7,7 +7,8 @@ import pytest
 from meshes import icosphere
 
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
-from matching.knn import MatchingError, nearest_neighbors
+from matching.errors import MatchingError
+from matching.knn import nearest_neighbors
 from simplify.eigen import laplacian_eigenpairs
 from simplify.operators import laplacian_operators, normalize_area
 

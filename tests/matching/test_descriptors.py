@@ -17,7 +17,7 @@ from matching.descriptors import (
     wks_energies,
     wks_landmarks,
 )
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from simplify import read_mesh
 from simplify.eigen import laplacian_eigenpairs
 from simplify.operators import cotangent_stiffness, normalize_area, vertex_masses

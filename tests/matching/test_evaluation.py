@@ -7,6 +7,7 @@ import pytest
 from meshes import grid, icosphere
 
 import matching.evaluation as ev
+from matching.errors import MatchingError
 from matching.evaluation import (
     MatchEvaluation,
     bijectivity,
@@ -20,7 +21,6 @@ from matching.evaluation import (
     read_vts,
     symmetric_geodesic_errors,
 )
-from matching.knn import MatchingError
 
 # ---------------------------------------------------------------------------------------------
 # .vts files

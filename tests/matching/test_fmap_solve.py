@@ -7,6 +7,7 @@ import pytest
 from meshes import SPOT, icosphere
 
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.errors import MatchingError
 from matching.fmap_solve import (
     DescriptorTerms,
     FmapEnergy,
@@ -19,7 +20,7 @@ from matching.fmap_solve import (
     multiplicative_operators,
     normalize_descriptors,
 )
-from matching.knn import MatchingError, nearest_neighbors
+from matching.knn import nearest_neighbors
 from matching.orientation import (
     face_gradients,
     gradient_operator,

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from meshes import icosphere
 
+from matching.errors import MatchingError
 from matching.isometry import (
     NONISOMETRIC_DISTORTION,
     is_near_isometric,
     spectral_distortion,
 )
-from matching.knn import MatchingError
 from simplify.eigen import laplacian_eigenpairs
 from simplify.operators import laplacian_operators, normalize_area
 

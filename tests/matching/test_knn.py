@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from matching.knn import MatchingError, nearest_neighbors, partitioned_nearest_neighbors
+from matching.errors import MatchingError
+from matching.knn import nearest_neighbors, partitioned_nearest_neighbors
 
 
 def _brute(query, reference):

@@ -7,7 +7,7 @@ import pytest
 from meshes import SPOT
 
 from matching.api import Spectrum, fit_initial_map, initial_map_terms, match_meshes, mesh_spectrum
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from simplify import read_mesh, simplify_mesh
 from simplify.threads import blas_threads
 

@@ -12,8 +12,8 @@ from meshes import icosphere
 from scipy.optimize import linear_sum_assignment
 
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.errors import MatchingError
 from matching.icp import icp_energy, icp_refine, procrustes_fmap
-from matching.knn import MatchingError
 from matching.pmf import MAX_PMF_VERTICES, pmf
 from matching.zoomout import farthest_point_sampling, zoomout
 from simplify import cotangent_stiffness, laplacian_eigenpairs, normalize_area, vertex_masses

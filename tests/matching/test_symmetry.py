@@ -14,7 +14,7 @@ from meshes import bilateral_creature, chiral_blob
 from matching.api import match_meshes, mesh_spectrum
 from matching.conversions import p2p_to_fmap
 from matching.descriptors import descriptors
-from matching.knn import MatchingError
+from matching.errors import MatchingError
 from matching.symmetry import (
     SUSPECT_SCORE,
     commutation_regions,

@@ -1,0 +1,35 @@
+"""The errors and warnings of the ``fmap_hier`` package, and the ones it re-raises from the
+layers below, in one place (every error derives from :class:`FmapHierError`)."""
+
+from __future__ import annotations
+
+from matching.errors import MatchingError, MirroredMapWarning
+from simplify.errors import (
+    EigenSolverError,
+    FmapHierError,
+    MeshError,
+    SimplificationError,
+    SpectralDistanceError,
+    StorageError,
+)
+
+__all__ = [
+    "CacheWarning",
+    "DatasetError",
+    "EigenSolverError",
+    "FmapHierError",
+    "MatchingError",
+    "MeshError",
+    "MirroredMapWarning",
+    "SimplificationError",
+    "SpectralDistanceError",
+    "StorageError",
+]
+
+
+class DatasetError(FmapHierError, ValueError):
+    """A dataset run cannot start: bad folder, pairs file, option or scheduler address."""
+
+
+class CacheWarning(UserWarning):
+    """A cache file was found but not trusted (stale, corrupt, or of another version)."""
