@@ -57,10 +57,10 @@ from fmap_hier.storage import (
     write_hdf5_atomic,
     write_simplification,
 )
-from matching._checks import check_indices, check_point_map
 from matching.api import Spectrum
 from matching.fmap_solve import DescriptorTerms, check_terms
 from matching.symmetry import SelfSymmetry
+from matching.validation import check_indices, check_point_map
 from simplify.errors import Fix, StorageError
 
 FORMAT = "fmap-hier/shape"

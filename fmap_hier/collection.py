@@ -49,6 +49,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from matching.errors import MatchingError
+from matching.validation import check_count
 from simplify.operators import surface_area
 
 __all__ = [
@@ -131,11 +133,11 @@ def invert_point_map(p2p_21: np.ndarray, vertices2: np.ndarray) -> np.ndarray:
     p2p_21 = np.asarray(p2p_21, dtype=np.int64)
     vertices2 = np.asarray(vertices2, dtype=np.float64)
     if p2p_21.ndim != 1 or p2p_21.size == 0:
-        raise ValueError(f"p2p_21 must be a non-empty 1-D array, got shape {p2p_21.shape}")
+        raise MatchingError(f"p2p_21 must be a non-empty 1-D array, got shape {p2p_21.shape}")
     if vertices2.ndim != 2 or vertices2.shape[1] != 3:
-        raise ValueError(f"vertices2 must be (n2, 3), got {vertices2.shape}")
+        raise MatchingError(f"vertices2 must be (n2, 3), got {vertices2.shape}")
     if p2p_21.min() < 0 or p2p_21.max() >= vertices2.shape[0]:
-        raise ValueError(f"p2p_21 values must lie in [0, {vertices2.shape[0]})")
+        raise MatchingError(f"p2p_21 values must lie in [0, {vertices2.shape[0]})")
     _, nearest = cKDTree(vertices2[p2p_21]).query(vertices2)
     return np.asarray(nearest, dtype=np.int64)
 
@@ -237,15 +239,11 @@ def collection_repair(maps: Mapping[Pair, np.ndarray],
         (kept maps, choices): the maps after the repair (the same arrays where kept) and a
         :class:`CollectionChoice` per pair with enough intermediates.
     """
-    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
-        raise ValueError(f"rounds must be a positive integer, got {rounds!r}")
-    if isinstance(max_intermediates, bool) or not isinstance(max_intermediates, int) \
-            or max_intermediates < MIN_INTERMEDIATES:
-        raise ValueError(f"max_intermediates must be an integer ≥ {MIN_INTERMEDIATES}, "
-                         f"got {max_intermediates!r}")
+    check_count("rounds", rounds)
+    check_count("max_intermediates", max_intermediates, MIN_INTERMEDIATES)
     missing = sorted({n for p in maps for n in p} - set(meshes))
     if missing:
-        raise ValueError(f"no mesh for the shapes {missing}")
+        raise MatchingError(f"no mesh for the shapes {missing}")
     col = _Collection(maps, meshes)
     pairs = list(col.current)
     via = {p: intermediates(p, pairs, limit=max_intermediates) for p in pairs}

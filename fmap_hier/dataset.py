@@ -75,6 +75,7 @@ from fmap_hier.shape import ShapeOptions
 from fmap_hier.storage import attr_text, file_lock, write_text_atomic
 from simplify.errors import Fix, FmapHierError, StorageError, describe_fixes, python_spelling
 from simplify.repair import RepairOptions
+from simplify.validation import check_count
 
 __all__ = [
     "DatasetError",
@@ -869,8 +870,7 @@ def run_dataset(
         raise DatasetError(f"dataset folder not found: {str(dataset)!r}")
     if gt is not None and gt not in GT_MODES:
         raise DatasetError(f"unknown ground truth {gt!r}; choose one of {GT_MODES} (or none)")
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise DatasetError(f"jobs must be a positive integer, got {jobs!r}")
+    check_count("jobs", jobs, error=DatasetError)
     if not isinstance(collection, bool):
         raise DatasetError(f"collection must be True or False, got {collection!r}")
     shape_opts = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,

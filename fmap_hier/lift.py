@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from matching._checks import check_evals, check_fmap, check_indices, check_point_map
 from matching.errors import MatchingError
+from matching.validation import check_evals, check_fmap, check_indices, check_point_map
 
 __all__ = ["lift_fmap", "lift_point_map", "representative_vertices", "restrict_fmap"]
 

@@ -30,7 +30,6 @@ import os
 import time
 import warnings
 from dataclasses import asdict, dataclass, replace
-from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -38,8 +37,7 @@ import numpy as np
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
-from matching._checks import check_count, check_point_map
-from matching.api import fit_initial_map, match_meshes
+from matching.api import REFINEMENTS, fit_initial_map, match_meshes
 from matching.bcicp_fine import bcicp_fine_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.errors import MatchingError, MirroredMapWarning
@@ -48,14 +46,15 @@ from matching.icp import icp_refine
 from matching.isometry import NONISOMETRIC_DISTORTION, SPECTRUM_SIZE, spectral_distortion
 from matching.orientation_search import OrientationSearch
 from matching.symmetry import SUSPECT_SCORE, orientation_score
+from matching.validation import check_count, check_point_map
 from matching.zoomout import zoomout
 from simplify.repair import RepairOptions, RepairReport
 from simplify.threads import blas_threads
+from simplify.validation import is_count
 
 __all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "match", "match_shapes",
            "pair_parameters"]
 
-REFINES = ("bcicp", "icp", "zoomout", "pmf", "none")
 PAIR_KINDS = ("auto", "near-isometric", "non-isometric")
 #: Descriptors of the initial map of a non-isometric pair: 5 wave-kernel signatures of 50
 #: energies (every 10th), bands twice as wide as the default 100-energy ones, as the original
@@ -165,8 +164,8 @@ class PairOptions:
     threads: int = 1
 
     def __post_init__(self) -> None:
-        if self.refine is not None and self.refine not in REFINES:
-            raise MatchingError(f"unknown refine {self.refine!r}; choose one of {REFINES}")
+        if self.refine is not None and self.refine not in REFINEMENTS:
+            raise MatchingError(f"unknown refine {self.refine!r}; choose one of {REFINEMENTS}")
         for name in ("fine_refine", "fine_refine_nonisometric"):
             if getattr(self, name) not in FINE_REFINES:
                 raise MatchingError(f"unknown {name} {getattr(self, name)!r}; choose one of "
@@ -178,22 +177,16 @@ class PairOptions:
                                 f"{PAIR_KINDS}")
         if self.lift not in LIFTS:
             raise MatchingError(f"unknown lift {self.lift!r}; choose one of {LIFTS}")
-        if self.k_proxy is not None and (isinstance(self.k_proxy, bool) or not isinstance(
-                self.k_proxy, Integral) or self.k_proxy < 2):
+        if self.k_proxy is not None and not is_count(self.k_proxy, 2):
             raise MatchingError(f"k_proxy must be an integer ≥ 2 or None, got {self.k_proxy!r}")
         zs = self.zoomout_samples
-        if not (zs is None or zs == "proxy" or (isinstance(zs, Integral)
-                                                and not isinstance(zs, bool) and zs >= 1)):
+        if not (zs is None or zs == "proxy" or is_count(zs)):
             raise MatchingError(f"zoomout_samples must be a positive integer, None or 'proxy', "
                                 f"got {zs!r}")
-        if isinstance(self.n_probe, bool) or not isinstance(self.n_probe, Integral) \
-                or self.n_probe < 0:
-            raise MatchingError(f"n_probe must be an integer ≥ 0, got {self.n_probe!r}")
+        check_count("n_probe", self.n_probe, 0)
         check_count("zoomout_final_iterations", self.zoomout_final_iterations, 0)
         for name in ("k_init", "k_init_nonisometric", "k_lift", "threads", "zoomout_step"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
-                raise MatchingError(f"{name} must be a positive integer, got {value!r}")
+            check_count(name, getattr(self, name))
         if self.k_init_search is not None:
             check_count("k_init_search", self.k_init_search, 2)
         if not (np.isfinite(self.regularization) and self.regularization >= 0):

@@ -27,6 +27,7 @@ import numpy as np
 
 from fmap_hier.colored_ply import coordinate_colors, scalar_colors, transfer_colors
 from simplify.atomic import save_png
+from simplify.engine import COST_NAMES
 from simplify.errors import FmapHierError, StorageError
 
 __all__ = [
@@ -143,7 +144,7 @@ def _target_sizes(sizes: Sequence[float], n: int) -> np.ndarray:
 
 
 def quality_curves(V: np.ndarray, F: np.ndarray, sizes: Sequence[float], *,
-                   costs: Sequence[str] = ("spectral", "qem", "edge_length"), k: int = 100,
+                   costs: Sequence[str] = COST_NAMES, k: int = 100,
                    progress: bool = False) -> QualityCurves:
     """Simplify (V, F) to each size with each cost and report ‖C‖_L, ‖C‖_D.
 

@@ -21,7 +21,6 @@ import os
 import time
 import warnings
 from dataclasses import dataclass, field, replace
-from numbers import Integral
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,7 @@ from simplify.errors import Fix, MeshError, SimplificationError
 from simplify.operators import normalize_area, vertex_masses
 from simplify.repair import RepairOptions, RepairReport, repair_mesh
 from simplify.result import Simplification
-from simplify.validation import validate_mesh
+from simplify.validation import check_count, is_count, validate_mesh
 
 __all__ = ["REPAIR", "LoadedMesh", "PreparedShape", "ShapeOptions", "load_mesh", "mesh_hash",
            "prepare_shape"]
@@ -106,11 +105,8 @@ class ShapeOptions:
 
     def __post_init__(self) -> None:
         for name in ("k", "n_descr", "descr_subsample"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Integral) or value < 1:
-                raise SimplificationError(f"{name} must be a positive integer, got {value!r}")
-        if (isinstance(self.coarse, bool) or not isinstance(self.coarse, Integral)
-                or self.coarse < 0):
+            check_count(name, getattr(self, name))
+        if not is_count(self.coarse, 0):
             raise SimplificationError(f"coarse must be an integer ≥ 0 (0: no proxy), got "
                                       f"{self.coarse!r}")
         if self.coarse and self.coarse < self.k + 1:
@@ -534,8 +530,7 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
     from fmap_hier import cache as shape_cache
 
     names = list(names) if names is not None else [None] * len(sources)
-    if isinstance(jobs, bool) or not isinstance(jobs, Integral) or jobs < 1:
-        raise SimplificationError(f"jobs must be a positive integer, got {jobs!r}")
+    check_count("jobs", jobs)
     options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
                            descriptor=descriptor, repair=repair)
     folder = shape_cache.resolve_cache_dir(cache_dir) if cache else None

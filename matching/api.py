@@ -10,18 +10,9 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from numbers import Integral
 
 import numpy as np
 
-from matching._checks import (
-    blas_threads,
-    check_count,
-    check_fmap,
-    check_matrix,
-    check_mesh,
-    check_point_map,
-)
 from matching.bcicp import bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors
@@ -37,6 +28,14 @@ from matching.icp import icp_refine
 from matching.knn import check_precision
 from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import pmf
+from matching.validation import (
+    blas_threads,
+    check_count,
+    check_fmap,
+    check_matrix,
+    check_mesh,
+    check_point_map,
+)
 from matching.zoomout import zoomout
 from simplify.eigen import laplacian_eigenpairs
 from simplify.errors import Fix
@@ -347,8 +346,7 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
     for name, value in (("k", k), ("k_init", k_init)):
-        if isinstance(value, bool) or not isinstance(value, Integral) or value < 2:
-            raise MatchingError(f"{name} must be an integer ≥ 2, got {value!r}")
+        check_count(name, value, 2)
     if k_init > k:
         raise MatchingError(f"the initial map ({k_init} x {k_init}) exceeds the {k} "
                             "eigenpairs", fixes=[Fix("k", k_init, "or more eigenpairs"),

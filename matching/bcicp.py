@@ -116,7 +116,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from matching._checks import (
+from matching.conversions import fmap_to_p2p, p2p_to_fmap
+from matching.errors import MatchingError
+from matching.evaluation import bijectivity, coverage
+from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
+from matching.knn import nearest_neighbors
+from matching.orientation import image_orientation, vertex_normals
+from matching.validation import (
     check_basis,
     check_count,
     check_evals,
@@ -126,12 +132,6 @@ from matching._checks import (
     check_point_map,
     check_weights,
 )
-from matching.conversions import fmap_to_p2p, p2p_to_fmap
-from matching.errors import MatchingError
-from matching.evaluation import bijectivity, coverage
-from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
-from matching.knn import nearest_neighbors
-from matching.orientation import image_orientation, vertex_normals
 from simplify.operators import edge_adjacency, mesh_edges
 
 __all__ = [
@@ -533,7 +533,7 @@ def _repair_direction(p2p: np.ndarray, p2p_back: np.ndarray, src: _Side, tgt: _S
 
 def _check_meshes(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray,
                   caller: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Both meshes as arrays (:func:`matching._checks.check_mesh`), then the size guard, before
+    """Both meshes as arrays (:func:`matching.validation.check_mesh`), then the size guard, before
     any other work (the geodesic matrices are the expensive part)."""
     V1, F1 = check_mesh(V1, F1, "mesh 1")
     V2, F2 = check_mesh(V2, F2, "mesh 2")

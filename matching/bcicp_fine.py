@@ -57,9 +57,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from matching._checks import check_count, check_mesh, check_point_map
 from matching.errors import MatchingError
 from matching.knn import nearest_neighbors
+from matching.validation import check_count, check_mesh, check_point_map
 from simplify.operators import mesh_edges
 
 __all__ = ["FineBCICPResult", "bcicp_fine_refine"]

@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from matching._checks import check_basis, check_fmap, check_point_map, check_weights
 from matching.knn import (
     MatchingError,
     check_precision,
     nearest_neighbors,
     partitioned_nearest_neighbors,
 )
+from matching.validation import check_basis, check_fmap, check_point_map, check_weights
 
-# check_point_map lives in matching._checks with the other validators; it is also imported
+# check_point_map lives in matching.validation with the other validators; it is also imported
 # from here, where the point-map conventions are defined.
 __all__ = ["check_point_map", "fmap_to_p2p", "p2p_to_fmap"]
 

@@ -34,8 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from matching._checks import check_basis, check_count, check_evals, check_indices, check_weights
 from matching.errors import MatchingError
+from matching.validation import check_basis, check_count, check_evals, check_indices, check_weights
 
 __all__ = [
     "KINDS",

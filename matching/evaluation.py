@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from matching._checks import check_count, check_indices, check_mesh, check_point_map
 from matching.errors import MatchingError
 from matching.geodesics import geodesic_distances
+from matching.validation import check_count, check_indices, check_mesh, check_point_map
 from simplify.atomic import save_png
 from simplify.operators import mesh_edges, surface_area
 

@@ -70,7 +70,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from matching._checks import (
+from matching.conversions import fmap_to_p2p
+from matching.errors import MatchingError
+from matching.orientation import orientation_operators
+from matching.validation import (
     blas_threads,
     check_count,
     check_evals,
@@ -80,9 +83,6 @@ from matching._checks import (
     check_nonnegative,
     check_weights,
 )
-from matching.conversions import fmap_to_p2p
-from matching.errors import MatchingError
-from matching.orientation import orientation_operators
 from simplify.errors import Fix
 
 __all__ = [

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from matching._checks import check_indices
 from matching.errors import MatchingError
+from matching.validation import check_indices
 
 METHODS = ("heat", "exact")
 #: Largest mesh for which a dense (n × n) geodesic matrix is built (8 · n² bytes: 32 MB at 2,000).

@@ -24,8 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from matching._checks import check_basis, check_count, check_fmap, check_nonnegative, check_weights
 from matching.conversions import fmap_to_p2p
+from matching.validation import (
+    check_basis,
+    check_count,
+    check_fmap,
+    check_nonnegative,
+    check_weights,
+)
 
 
 @dataclass(frozen=True)

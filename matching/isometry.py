@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from matching._checks import check_count, check_evals
 from matching.errors import MatchingError
+from matching.validation import check_count, check_evals
 
 __all__ = ["NONISOMETRIC_DISTORTION", "SPECTRUM_SIZE", "is_near_isometric",
            "spectral_distortion"]

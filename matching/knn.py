@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from matching.errors import MatchingError
+from matching.validation import check_count
 
 _BLOCK_BYTES = 32 * 2**20
 #: The arithmetics :func:`nearest_neighbors` offers.
@@ -18,7 +19,7 @@ PRECISIONS = ("double", "single")
 
 def check_precision(name: str, value: str) -> str:
     """One of :data:`PRECISIONS`, else MatchingError naming the argument (here rather than in
-    ``matching._checks``, which imports this module)."""
+    ``matching.validation``, which imports this module)."""
     if value not in PRECISIONS:
         raise MatchingError(f"{name} must be 'double' or 'single', got {value!r}")
     return value
@@ -164,8 +165,7 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
         raise MatchingError("partitioned_nearest_neighbors: the reference set is empty")
     if cells.min() < 0:
         raise MatchingError("cells must be non-negative labels")
-    if isinstance(n_probe, bool) or not isinstance(n_probe, (int, np.integer)) or n_probe < 1:
-        raise MatchingError(f"n_probe must be a positive integer, got {n_probe!r}")
+    check_count("n_probe", n_probe)
     if not (np.isfinite(query).all() and np.isfinite(reference).all()):
         raise MatchingError("partitioned_nearest_neighbors: the embeddings contain NaN or inf")
     labels, dense = np.unique(cells, return_inverse=True)

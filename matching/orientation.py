@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from matching._checks import check_count, check_matrix, check_mesh, check_weights
 from matching.errors import MatchingError
+from matching.validation import check_count, check_matrix, check_mesh, check_weights
 
 __all__ = [
     "face_gradients",

@@ -29,10 +29,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from matching._checks import check_basis, check_count, check_evals, check_point_map, check_weights
 from matching.conversions import p2p_to_fmap
 from matching.descriptors import hks
 from matching.errors import MatchingError
+from matching.validation import (
+    check_basis,
+    check_count,
+    check_evals,
+    check_point_map,
+    check_weights,
+)
 
 MAX_PMF_VERTICES = 3000
 """Largest n accepted: the dense (n × n) score matrix and the O(n³) assignment."""

@@ -46,10 +46,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from matching._checks import check_count, check_matrix, check_mesh, check_point_map
 from matching.errors import MatchingError, MirroredMapWarning
 from matching.fmap_solve import fit_fmap
 from matching.orientation import face_normals_and_areas, image_orientation, vertex_normals
+from matching.validation import check_count, check_matrix, check_mesh, check_point_map
 from matching.zoomout import zoomout
 from simplify.operators import edge_adjacency, vertex_masses
 

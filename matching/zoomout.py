@@ -102,11 +102,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from matching._checks import check_basis, check_count, check_fmap, check_indices, check_weights
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.errors import MatchingError
 from matching.icp import RefineResult
 from matching.knn import check_precision, nearest_neighbors
+from matching.validation import check_basis, check_count, check_fmap, check_indices, check_weights
 
 
 def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarray:

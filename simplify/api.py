@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from numbers import Integral, Real
+from numbers import Real
 
 import numpy as np
 
@@ -14,7 +14,7 @@ from simplify.engine import COSTS, MIN_COMPONENT_VERTICES, PLACEMENTS, CollapseE
 from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.result import Simplification
-from simplify.validation import validate_mesh
+from simplify.validation import check_count, is_count, validate_mesh
 
 #: μ = MASS_WEIGHT_SCALE · K · w: with M-orthonormal bases at unit area E grows like K³ and the
 #: mass term like K², so this keeps one w meaningful across K (w = 1 ↔ μ = 10⁶ at K = 100).
@@ -123,13 +123,10 @@ def simplify_mesh(
         raise SimplificationError(
             f"a mass-preservation weight ({mass_weight:g}) applies to the spectral cost only",
             fixes=[Fix("cost", "spectral"), Fix("mass_weight", 0.0, "no mass term")])
-    if isinstance(k, bool) or not isinstance(k, Integral) or k < 1:
-        raise SimplificationError(f"k must be a positive integer, got {k!r}")
-    if isinstance(n_vertices, bool) or not isinstance(n_vertices, Integral):
+    check_count("k", k)
+    if not is_count(n_vertices, None):
         raise SimplificationError(f"n_vertices must be an integer, got {n_vertices!r}")
-    if not (prereduce is None or prereduce == "auto" or (
-            isinstance(prereduce, Integral) and not isinstance(prereduce, bool)
-            and prereduce >= 1)):
+    if not (prereduce is None or prereduce == "auto" or is_count(prereduce)):
         raise SimplificationError(
             f"prereduce must be 'auto', None or a positive vertex count, got {prereduce!r}")
     if not (fine_spectrum == "auto" or isinstance(fine_spectrum, bool)):

@@ -16,8 +16,12 @@ from scipy.sparse.csgraph import connected_components
 
 from simplify import _kernels as kern
 
+#: The collapse costs: name → kernel code. The one registry of cost names (the API, the
+#: command line and the pictures read it); a new cost gets its kernel branch and a name here.
 COSTS = {"spectral": kern.COST_SPECTRAL, "qem": kern.COST_QEM,
          "edge_length": kern.COST_EDGE_LENGTH}
+#: The cost names, in the registry's order.
+COST_NAMES: tuple[str, ...] = tuple(COSTS)
 PLACEMENTS = {"optimal": kern.PLACEMENT_OPTIMAL, "midpoint": kern.PLACEMENT_MIDPOINT,
               "quadric": kern.PLACEMENT_QUADRIC}
 MIN_COMPONENT_VERTICES = 4

@@ -41,7 +41,6 @@ input vertex of every output vertex and ``face_map`` the input face of every out
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -51,7 +50,7 @@ from scipy.sparse import csgraph
 
 from simplify.errors import Fix, MeshError
 from simplify.operators import face_areas
-from simplify.validation import DEGENERATE_AREA_RTOL, _coerce_arrays, validate_mesh
+from simplify.validation import DEGENERATE_AREA_RTOL, _coerce_arrays, is_count, validate_mesh
 
 __all__ = ["NONMANIFOLD_EDGE_MODES", "RepairOptions", "RepairReport", "RepairResult", "repair_mesh"]
 
@@ -185,14 +184,13 @@ class RepairOptions:
             raise MeshError(f"nonmanifold_edges must be one of {NONMANIFOLD_EDGE_MODES}, "
                             f"got {self.nonmanifold_edges!r}")
         keep = self.keep_components
-        if keep != "all" and keep != "largest" and (
-                isinstance(keep, bool) or not isinstance(keep, Integral) or keep < 1):
+        if keep != "all" and keep != "largest" and not is_count(keep):
             raise MeshError(f"keep_components must be 'all', 'largest' or a positive integer, "
                             f"got {keep!r}")
-        if not _is_count(self.min_component_vertices, 0):
+        if not is_count(self.min_component_vertices, 0):
             raise MeshError(f"min_component_vertices must be an integer >= 0, got "
                             f"{self.min_component_vertices!r}")
-        if not _is_count(self.max_rounds, 1):
+        if not is_count(self.max_rounds, 1):
             raise MeshError(f"max_rounds must be a positive integer, got {self.max_rounds!r}")
         for name in ("merge_duplicate_vertices", "orient"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
@@ -224,10 +222,6 @@ class RepairOptions:
                 "min_component_vertices": int(self.min_component_vertices),
                 "keep_components": keep if isinstance(keep, str) else int(keep),
                 "max_rounds": int(self.max_rounds)}
-
-
-def _is_count(value: Any, minimum: int) -> bool:
-    return not isinstance(value, bool) and isinstance(value, Integral) and value >= minimum
 
 
 def repair_mesh(

@@ -38,11 +38,10 @@ range, 4 ln10 / √(λ_min⁺ λ_max).
 
 from __future__ import annotations
 
-from numbers import Integral
-
 import numpy as np
 
 from simplify.errors import SpectralDistanceError
+from simplify.validation import check_count
 
 __all__ = [
     "DISTANCE_KINDS",
@@ -137,8 +136,7 @@ def _check_time(t) -> float:
 
 def hks_times(evals, n_times: int = 100) -> np.ndarray:
     """Automatic HKS times: (n_times,) log-spaced in [4 ln10 / λ_max, 4 ln10 / λ_min⁺]."""
-    if isinstance(n_times, bool) or not isinstance(n_times, Integral) or n_times < 1:
-        raise SpectralDistanceError(f"n_times must be a positive integer, got {n_times!r}")
+    check_count("n_times", n_times, error=SpectralDistanceError)
     lo, hi = _positive_range(np.asarray(evals, dtype=np.float64).ravel())
     return np.geomspace(_HKS_DECAY / hi, _HKS_DECAY / lo, int(n_times))
 

@@ -1,4 +1,5 @@
-"""Input validation and basic topology queries for triangle meshes.
+"""Input validation (meshes, and the integer-count arguments of every package) and basic
+topology queries for triangle meshes.
 
 Every mesh entering the project goes through :func:`validate_mesh`, which either returns clean
 ``(V, F)`` arrays (float64 (n, 3) and int64 (f, 3), C-contiguous copies) or raises
@@ -15,11 +16,14 @@ All checks are vectorised (sorted edge keys, ``np.unique`` / ``np.bincount`` and
 
 from __future__ import annotations
 
+from numbers import Integral
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from simplify.errors import Fix, MeshError
+from simplify.errors import Fix, MeshError, SimplificationError
 from simplify.operators import face_areas
 
 __all__ = [
@@ -27,7 +31,9 @@ __all__ = [
     "DROP_UNREFERENCED",
     "boundary_edges",
     "boundary_vertices",
+    "check_count",
     "connected_components",
+    "is_count",
     "validate_mesh",
 ]
 
@@ -50,6 +56,29 @@ _N_EXAMPLES = 5
 DROP_UNREFERENCED = Fix("drop_unreferenced", True, "remove them and reindex the faces")
 # The Python callers' way out of every repairable check (MeshError.repairable).
 _REPAIR_HINT = "simplify.repair.repair_mesh(V, F) repairs it"
+
+
+# --------------------------------------------------------------------------------------------
+# Counts: the one integer-argument check of every package
+# --------------------------------------------------------------------------------------------
+
+
+def is_count(value: Any, minimum: int | None = 1, maximum: int | None = None) -> bool:
+    """Whether ``value`` is an integer (Python or NumPy, not a bool) in [minimum, maximum]
+    (None: no bound on that side)."""
+    return (isinstance(value, Integral) and not isinstance(value, bool)
+            and (minimum is None or value >= minimum)
+            and (maximum is None or value <= maximum))
+
+
+def check_count(name: str, value: Any, minimum: int = 1, maximum: int | None = None, *,
+                error: type[Exception] = SimplificationError) -> int:
+    """``value`` as an int when :func:`is_count`, else ``error`` (the caller's package error)
+    saying "NAME must be an integer >= MINIMUM" (or "in [MINIMUM, MAXIMUM]")."""
+    if not is_count(value, minimum, maximum):
+        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise error(f"{name} must be an integer {bound}, got {value!r}")
+    return int(value)
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from fmap_hier.demo import example_mesh_path
+from simplify.engine import COST_NAMES
 from simplify.errors import (
     Fix,
     FmapHierError,
@@ -24,7 +25,7 @@ __all__ = ["COSTS", "PROG", "HelpFormatter", "OptionSpelling", "add_cache_argume
 
 PROG = "fmap-hier"
 #: The simplifier's collapse costs (``simplify.simplify_mesh(cost=...)``).
-COSTS = ("spectral", "qem", "edge_length")
+COSTS = COST_NAMES  # the simplifier's registry
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -107,10 +108,10 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
         INITS,
         LIFTS,
         PAIR_KINDS,
-        REFINES,
         PairOptions,
     )
     from fmap_hier.shape import ShapeOptions
+    from matching.api import REFINEMENTS
 
     shape, pair = ShapeOptions(), PairOptions()
     p.add_argument("--coarse", type=non_negative_int, default=shape.coarse, metavar="N",
@@ -120,7 +121,7 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
                    help="Laplace-Beltrami eigenpairs per shape (default: %(default)s)")
     p.add_argument("--cost", choices=COSTS, default=shape.cost,
                    help="the simplifier's collapse cost for the proxies (default: %(default)s)")
-    p.add_argument("--refine", choices=REFINES, default=pair.refine,
+    p.add_argument("--refine", choices=REFINEMENTS, default=pair.refine,
                    help="refinement of the proxy map (default: bcicp with proxies, zoomout "
                         "with --coarse 0)")
     p.add_argument("--fine-refine", choices=FINE_REFINES, default=pair.fine_refine,

@@ -10,6 +10,7 @@ from typing import TextIO
 import numpy as np
 
 from fmap_hier.commands._common import HelpFormatter
+from fmap_hier.dataset import GT_MODES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
     )
     p.add_argument("results", metavar="RESULTS_DIR", help="folder written by 'fmap-hier run'")
-    p.add_argument("--gt", choices=("identity", "vts"),
+    p.add_argument("--gt", choices=GT_MODES,
                    help="evaluate the pair files that have no evaluation yet (or one against "
                         "another truth) against this ground truth ('vts' needs --dataset)")
     p.add_argument("--dataset", metavar="DATASET_DIR",

@@ -9,6 +9,7 @@ from typing import TextIO
 import numpy as np
 
 from fmap_hier.commands._common import HelpFormatter, example_mesh_path, positive_int
+from simplify.engine import COST_NAMES
 from simplify.errors import FmapHierError, MeshError, StorageError
 
 
@@ -80,9 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("mesh", metavar="MESH", help="input mesh, or 'example'")
     q.add_argument("--sizes", type=_sizes, required=True, metavar="S[,S2...]",
                    help="output sizes: vertex counts, or fractions of the input in (0, 1)")
-    q.add_argument("--costs", type=_names, default=["spectral", "qem", "edge_length"],
-                   metavar="C[,C2...]", help="costs to compare (default: spectral,qem,"
-                                             "edge_length)")
+    q.add_argument("--costs", type=_names, default=list(COST_NAMES),
+                   metavar="C[,C2...]",
+                   help=f"costs to compare (default: {','.join(COST_NAMES)})")
     q.add_argument("--k", type=positive_int, default=100, metavar="K",
                    help="eigenpairs K (default: %(default)s)")
     _add_output(q)
@@ -175,10 +176,10 @@ def run_quality(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from fmap_hier.plots import plot_quality_curves, quality_curves
 
     _check_png(args.output)
-    bad = [c for c in args.costs if c not in ("spectral", "qem", "edge_length")]
+    bad = [c for c in args.costs if c not in COST_NAMES]
     if bad or not args.costs:
-        raise FmapHierError(f"unknown cost(s) {', '.join(bad)}; choose among spectral, qem, "
-                            "edge_length")
+        raise FmapHierError(f"unknown cost(s) {', '.join(bad)}; choose among "
+                            f"{', '.join(COST_NAMES)}")
     V, F = _mesh(args.mesh)
     curves = quality_curves(V, F, args.sizes, costs=args.costs, k=args.k)
     plot_quality_curves(curves, args.output, title=args.title)

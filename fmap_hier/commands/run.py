@@ -16,6 +16,7 @@ from fmap_hier.commands._common import (
     positive_int,
     repair_options,
 )
+from fmap_hier.dataset import GT_MODES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run the tasks on this Dask distributed scheduler instead (the folders "
                         "must be visible to the workers at the same paths)")
-    p.add_argument("--gt", choices=("identity", "vts"),
+    p.add_argument("--gt", choices=GT_MODES,
                    help="evaluate against ground truth: 'identity' (vertex i <-> i) or 'vts' "
                         "(DATASET_DIR/corres/NAME.vts and, when present, SOURCE.sym.vts for the "
                         "symmetric error)")

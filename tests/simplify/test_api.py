@@ -128,7 +128,7 @@ def test_target_not_reached_is_reported(monkeypatch):
         ({"n_vertices": 3}, "per connected"),
         ({"n_vertices": 100, "cost": "nope"}, "unknown cost"),
         ({"n_vertices": 100, "placement": "nope"}, "unknown placement"),
-        ({"n_vertices": 100, "k": 0}, "positive integer"),
+        ({"n_vertices": 100, "k": 0}, "k must be an integer >= 1, got 0"),
         ({"n_vertices": 100.5}, "integer"),
         ({"n_vertices": 100, "k": 700}, "more than"),
     ],

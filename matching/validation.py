@@ -1,7 +1,8 @@
-"""Input validation shared by the matching modules: one checker per kind of argument.
+"""Input validation shared by the matching modules (and the application's matching options):
+one checker per kind of argument.
 
 Every checker returns the argument in the form the computations use (float64 / int64 arrays,
-Python numbers) or raises :class:`matching.knn.MatchingError` with a message that names the
+Python numbers) or raises :class:`matching.errors.MatchingError` with a message that names the
 argument. Checks that relate several arguments of one function (equal sizes, matching shapes)
 stay in that function; what an argument must be on its own is decided here, once.
 """
@@ -13,6 +14,7 @@ from contextlib import AbstractContextManager
 import numpy as np
 
 from matching.errors import MatchingError
+from simplify import validation as _simplify_validation
 from simplify.threads import blas_threads as _blas_threads
 
 __all__ = [
@@ -36,12 +38,8 @@ __all__ = [
 
 def check_count(name: str, value: int, minimum: int = 1, maximum: int | None = None) -> int:
     """An integer in [minimum, maximum] (no upper bound when ``maximum`` is None; bools are
-    refused), else MatchingError."""
-    if (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum
-            or (maximum is not None and value > maximum)):
-        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
-        raise MatchingError(f"{name} must be an integer {bound}, got {value!r}")
-    return int(value)
+    refused), else MatchingError (:func:`simplify.validation.check_count`)."""
+    return _simplify_validation.check_count(name, value, minimum, maximum, error=MatchingError)
 
 
 def blas_threads(threads: int | None) -> AbstractContextManager:
