@@ -49,6 +49,13 @@ import h5py
 import numpy as np
 
 from fmap_hier.errors import CacheWarning
+from fmap_hier.shape_data import (
+    FINE_SAMPLES_DIM,
+    FINE_SAMPLES_SEED,
+    PIPELINE_VERSION,
+    PreparedShape,
+    ShapeOptions,
+)
 from fmap_hier.storage import (
     _package_version,
     attr_text,
@@ -57,8 +64,8 @@ from fmap_hier.storage import (
     write_hdf5_atomic,
     write_simplification,
 )
-from matching.api import Spectrum
 from matching.fmap_solve import DescriptorTerms, check_terms
+from matching.spectrum import Spectrum
 from matching.symmetry import SelfSymmetry
 from matching.validation import check_indices, check_point_map
 from simplify.errors import Fix, StorageError
@@ -135,8 +142,6 @@ def checksum(fh: h5py.File) -> str:
 
 def save_shape(folder: Path, shape) -> Path:
     """Write a :class:`~fmap_hier.shape.PreparedShape` to its cache file, atomically."""
-    from fmap_hier.shape import PIPELINE_VERSION
-
     def fill(fh: h5py.File) -> None:
         fh.create_dataset("mesh/vertices", data=np.asarray(shape.vertices, dtype=np.float64))
         fh.create_dataset("mesh/faces", data=np.asarray(shape.faces, dtype=np.int64))
@@ -144,8 +149,6 @@ def save_shape(folder: Path, shape) -> Path:
         fh.create_dataset("fine/eigenvectors", data=shape.fine.evecs)
         fh.create_dataset("fine/mass", data=shape.fine.mass)
         if shape.fine_samples is not None:
-            from fmap_hier.shape import FINE_SAMPLES_DIM, FINE_SAMPLES_SEED
-
             ds = fh.create_dataset("fine/zoomout_samples",
                                    data=np.asarray(shape.fine_samples, dtype=np.int64))
             ds.attrs["dim"] = np.int64(FINE_SAMPLES_DIM)
@@ -213,14 +216,6 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
     A file that is unreadable, of another format or version, of another key, or whose checksum
     does not match is a miss (with a :class:`CacheWarning` saying why), so it gets rebuilt.
     """
-    from fmap_hier.shape import (
-        FINE_SAMPLES_DIM,
-        FINE_SAMPLES_SEED,
-        PIPELINE_VERSION,
-        PreparedShape,
-        ShapeOptions,
-    )
-
     path = shape_path(folder, key)
     if not path.exists():
         return None

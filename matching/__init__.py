@@ -12,11 +12,9 @@ engine, and never imports ``fmap_hier``.
 from matching.api import (
     REFINEMENTS,
     MatchResult,
-    Spectrum,
     fit_initial_map,
     initial_map_terms,
     match_meshes,
-    mesh_spectrum,
 )
 from matching.bcicp import BCICPResult, bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
@@ -39,6 +37,7 @@ from matching.isometry import is_near_isometric, spectral_distortion
 from matching.knn import nearest_neighbors
 from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import PMFResult, pmf
+from matching.spectrum import Spectrum, mesh_spectrum
 from matching.symmetry import (
     OrientationScore,
     SelfSymmetry,

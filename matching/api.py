@@ -28,6 +28,7 @@ from matching.icp import icp_refine
 from matching.knn import check_precision
 from matching.orientation_search import OrientationSearch, search_orientation
 from matching.pmf import pmf
+from matching.spectrum import Spectrum, check_spectrum, mesh_spectrum
 from matching.validation import (
     blas_threads,
     check_count,
@@ -37,22 +38,11 @@ from matching.validation import (
     check_point_map,
 )
 from matching.zoomout import zoomout
-from simplify.eigen import laplacian_eigenpairs
 from simplify.errors import Fix
-from simplify.operators import laplacian_operators, normalize_area
+from simplify.operators import normalize_area
 from simplify.validation import validate_mesh
 
 REFINEMENTS = ("zoomout", "icp", "bcicp", "pmf", "none")
-
-
-@dataclass(frozen=True)
-class Spectrum:
-    """Eigenpairs of a mesh at unit area: ``evals`` (k,), ``evecs`` (n, k) M-orthonormal,
-    ``mass`` (n,) lumped mass, all for the mesh scaled to unit total area."""
-
-    evals: np.ndarray
-    evecs: np.ndarray
-    mass: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -76,30 +66,6 @@ class MatchResult:
     timings: dict[str, float] = field(default_factory=dict)
     p2p_12: np.ndarray | None = None
     orientation: OrientationSearch | None = None
-
-
-def mesh_spectrum(V: np.ndarray, F: np.ndarray, k: int) -> tuple[np.ndarray, Spectrum]:
-    """Unit-area positions (n, 3) and the K = ``k`` smallest eigenpairs of a validated mesh."""
-    Vu, _ = normalize_area(V, F)
-    L, mass = laplacian_operators(Vu, F)
-    evals, evecs = laplacian_eigenpairs(L, mass, k)
-    return Vu, Spectrum(evals, evecs, mass)
-
-
-def _check_spectrum(name: str, spectrum: Spectrum, n: int, k: int) -> Spectrum:
-    evals = np.asarray(spectrum.evals, dtype=np.float64)
-    evecs = np.asarray(spectrum.evecs, dtype=np.float64)
-    mass = np.asarray(spectrum.mass, dtype=np.float64)
-    if evecs.ndim != 2 or evecs.shape[0] != n or evals.shape != (evecs.shape[1],):
-        raise MatchingError(f"{name}: eigenvectors must be ({n}, k) with k eigenvalues, got "
-                            f"{evecs.shape} and {evals.shape}")
-    if evecs.shape[1] < k:
-        raise MatchingError(f"{name}: {evecs.shape[1]} eigenpairs given, {k} are needed")
-    if mass.shape != (n,) or not (mass > 0).all():
-        raise MatchingError(f"{name}: mass must be ({n},) and positive")
-    if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
-        raise MatchingError(f"{name}: the eigenpairs contain NaN or inf")
-    return Spectrum(evals, evecs, mass)
 
 
 def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.ndarray,
@@ -136,8 +102,8 @@ def fit_initial_map(V1: np.ndarray, F1: np.ndarray, spectrum1: Spectrum, V2: np.
     V1, F1 = check_mesh(V1, F1, "shape 1")
     V2, F2 = check_mesh(V2, F2, "shape 2")
     k_init = check_count("k_init", k_init, 2)
-    spectrum1 = _check_spectrum("spectrum1", spectrum1, V1.shape[0], k_init)
-    spectrum2 = _check_spectrum("spectrum2", spectrum2, V2.shape[0], k_init)
+    spectrum1 = check_spectrum("spectrum1", spectrum1, V1.shape[0], k_init)
+    spectrum2 = check_spectrum("spectrum2", spectrum2, V2.shape[0], k_init)
     if terms is not None:
         if descriptors1 is not None or descriptors2 is not None:
             raise MatchingError("pass descriptors or terms, not both")
@@ -176,7 +142,7 @@ def initial_map_terms(V: np.ndarray, F: np.ndarray, spectrum: Spectrum, *, k_ini
     """
     V, F = check_mesh(V, F, "shape")
     k_init = check_count("k_init", k_init, 2)
-    spectrum = _check_spectrum("spectrum", spectrum, V.shape[0], k_init)
+    spectrum = check_spectrum("spectrum", spectrum, V.shape[0], k_init)
     with blas_threads(threads):
         d = descriptors(spectrum.evals, spectrum.evecs, spectrum.mass, kind=descriptor,
                         n_descr=n_descr, subsample=subsample)
@@ -366,12 +332,12 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         V1, spectrum1 = mesh_spectrum(V1, F1, k)
     else:
         V1 = normalize_area(V1, F1)[0]
-        spectrum1 = _check_spectrum("spectrum1", spectrum1, n1, k)
+        spectrum1 = check_spectrum("spectrum1", spectrum1, n1, k)
     if spectrum2 is None:
         V2, spectrum2 = mesh_spectrum(V2, F2, k)
     else:
         V2 = normalize_area(V2, F2)[0]
-        spectrum2 = _check_spectrum("spectrum2", spectrum2, n2, k)
+        spectrum2 = check_spectrum("spectrum2", spectrum2, n2, k)
     timings["eigensolve"] = time.perf_counter() - t0
     ev1, phi1, m1 = spectrum1.evals[:k], spectrum1.evecs[:, :k], spectrum1.mass
     ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass

@@ -73,6 +73,7 @@ from scipy.optimize import minimize
 from matching.conversions import fmap_to_p2p
 from matching.errors import MatchingError
 from matching.orientation import orientation_operators
+from matching.spectrum import mesh_spectrum
 from matching.validation import (
     blas_threads,
     check_count,
@@ -697,10 +698,6 @@ def fmap_from_descriptors(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np
     Returns:
         (fit, p2p_21) with p2p_21 (n2,) indices into shape 1.
     """
-    # matching.api imports this module, hence the import here; mesh_spectrum is the package's
-    # one "unit area, then K eigenpairs" routine.
-    from matching.api import mesh_spectrum
-
     V1, F1 = check_mesh(V1, F1, "mesh 1")
     V2, F2 = check_mesh(V2, F2, "mesh 2")
     Vu1, s1 = mesh_spectrum(V1, F1, k1)

@@ -311,7 +311,9 @@ def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coar
     monkeypatch.setattr(zoomout_module, "farthest_point_sampling", counting)
     cached = match_shapes(x, y, pair)
     assert calls == []
-    monkeypatch.setattr(shape_module, "farthest_point_sampling", counting)
+    # a shape without samples draws them itself (PreparedShape lives in fmap_hier.shape_data)
+    monkeypatch.setattr(importlib.import_module("fmap_hier.shape_data"),
+                        "farthest_point_sampling", counting)
     fresh = match_shapes(dataclasses.replace(x, fine_samples=None),
                          dataclasses.replace(y, fine_samples=None), pair)
     assert len(calls) == 2  # drawn on the fly for both shapes

@@ -1,4 +1,4 @@
-"""Tests of a dataset run's collection stage (:mod:`fmap_hier.dataset_collection`): a pair
+"""Tests of a dataset run's collection stage (:mod:`fmap_hier.dataset.collection`): a pair
 file whose map is mirrored is outvoted by the run's other maps, replaced by the refined
 composition (evaluated, recorded, atomically), and a run without the stage redoes it."""
 
@@ -11,25 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dataset_maker import FAST, shared_dataset
+from dataset_maker import FAST
 
 from fmap_hier.correspondence import Correspondence
 from fmap_hier.dataset import DatasetError, run_dataset
 from simplify.mesh_io import read_mesh
 
 VICTIM = "shape0__shape2.h5"
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> tuple[Path, Path]:
-    return shared_dataset(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def first(dataset, tmp_path_factory):
-    data, cache = dataset
-    out = tmp_path_factory.mktemp("collection")
-    return out, _run(data, out, cache)
 
 
 def _run(data: Path, out: Path, cache: Path, **kw):
@@ -43,8 +31,8 @@ def _mirror(V: np.ndarray) -> np.ndarray:
     return ((reflected[:, None, :] - V[None, :, :]) ** 2).sum(-1).argmin(axis=1)
 
 
-def test_every_pair_is_voted_on_and_good_maps_are_kept(first) -> None:
-    out, run = first
+def test_every_pair_is_voted_on_and_good_maps_are_kept(reference) -> None:
+    out, run = reference
     # 4 shapes, all pairs: each pair has the 2 other shapes as intermediates
     assert {r.collection for r in run.pairs} <= {"kept", "replaced"}
     assert all(r.mean_geodesic_error < 0.02 for r in run.pairs)
@@ -56,10 +44,10 @@ def test_every_pair_is_voted_on_and_good_maps_are_kept(first) -> None:
 
 
 def test_a_mirrored_pair_file_is_replaced_and_a_run_without_the_stage_redoes_it(
-        first, dataset, tmp_path) -> None:
+        reference, dataset, tmp_path) -> None:
     data, cache = dataset
     out = tmp_path / "res"
-    shutil.copytree(first[0], out)
+    shutil.copytree(reference[0], out)
     victim = out / "pairs" / VICTIM
     corr = Correspondence.load(victim)
     V0 = np.asarray(read_mesh(data / "shape0.off")[0])
@@ -89,7 +77,7 @@ def test_a_mirrored_pair_file_is_replaced_and_a_run_without_the_stage_redoes_it(
     assert again.counts["skipped-existing"] == len(again.pairs)
     off = _run(data, out, cache, collection=False)
     redone = {f"{r.source}__{r.target}.h5" for r in off.pairs if r.status == "ok"}
-    assert redone == {VICTIM} | {r.result_file[len("pairs/"):] for r in first[1].pairs
+    assert redone == {VICTIM} | {r.result_file[len("pairs/"):] for r in reference[1].pairs
                                  if r.collection == "replaced"}
     assert {r.collection for r in off.pairs} <= {"", "replaced"}
     assert Correspondence.load(victim).collection is None

@@ -17,7 +17,6 @@ from dataset_maker import (
     FAST,
     assert_same_results,
     pair_arrays,
-    shared_dataset,
     write_broken_mesh,
 )
 
@@ -33,21 +32,6 @@ from fmap_hier.dataset import (
 )
 
 N_PAIRS = 6  # 4 shapes, all pairs i < j
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> tuple[Path, Path]:
-    return shared_dataset(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def reference(dataset, tmp_path_factory):
-    """An uninterrupted in-process run (jobs=1) with ground truth."""
-    data, cache = dataset
-    out = tmp_path_factory.mktemp("reference")
-    run = run_dataset(data, out, pairs=data / "pairs.txt", gt="vts", jobs=1, cache_dir=cache,
-                      progress=False, **FAST)
-    return out, run
 
 
 def _run(data: Path, out: Path, cache_dir: Path | None, **kw):
@@ -296,7 +280,7 @@ def test_stale_temporaries_of_dead_processes_are_removed(tmp_path) -> None:
 def test_a_killed_worker_process_is_replaced_and_its_task_retried(tmp_path) -> None:
     from dataset_maker import die_once_task
 
-    from fmap_hier.dataset import _LocalPool
+    from fmap_hier.dataset.executors import _LocalPool
 
     specs = [{"value": 0, "marker": str(tmp_path / "a")},
              {"value": 1, "marker": str(tmp_path / "b"), "always": True},

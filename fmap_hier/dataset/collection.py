@@ -13,7 +13,6 @@ were not chosen are deleted; a killed run leaves only temporaries, which the nex
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,11 @@ import h5py
 import numpy as np
 
 from fmap_hier.collection import MIN_INTERMEDIATES, collection_repair, intermediates
+from fmap_hier.dataset.executors import _progress
+from fmap_hier.dataset.files import remove_stale_temporaries
+from fmap_hier.dataset.pairs import pair_file_name
+from fmap_hier.dataset.results import _failure, _guarded, orientation_fields
+from fmap_hier.dataset.tasks import _ground_truth_spec
 from simplify.atomic import temporary_name
 
 __all__ = ["collection_stage"]
@@ -29,33 +33,26 @@ __all__ = ["collection_stage"]
 
 def _candidate_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Refine one composed initial map into a candidate file; returns its point map."""
-    from fmap_hier.dataset import PairOptions, _failure, _warning_texts
-    from fmap_hier.pipeline import match_shapes
+    from fmap_hier.pipeline import PairOptions, match_shapes
     from fmap_hier.shape import prepare_shape
     from simplify.threads import blas_threads
 
-    t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            with blas_threads(1):
-                x, y = (prepare_shape(spec[f"{role}_path"], name=spec[role], cache=True,
-                                      cache_dir=spec["cache_dir"], **spec["shape"])
-                        for role in ("source", "target"))
-                corr = match_shapes(x, y, PairOptions(**spec["pair"]),
-                                    initial_map=spec["initial_map"])
-            corr.save(spec["out"])
-        except Exception as exc:
-            return {"status": "failed", **_failure(exc), "seconds": time.perf_counter() - t0,
-                    "warnings": _warning_texts(caught)}
-    return {"status": "ok", "p2p": corr.p2p, "seconds": time.perf_counter() - t0,
-            "warnings": _warning_texts(caught)}
+    def work() -> dict[str, Any]:
+        with blas_threads(1):
+            x, y = (prepare_shape(spec[f"{role}_path"], name=spec[role], cache=True,
+                                  cache_dir=spec["cache_dir"], **spec["shape"])
+                    for role in ("source", "target"))
+            corr = match_shapes(x, y, PairOptions(**spec["pair"]),
+                                initial_map=spec["initial_map"])
+        corr.save(spec["out"])
+        return {"status": "ok", "p2p": corr.p2p}
+
+    return _guarded(work, {})
 
 
 def _promote_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Evaluate a chosen candidate and put it in place of the pair file; returns its row."""
     from fmap_hier.correspondence import Correspondence
-    from fmap_hier.dataset import _failure, orientation_fields
     from fmap_hier.pipeline import evaluate_correspondence
     from fmap_hier.shape import load_mesh
     from fmap_hier.storage import file_lock
@@ -105,12 +102,6 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
     (prepare_shape keywords), ``pair`` (PairOptions fields), ``gt``, ``dataset``, ``results``,
     ``cache_dir``, ``locks_dir``.
     """
-    from fmap_hier.dataset import (
-        _ground_truth_spec,
-        _progress,
-        pair_file_name,
-        remove_stale_temporaries,
-    )
     from fmap_hier.shape import load_mesh
 
     results: Path = run["results"]

@@ -1,0 +1,419 @@
+"""The dataset run (:func:`run_dataset`) and the evaluation of a results folder
+(:func:`evaluate_results`)."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmap_hier.cache import NO_CACHE
+from fmap_hier.dataset.collection import collection_stage
+from fmap_hier.dataset.executors import _executor, _InProcess, _progress
+from fmap_hier.dataset.files import _existing_row, _is_current, remove_stale_temporaries
+from fmap_hier.dataset.pairs import (
+    MESH_EXTENSIONS,
+    _normalise_pairs,
+    _resolve_mesh,
+    pair_file_name,
+)
+from fmap_hier.dataset.results import (
+    DatasetRun,
+    PairRow,
+    ShapeRow,
+    _failure,
+    _failures,
+    _write_summaries,
+    orientation_fields,
+)
+from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task, _read_and_hash, _shape_task
+from fmap_hier.errors import DatasetError
+from fmap_hier.pipeline import PairOptions, pair_parameters
+from fmap_hier.shape import ShapeOptions
+from simplify.errors import FmapHierError, StorageError
+from simplify.repair import RepairOptions
+from simplify.validation import check_count
+
+#: Ground-truth modes of a dataset run.
+GT_MODES = ("identity", "vts")
+
+
+#: Defaults of the per-shape and per-pair options: the pipeline's own, so a dataset run matches
+#: like ``fmap_hier.match`` unless told otherwise.
+_SHAPE = {f.name: f.default for f in fields(ShapeOptions)}
+
+
+_PAIR = {f.name: f.default for f in fields(PairOptions)}
+
+
+def run_dataset(
+    dataset_dir: str | os.PathLike[str],
+    results_dir: str | os.PathLike[str],
+    *,
+    pairs: str | os.PathLike[str] | Sequence[tuple[str, str]] | None = None,
+    all_pairs: bool = False,
+    gt: str | None = None,
+    jobs: int = 2,
+    scheduler: str | None = None,
+    cache: bool = True,
+    cache_dir: str | os.PathLike[str] | None = None,
+    k: int = _SHAPE["k"],
+    coarse: int = _SHAPE["coarse"],
+    cost: str = _SHAPE["cost"],
+    mass_weight: float | None = _SHAPE["mass_weight"],
+    descriptor: str = _SHAPE["descriptor"],
+    repair: bool | RepairOptions | None = _SHAPE["repair"],
+    refine: str | None = _PAIR["refine"],
+    fine_refine: str = _PAIR["fine_refine"],
+    lift: str = _PAIR["lift"],
+    k_init: int = _PAIR["k_init"],
+    k_lift: int = _PAIR["k_lift"],
+    regularization: float = _PAIR["regularization"],
+    zoomout_samples: int | None = _PAIR["zoomout_samples"],
+    zoomout_final_iterations: int = _PAIR["zoomout_final_iterations"],
+    init: str = _PAIR["init"],
+    symmetry: bool = _PAIR["symmetry"],
+    pair_kind: str = _PAIR["pair_kind"],
+    collection: bool = True,
+    progress: bool = True,
+) -> DatasetRun:
+    """Match the pairs of a dataset folder (module docstring: stages, files, guarantees).
+
+    Args:
+        dataset_dir: folder of meshes ``<name>.off|.obj|.ply`` (and ``corres/`` for ``gt="vts"``).
+        results_dir: output folder (created): ``pairs/``, ``summary.csv``, ``summary.json`` and,
+            by default, ``cache/``.
+        pairs: a pairs file (:func:`read_pairs_file`) or a list of (source, target) names.
+        all_pairs: instead, every unordered pair of the folder's meshes, (a, b) with a < b.
+        gt: None, "identity" (vertex i ↔ i) or "vts" (TOSCA layout: ``corres/<name>.vts`` and,
+            when present, the source's mirrored truth ``corres/<source>.sym.vts``).
+        jobs: local worker processes (1: everything in this process).
+        scheduler: address ``tcp://HOST:PORT`` of a Dask scheduler to run the tasks on instead.
+        cache: keep prepared shapes in ``cache_dir`` (False: a temporary folder in the results
+            folder, deleted at the end). cache_dir: default ``results_dir/cache``.
+        k, coarse, cost, mass_weight, descriptor, repair: per-shape options
+            (:func:`fmap_hier.shape.prepare_shape`); with ``repair`` every mesh is repaired
+            before use (recorded in each pair file's parameters, and in the cache key).
+        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
+            zoomout_final_iterations, init, symmetry, pair_kind: per-pair
+            options (:class:`fmap_hier.pipeline.PairOptions`; one BLAS thread per task).
+            Every default is the pipeline's (``ShapeOptions`` / ``PairOptions``).
+        collection: after the pairs, repair the maps that the run's other maps outvote
+            (:mod:`fmap_hier.collection`; pairs with fewer than two intermediate shapes are
+            left alone).
+        progress: tqdm bars on stderr for each stage.
+
+    Returns:
+        :class:`DatasetRun`.
+
+    Raises:
+        DatasetError: missing dataset folder, bad pairs, bad option, unreachable scheduler.
+        StorageError: the results folder cannot be written.
+        Errors of single shapes or pairs are never raised: they fail their pairs.
+    """
+    t_start = time.perf_counter()
+    dataset = Path(dataset_dir)
+    if not dataset.is_dir():
+        raise DatasetError(f"dataset folder not found: {str(dataset)!r}")
+    if gt is not None and gt not in GT_MODES:
+        raise DatasetError(f"unknown ground truth {gt!r}; choose one of {GT_MODES} (or none)")
+    check_count("jobs", jobs, error=DatasetError)
+    if not isinstance(collection, bool):
+        raise DatasetError(f"collection must be True or False, got {collection!r}")
+    shape_opts = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
+                              descriptor=descriptor, repair=repair)
+    pair_opts = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
+                            regularization=regularization, fine_refine=fine_refine,
+                            zoomout_samples=zoomout_samples,
+                            zoomout_final_iterations=zoomout_final_iterations, init=init,
+                            symmetry=symmetry, pair_kind=pair_kind, threads=1)
+    pair_list = _normalise_pairs(pairs, all_pairs, dataset)
+
+    results = Path(results_dir)
+    pairs_dir, locks_dir = results / "pairs", results / ".locks"
+    try:
+        for folder in (results, pairs_dir, locks_dir):
+            folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"cannot create the results folder {str(results)!r}: {exc}") from exc
+    results = results.resolve()
+    pairs_dir, locks_dir = results / "pairs", results / ".locks"
+    temporary_cache = None
+    if not cache:
+        temporary_cache = results / f".tmp-cache-{os.getpid()}-{secrets.token_hex(4)}"
+        temporary_cache.mkdir()
+        cache_path = temporary_cache
+    else:
+        cache_path = Path(cache_dir).resolve() if cache_dir is not None else results / "cache"
+        try:
+            cache_path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StorageError(f"cannot create the cache folder {str(cache_path)!r}: {exc}",
+                               fixes=[NO_CACHE]) from exc
+    cleaned = [results, pairs_dir, cache_path]
+    for folder in cleaned:
+        remove_stale_temporaries(folder)
+
+    parameters = {"dataset_dir": str(dataset.resolve()), "gt": gt, "jobs": jobs,
+                  "scheduler": scheduler, "shape": shape_opts.as_dict(),
+                  "pair": asdict(pair_opts), "collection": collection}
+    expected = pair_parameters(shape_opts, pair_opts)
+    shape_kwargs = {"k": k, "coarse": coarse, "cost": cost, "mass_weight": mass_weight,
+                    "descriptor": descriptor, "repair": shape_opts.repair}
+    stage_seconds: dict[str, float] = {}
+
+    try:
+        # --- stage 0: read + hash every named mesh; decide what is left to do -----------------
+        t0 = time.perf_counter()
+        names = list(dict.fromkeys(name for pair in pair_list for name in pair))
+        info: dict[str, dict[str, Any]] = {}
+        with _progress(len(names), "read", "mesh", progress) as bar:
+            for name in names:
+                path = _resolve_mesh(dataset, name)
+                entry: dict[str, Any] = {"path": path}
+                if path is None:
+                    entry["reason"] = (f"no mesh file {name}{{{','.join(MESH_EXTENSIONS)}}} in "
+                                       f"{dataset}")
+                else:
+                    try:
+                        entry["n"], entry["hash"] = _read_and_hash(path, shape_opts.repair)
+                    except Exception as exc:
+                        entry.update(_failure(exc))
+                info[name] = entry
+                bar.update()
+
+        rows: list[PairRow | None] = [None] * len(pair_list)
+        todo: list[tuple[int, dict[str, Any]]] = []
+        for i, (a, b) in enumerate(pair_list):
+            ia, ib = info[a], info[b]
+            bad = [(f"{role} {name}", e) for role, name, e in
+                   (("source", a, ia), ("target", b, ib)) if "reason" in e]
+            if bad:
+                rows[i] = PairRow(a, b, "failed", **_failures(bad),
+                                  n_source=ia.get("n"), n_target=ib.get("n"))
+                continue
+            out = pairs_dir / pair_file_name(a, b)
+            gt_tag = gt
+            if _is_current(out, expected, ia["hash"], ib["hash"], gt_tag, collection):
+                try:
+                    rows[i] = _existing_row(out, a, b, results)
+                    continue
+                except (OSError, KeyError, ValueError):
+                    pass  # unreadable after all: redo it
+            gt_arg, problem = _ground_truth_spec(gt, dataset, a, b, ia["n"], ib["n"])
+            if problem:
+                rows[i] = PairRow(a, b, "failed", reason=problem, n_source=ia["n"],
+                                  n_target=ib["n"])
+                continue
+            todo.append((i, {
+                "source": a, "target": b, "source_path": str(ia["path"]),
+                "target_path": str(ib["path"]), "source_hash": ia["hash"],
+                "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
+                "shape": shape_kwargs, "pair": asdict(pair_opts), "expected": expected,
+                "gt": gt_arg, "gt_tag": gt_tag, "out": str(out), "collection": collection,
+                "lock": str(locks_dir / f"{pair_file_name(a, b)[:-3]}.lock"),
+                "cache_dir": str(cache_path), "results_dir": str(results)}))
+        stage_seconds["read"] = time.perf_counter() - t0
+
+        executor = _executor(jobs, scheduler) if todo or collection else _InProcess()
+        try:
+            # --- stage 1: shapes ----------------------------------------------------------
+            t0 = time.perf_counter()
+            needed = list(dict.fromkeys(n for _, s in todo for n in (s["source"], s["target"])))
+            shape_specs = [{"name": n, "path": str(info[n]["path"]), "shape": shape_kwargs,
+                            "cache_dir": str(cache_path)} for n in needed]
+            shape_records: dict[str, dict[str, Any]] = {}
+
+            def shape_fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+                return {"name": spec["name"], "status": "failed", "reason": reason,
+                        "seconds": 0.0, "warnings": []}
+
+            with _progress(len(shape_specs), "shapes", "shape", progress) as bar:
+                for i, rec in executor.map_unordered(_shape_task, shape_specs, shape_fail):
+                    shape_records[shape_specs[i]["name"]] = rec
+                    bar.update()
+            stage_seconds["shapes"] = time.perf_counter() - t0
+
+            # --- stage 2: pairs -----------------------------------------------------------
+            t0 = time.perf_counter()
+            specs = []
+            for i, spec in todo:
+                a, b = spec["source"], spec["target"]
+                bad = [(f"{role} {name}", shape_records[name])
+                       for role, name in (("source", a), ("target", b))
+                       if shape_records[name]["status"] == "failed"]
+                if bad:
+                    rows[i] = PairRow(a, b, "failed", **_failures(bad),
+                                      n_source=spec["n_source"], n_target=spec["n_target"])
+                else:
+                    specs.append((i, spec))
+
+            def pair_fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+                return {"source": spec["source"], "target": spec["target"], "status": "failed",
+                        "reason": reason, "n_source": spec["n_source"],
+                        "n_target": spec["n_target"]}
+
+            with _progress(len(specs), "pairs", "pair", progress) as bar:
+                for j, rec in executor.map_unordered(_pair_task, [s for _, s in specs],
+                                                     pair_fail):
+                    rec = {key: rec[key] for key in rec if key != "flipped"}
+                    rec["warnings"] = tuple(rec.get("warnings", ()))
+                    rows[specs[j][0]] = PairRow(**rec)
+                    bar.update()
+            stage_seconds["pairs"] = time.perf_counter() - t0
+
+            # --- stage 3: collection --------------------------------------------------------
+            if collection:
+                t0 = time.perf_counter()
+                rows = collection_stage(rows, {
+                    "info": info, "repair": shape_opts.repair, "shape": shape_kwargs,
+                    "pair": asdict(pair_opts), "gt": gt, "dataset": dataset, "results": results,
+                    "cache_dir": cache_path, "locks_dir": locks_dir}, executor, progress)
+                stage_seconds["collection"] = time.perf_counter() - t0
+        finally:
+            executor.close()
+
+        shape_rows = []
+        for name in names:
+            e, rec = info[name], shape_records.get(name)
+            if "reason" in e:
+                shape_rows.append(ShapeRow(name, str(e["path"] or ""), "failed", e["reason"],
+                                           fixes=tuple(e.get("fixes", ()))))
+            elif rec is None:
+                shape_rows.append(ShapeRow(name, str(e["path"]), "not-needed",
+                                           n_vertices=e["n"], mesh_hash=e["hash"]))
+            else:
+                shape_rows.append(ShapeRow(
+                    name, str(e["path"]), rec["status"], rec["reason"], rec["seconds"],
+                    rec.get("n_vertices", e["n"]), rec.get("mesh_hash", e["hash"]),
+                    rec.get("timings", {}), tuple(rec.get("warnings", ())),
+                    tuple(rec.get("fixes", ()))))
+    finally:
+        if temporary_cache is not None:
+            shutil.rmtree(temporary_cache, ignore_errors=True)
+
+    run = DatasetRun(pairs=[r for r in rows if r is not None], shapes=shape_rows,
+                     seconds=time.perf_counter() - t_start, stage_seconds=stage_seconds,
+                     results_dir=results, cache_dir=None if temporary_cache else cache_path,
+                     summary_csv=results / "summary.csv", summary_json=results / "summary.json",
+                     parameters=parameters)
+    _write_summaries(run)
+    for folder in cleaned:
+        if folder.is_dir():
+            remove_stale_temporaries(folder, include_own=True)
+    return run
+
+
+def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The validated source mesh of a result: from the dataset (loaded as the run loaded it,
+    repaired when it was, and checked against the stored hash), else from the shape cache;
+    DatasetError when neither has it."""
+    from fmap_hier.shape import load_mesh, mesh_hash, shape_key
+
+    tried = []
+    if dataset is not None:
+        path = _resolve_mesh(dataset, corr.source_name)
+        if path is not None:
+            mesh = load_mesh(path, repair=corr.parameters.get("shape", {}).get("repair"))
+            V, F = mesh.vertices, mesh.faces
+            if mesh_hash(V, F) == corr.source_hash:
+                return V, F
+            tried.append(f"{path} differs from the mesh the result was computed on")
+        else:
+            tried.append(f"no {corr.source_name} mesh in {dataset}")
+    if cache_dir is not None and cache_dir.is_dir():
+        from fmap_hier.cache import load_shape
+
+        try:
+            options = ShapeOptions(**corr.parameters["shape"])
+        except (KeyError, TypeError, FmapHierError):
+            options = None
+        if options is not None:
+            shape = load_shape(cache_dir, shape_key(corr.source_hash, options))
+            if shape is not None:
+                return shape.vertices, shape.faces
+        tried.append(f"not in the shape cache {cache_dir}")
+    raise DatasetError(f"cannot find the source mesh {corr.source_name!r} to evaluate: "
+                       + "; ".join(tried or ["give --dataset or --cache-dir"]))
+
+
+def evaluate_results(results_dir: str | os.PathLike[str], *, gt: str | None = None,
+                     dataset_dir: str | os.PathLike[str] | None = None,
+                     cache_dir: str | os.PathLike[str] | None = None, force: bool = False,
+                     progress: bool = False) -> list[PairRow]:
+    """Errors of every pair file in ``results_dir/pairs``, evaluating those that have none.
+
+    With ``gt`` ("identity" or "vts", as in :func:`run_dataset`; "vts" needs ``dataset_dir``),
+    a pair file without an evaluation (or with one against another truth, or every file with
+    ``force``) is evaluated now and rewritten atomically; the source mesh comes from
+    ``dataset_dir`` (checked against the stored hash) or else from the shape cache
+    (``cache_dir``, default ``results_dir/cache``).
+
+    Returns:
+        One :class:`PairRow` per pair file (sorted by file name) with status "ok" (it had an
+        evaluation), "evaluated" (evaluated now), "not-evaluated" (no ``gt``) or "failed".
+    """
+    from fmap_hier.correspondence import Correspondence
+    from fmap_hier.pipeline import evaluate_correspondence
+
+    results = Path(results_dir)
+    pairs_dir = results / "pairs"
+    if not pairs_dir.is_dir():
+        raise DatasetError(f"{str(results)!r} is not a results folder of 'fmap-hier run' (no "
+                           "pairs/ folder)")
+    if gt is not None and gt not in GT_MODES:
+        raise DatasetError(f"unknown ground truth {gt!r}; choose one of {GT_MODES}")
+    dataset = None if dataset_dir is None else Path(dataset_dir)
+    if gt == "vts" and dataset is None:
+        raise DatasetError("--gt vts reads DATASET_DIR/corres/*.vts: give --dataset DATASET_DIR")
+    if dataset is not None and not dataset.is_dir():
+        raise DatasetError(f"dataset folder not found: {str(dataset)!r}")
+    cache_path = Path(cache_dir) if cache_dir is not None else results / "cache"
+    remove_stale_temporaries(pairs_dir)
+    files = sorted(p for p in pairs_dir.glob("*.h5") if not p.name.startswith("."))
+    rows: list[PairRow] = []
+    with _progress(len(files), "eval", "pair", progress) as bar:
+        for path in files:
+            rel = str(path.relative_to(results))
+            stem = path.stem
+            source, _, target = stem.partition("__")
+            t0 = time.perf_counter()
+            try:
+                corr = Correspondence.load(path)
+                source, target = corr.source_name, corr.target_name
+                stored_gt = corr.parameters.get("ground_truth")
+                status = "ok"
+                if gt is not None and (force or corr.evaluation is None or stored_gt != gt):
+                    V_src, F_src = _source_mesh(corr, dataset, cache_path)
+                    gt_arg, problem = _ground_truth_spec(gt, dataset or results, source, target,
+                                                         V_src.shape[0], corr.n_target)
+                    if problem:
+                        raise DatasetError(problem)
+                    corr = evaluate_correspondence(corr, V_src, F_src, gt_arg)
+                    corr.timings["evaluate"] = time.perf_counter() - t0
+                    corr = replace(corr, parameters={**corr.parameters, "ground_truth": gt})
+                    corr.save(path)
+                    status = "evaluated"
+                elif corr.evaluation is None:
+                    status = "not-evaluated"
+                ev = corr.evaluation
+                rows.append(PairRow(
+                    source, target, status,
+                    mean_geodesic_error=None if ev is None else ev.mean_geodesic_error,
+                    mean_symmetric_geodesic_error=None if ev is None
+                    else ev.mean_symmetric_geodesic_error, **orientation_fields(corr.orientation),
+                    seconds=time.perf_counter() - t0, n_source=corr.n_source,
+                    n_target=corr.n_target, result_file=rel))
+            except Exception as exc:
+                rows.append(PairRow(source, target, "failed", **_failure(exc),
+                                    seconds=time.perf_counter() - t0, result_file=rel))
+            bar.update()
+    return rows
