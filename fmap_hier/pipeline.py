@@ -48,7 +48,7 @@ from matching.orientation_search import OrientationSearch
 from matching.symmetry import SUSPECT_SCORE, orientation_score
 from matching.validation import check_count, check_point_map
 from matching.zoomout import zoomout
-from simplify.repair import RepairOptions, RepairReport
+from simplify.repair import RepairReport
 from simplify.threads import blas_threads
 from simplify.validation import is_count
 
@@ -659,29 +659,22 @@ def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source
 # ---------------------------------------------------------------------------------------------
 
 
-def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: str = "spectral",
-          refine: str | None = None, fine_refine: str = "zoomout", lift: str = "fmap",
-          k_init: int = 20, k_lift: int = 20, regularization: float = 0.0,
-          zoomout_samples: int | None = 2500, zoomout_final_iterations: int = 0,
-          init: str = "fine", symmetry: bool = True, pair_kind: str = "auto",
-          gt: Any = None,
-          repair: bool | RepairOptions | None = None,
-          cache: bool = True,
+def match(source: Any, target: Any, *, shape: ShapeOptions | None = None,
+          pair: PairOptions | None = None, gt: Any = None, cache: bool = True,
           cache_dir: str | os.PathLike[str] | None = None, source_name: str | None = None,
-          target_name: str | None = None, threads: int = 1, jobs: int = 2,
+          target_name: str | None = None, jobs: int = 2,
           progress: bool = False) -> Correspondence:
     """Match a source shape to a target shape hierarchically (module docstring).
 
     Args:
         source, target: mesh file paths or (V, F) pairs of arrays.
-        coarse: proxy size (0: match the fine meshes directly, the baseline). k: eigenpairs.
-        cost: the simplifier's cost ("spectral", or "qem" / "edge_length" for comparison).
-        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
-            zoomout_final_iterations, init, symmetry, pair_kind, threads: :class:`PairOptions`.
+        shape: the per-shape options, :class:`fmap_hier.shape.ShapeOptions` (proxy size
+            ``coarse``, 0 for direct matching; eigenpairs ``k``; the simplifier's ``cost``;
+            ``repair`` both meshes first instead of rejecting an invalid one, recorded in
+            ``parameters["shape"]["repair"]`` and part of the shape cache key; ...); defaults
+            when None.
+        pair: the per-pair options, :class:`PairOptions`; defaults when None.
         gt: ground truth for an evaluation (:func:`ground_truth`), or None.
-        repair: repair both meshes first instead of rejecting an invalid one (True, or
-            :class:`simplify.repair.RepairOptions`; :func:`fmap_hier.shape.load_mesh`); recorded
-            in ``parameters["shape"]["repair"]`` and part of the shape cache key.
         cache, cache_dir: the shape cache (:mod:`fmap_hier.cache`); on by default.
         source_name, target_name: labels (default: file stems).
         jobs: worker processes for the shape stage: when neither shape is cached, both are
@@ -693,17 +686,24 @@ def match(source: Any, target: Any, *, coarse: int = 600, k: int = 100, cost: st
         :class:`~fmap_hier.correspondence.Correspondence`; its ``timings`` include the shape
         stage ("prepare_source", "prepare_target") and "total".
     """
-    options = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
-                          regularization=regularization, fine_refine=fine_refine,
-                          zoomout_samples=zoomout_samples,
-                          zoomout_final_iterations=zoomout_final_iterations, init=init,
-                          symmetry=symmetry, pair_kind=pair_kind, threads=threads)
+    shape = _options(shape, ShapeOptions, "shape")
+    pair = _options(pair, PairOptions, "pair")
     t_start = time.perf_counter()
     shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
-                                        jobs=jobs, k=k, coarse=coarse, cost=cost, cache=cache,
-                                        cache_dir=cache_dir, repair=repair, progress=progress)
-    corr = match_shapes(shapes[0], shapes[1], options, gt=gt, progress=progress)
+                                        options=shape, jobs=jobs, cache=cache,
+                                        cache_dir=cache_dir, progress=progress)
+    corr = match_shapes(shapes[0], shapes[1], pair, gt=gt, progress=progress)
     corr.timings["prepare_source"] = prep_times[0]
     corr.timings["prepare_target"] = prep_times[1]
     corr.timings["total"] = time.perf_counter() - t_start
     return corr
+
+
+def _options(value: Any, cls: type, name: str) -> Any:
+    """``value`` when it is a ``cls``, the defaults for None, else MatchingError."""
+    if value is None:
+        return cls()
+    if not isinstance(value, cls):
+        raise MatchingError(f"{name} must be a {cls.__name__} (or None for the defaults), got "
+                            f"{type(value).__name__}")
+    return value

@@ -247,6 +247,7 @@ def prepare_shape(
     cache_dir: str | os.PathLike[str] | None = None,
     drop_unreferenced: bool = False,
     repair: bool | RepairOptions | None = None,
+    options: ShapeOptions | None = None,
     progress: bool = False,
 ) -> PreparedShape:
     """Prepare one shape for matching (module docstring), reading or filling the cache.
@@ -261,6 +262,9 @@ def prepare_shape(
         drop_unreferenced: drop vertices no face uses instead of rejecting the mesh.
         repair: repair the mesh first (True, or :class:`simplify.repair.RepairOptions`)
             instead of rejecting an invalid one (:func:`load_mesh`; ``ShapeOptions.repair``).
+        options: every per-shape option at once (:class:`ShapeOptions`, e.g. its ``n_descr``
+            and ``descr_subsample``), instead of ``k`` … ``repair``, which must then be left
+            at their defaults.
         progress: progress bar for the simplification.
 
     Returns:
@@ -270,8 +274,16 @@ def prepare_shape(
         MeshError: unreadable or invalid mesh. SimplificationError: bad options.
         StorageError: the cache folder cannot be written.
     """
-    options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
-                           descriptor=descriptor, repair=repair)
+    fields = {"k": k, "coarse": coarse, "cost": cost, "mass_weight": mass_weight,
+              "descriptor": descriptor, "repair": repair}
+    if options is None:
+        options = ShapeOptions(**fields)
+    elif not isinstance(options, ShapeOptions):
+        raise SimplificationError(f"options must be a ShapeOptions, got "
+                                  f"{type(options).__name__}")
+    elif fields != {f: getattr(ShapeOptions, f) for f in fields}:
+        raise SimplificationError("the shape options are given twice: as a ShapeOptions and as "
+                                  "separate keywords; give one or the other, not both")
     mesh = load_mesh(source, name=name, drop_unreferenced=drop_unreferenced,
                      repair=options.repair)
     return _prepare_loaded(mesh, mesh_hash(mesh.vertices, mesh.faces), options, cache=cache,
@@ -323,12 +335,12 @@ def _prepare_worker(mesh: LoadedMesh, digest: str, options: ShapeOptions, cache:
 
 
 def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
-                   jobs: int = 2, k: int = 100, coarse: int = 600, cost: str = "spectral",
-                   mass_weight: float | None = None, descriptor: str = "wks",
-                   cache: bool = True, cache_dir: str | os.PathLike[str] | None = None,
-                   drop_unreferenced: bool = False, repair: bool | RepairOptions | None = None,
+                   options: ShapeOptions | None = None, jobs: int = 2, cache: bool = True,
+                   cache_dir: str | os.PathLike[str] | None = None,
+                   drop_unreferenced: bool = False,
                    progress: bool = False) -> tuple[list[PreparedShape], list[float]]:
-    """:func:`prepare_shape` for several shapes (same options); the ones missing from the
+    """:func:`prepare_shape` for several shapes (the same ``options``, the defaults when None:
+    :class:`ShapeOptions`, taken whole); the ones missing from the
     cache are computed in ``jobs`` worker processes at once (each on one BLAS thread) when
     there are several and they have at least :data:`PARALLEL_MIN_VERTICES` vertices. Each mesh
     is loaded (validated or repaired) and hashed once, here.
@@ -341,8 +353,11 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
 
     names = list(names) if names is not None else [None] * len(sources)
     check_count("jobs", jobs)
-    options = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
-                           descriptor=descriptor, repair=repair)
+    if options is None:
+        options = ShapeOptions()
+    elif not isinstance(options, ShapeOptions):
+        raise SimplificationError(f"options must be a ShapeOptions, got "
+                                  f"{type(options).__name__}")
     folder = shape_cache.resolve_cache_dir(cache_dir) if cache else None
     out: list[PreparedShape | None] = [None] * len(sources)
     seconds = [0.0] * len(sources)

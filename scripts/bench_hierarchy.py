@@ -4,10 +4,11 @@
 On one pair with identity ground truth (default: TOSCA full-res cat0 → cat3, 27,894 vertices
 each, ``../shared/data/tosca_fullres``), in one process:
 
-* **direct**: ``fmap_hier.match(coarse=0)`` from scratch (empty cache) — both fine
-  eigensolves, descriptors, the 20 × 20 init with the orientation term, ZoomOut 20 → K (our
-  sampled variant). This is the baseline; every ratio is against its time, measured in the
-  same run. Then the same with both fine spectra cached (the per-pair cost of direct matching);
+* **direct**: ``fmap_hier.match(shape=ShapeOptions(coarse=0))`` from scratch (empty cache) —
+  both fine eigensolves, descriptors, the 20 × 20 init with the orientation term, ZoomOut
+  20 → K (our sampled variant). This is the baseline; every ratio is against its time,
+  measured in the same run. Then the same with both fine spectra cached (the per-pair cost
+  of direct matching);
 * **hierarchy (scratch)**: ``fmap_hier.match`` with an empty cache — both shapes' eigenpairs
   and spectral simplification included;
 * **hierarchy (cached)**: the same call again, both shapes read from the cache;
@@ -83,7 +84,8 @@ def main(argv=None) -> int:
         print(f"{src} / {tgt} not found; nothing to benchmark (pass --data)")
         return 0
     import fmap_hier
-    from fmap_hier.pipeline import MAX_EVALUATED
+    from fmap_hier.pipeline import MAX_EVALUATED, PairOptions
+    from fmap_hier.shape import ShapeOptions
 
     warnings.simplefilter("ignore")
     rows: list[tuple[str, float | None, float, str]] = []
@@ -92,11 +94,16 @@ def main(argv=None) -> int:
         from fmap_hier.demo import demo_pair
 
         d = demo_pair()
-        fmap_hier.match((d.V1, d.F1), (d.V2, d.F2), k=30, coarse=200, cache=False)
+        fmap_hier.match((d.V1, d.F1), (d.V2, d.F2), shape=ShapeOptions(k=30, coarse=200),
+                        cache=False)
 
-        def run(label: str, **kw) -> fmap_hier.Correspondence:
+        def run(label: str, *, coarse: int, cache_dir: Path, cost: str = "spectral",
+                **pair) -> fmap_hier.Correspondence:
             t0 = time.perf_counter()
-            corr = fmap_hier.match(src, tgt, k=args.k, gt="identity", **kw)
+            corr = fmap_hier.match(src, tgt, shape=ShapeOptions(k=args.k, coarse=coarse,
+                                                                cost=cost),
+                                   pair=PairOptions(**pair), gt="identity",
+                                   cache_dir=cache_dir)
             seconds = time.perf_counter() - t0 - corr.timings.get("evaluate", 0.0)
             stages = {k: v for k, v in corr.timings.items() if k not in ("total", "evaluate")}
             top = max(stages, key=stages.get)

@@ -231,6 +231,31 @@ def add_repair_arguments(p: argparse.ArgumentParser, *, before: str | None,
                             "most vertices (default: %(default)s)")
 
 
+#: The per-shape and per-pair options of ``match``, ``demo`` and ``run``: command-line
+#: attribute → option field (the same names). Options a command does not declare keep their
+#: defaults.
+SHAPE_ARGUMENTS = ("k", "coarse", "cost")
+PAIR_ARGUMENTS = ("refine", "fine_refine", "lift", "k_lift", "regularization", "zoomout_samples",
+                  "zoomout_final_iterations", "init", "symmetry", "pair_kind")
+
+
+def shape_options(args: argparse.Namespace, repair=None):
+    """The :class:`fmap_hier.shape.ShapeOptions` of the command line (``repair``: the
+    :func:`repair_options`)."""
+    from fmap_hier.shape import ShapeOptions
+
+    return ShapeOptions(**{name: getattr(args, name) for name in SHAPE_ARGUMENTS
+                           if hasattr(args, name)}, repair=repair)
+
+
+def pair_options(args: argparse.Namespace):
+    """The :class:`fmap_hier.pipeline.PairOptions` of the command line."""
+    from fmap_hier.pipeline import PairOptions
+
+    return PairOptions(**{name: getattr(args, name) for name in PAIR_ARGUMENTS
+                          if hasattr(args, name)})
+
+
 def repair_options(args: argparse.Namespace):
     """The :class:`simplify.repair.RepairOptions` of :func:`add_repair_arguments`'s options,
     or None without ``--repair`` (a namespace without the switch always repairs).

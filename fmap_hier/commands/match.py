@@ -18,8 +18,10 @@ from fmap_hier.commands._common import (
     check_output,
     fmt_seconds,
     non_negative_float,
+    pair_options,
     positive_int,
     repair_options,
+    shape_options,
 )
 from simplify.errors import MeshError
 
@@ -115,7 +117,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return 0
 
 
-def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, **extra):
+def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *,
+              repair=None, **extra):
     """Call :func:`fmap_hier.pipeline.match` with the command-line options; the cache's
     warnings (a stale or corrupt file being rebuilt) and a suspect map's warning go to ``err``
     as one line each."""
@@ -124,15 +127,10 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CacheWarning)
-        corr = match_fn(source, target, coarse=args.coarse, k=args.k, cost=args.cost,
-                        refine=args.refine, fine_refine=args.fine_refine, lift=args.lift,
-                        k_lift=args.k_lift, regularization=args.regularization,
-                        zoomout_samples=args.zoomout_samples,
-                        zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
-                        symmetry=args.symmetry, pair_kind=args.pair_kind,
-                        gt=getattr(args, "gt", None), cache=args.cache,
-                        cache_dir=args.cache_dir, progress=not (args.quiet or args.json),
-                        **extra)
+        corr = match_fn(source, target, shape=shape_options(args, repair),
+                        pair=pair_options(args), gt=getattr(args, "gt", None),
+                        cache=args.cache, cache_dir=args.cache_dir,
+                        progress=not (args.quiet or args.json), **extra)
     for w in caught:
         if issubclass(w.category, (CacheWarning, MirroredMapWarning)):
             print(f"{PROG}: warning: {w.message}", file=err)

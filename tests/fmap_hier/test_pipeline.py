@@ -10,7 +10,7 @@ import fmap_hier
 from fmap_hier.correspondence import Correspondence, read_parameters
 from fmap_hier.demo import bend, demo_pair
 from fmap_hier.pipeline import PairOptions, evaluate_point_map, ground_truth, match_shapes
-from fmap_hier.shape import prepare_shape
+from fmap_hier.shape import ShapeOptions, prepare_shape
 from matching.errors import MatchingError
 from simplify.errors import MeshError, SimplificationError, StorageError
 
@@ -181,7 +181,8 @@ def test_load_rejects_other_files(tmp_path):
 
 
 def test_direct_matching_baseline(demo, tmp_path):
-    corr = fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2), coarse=0, k=40,
+    corr = fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2),
+                           shape=ShapeOptions(coarse=0, k=40),
                            gt=(demo.gt_source, demo.gt_target), cache_dir=tmp_path)
     assert corr.coarse_p2p is None and corr.coarse_fmap is None
     assert corr.fmap.shape == (40, 40)
@@ -413,3 +414,29 @@ def test_a_given_initial_map_is_refined_instead_of_the_fitted_one(demo, tmp_path
         match_shapes(x, y, initial_map=start[:-1])
     with pytest.raises(MatchingError, match="point map"):
         match_shapes(x, y, initial_map=np.full_like(start, x.n_vertices))
+
+
+def test_match_takes_its_options_whole(demo, tmp_path) -> None:
+    # every field is reachable: a ShapeOptions field match() never had as a keyword
+    shape = ShapeOptions(k=30, coarse=200, n_descr=40)
+    corr = fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2), shape=shape,
+                           pair=PairOptions(k_lift=10, zoomout_step=5), cache_dir=tmp_path)
+    assert corr.parameters["shape"]["n_descr"] == 40
+    assert corr.parameters["pair"]["k_lift"] == 10
+    assert corr.parameters["pair"]["zoomout_step"] == 5
+    with pytest.raises(MatchingError, match="shape must be a ShapeOptions"):
+        fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2), shape={"k": 30})
+    with pytest.raises(MatchingError, match="pair must be a PairOptions"):
+        fmap_hier.match((demo.V1, demo.F1), (demo.V2, demo.F2), pair=ShapeOptions())
+
+
+def test_prepare_shape_takes_options_or_keywords_not_both(demo, tmp_path) -> None:
+    shape = prepare_shape((demo.V1, demo.F1), options=ShapeOptions(k=30, coarse=200,
+                                                                   descr_subsample=10),
+                          cache_dir=tmp_path)
+    assert shape.options.descr_subsample == 10 and shape.options.k == 30
+    with pytest.raises(SimplificationError, match="not both"):
+        prepare_shape((demo.V1, demo.F1), options=ShapeOptions(k=30, coarse=200), k=30,
+                      cache=False)
+    with pytest.raises(SimplificationError, match="options must be a ShapeOptions"):
+        prepare_shape((demo.V1, demo.F1), options={"k": 30}, cache=False)
