@@ -14,7 +14,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a tree that is n
     __version__ = "unknown"
 
 from fmap_hier.correspondence import Correspondence, Evaluation  # noqa: E402
-from fmap_hier.dataset import DatasetRun, run_dataset  # noqa: E402
+from fmap_hier.dataset import DatasetRun, RunOptions, run_dataset  # noqa: E402
 from fmap_hier.pipeline import PairOptions, match, match_shapes  # noqa: E402
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shape  # noqa: E402
 from fmap_hier.storage import load_simplification, save_simplification  # noqa: E402
@@ -25,6 +25,7 @@ __all__ = [
     "Evaluation",
     "PairOptions",
     "PreparedShape",
+    "RunOptions",
     "ShapeOptions",
     "__version__",
     "load_simplification",

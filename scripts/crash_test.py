@@ -214,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
-    from fmap_hier.dataset import read_pairs_file, run_dataset
+    from fmap_hier.dataset import RunOptions, read_pairs_file, run_dataset
+    from fmap_hier.shape import ShapeOptions
 
     work = args.keep or Path(tempfile.mkdtemp(prefix="fmap-hier-crash-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -238,8 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"dataset: {label}; k {k}, coarse {coarse}, {args.kills} kills")
 
     t0 = time.perf_counter()
-    ref = run_dataset(data, work / "reference", pairs=pairs_file, gt=args.gt, jobs=1, k=k,
-                      coarse=coarse, progress=False)
+    ref = run_dataset(data, work / "reference", pairs=pairs_file, gt=args.gt,
+                      shape=ShapeOptions(k=k, coarse=coarse),
+                      run=RunOptions(jobs=1, progress=False))
     t_ref = time.perf_counter() - t0
     print(f"reference run: {t_ref:.1f} s, {ref.counts}")
     window = tuple(args.window) if args.window else (0.6, 1.2 * t_ref + 2.0)

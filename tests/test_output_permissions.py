@@ -227,13 +227,14 @@ def test_lock_files_have_the_plain_mode(umask, tmp_path) -> None:
 
 def test_dataset_run_and_evaluation_outputs(umask, tmp_path) -> None:
     """run_dataset's pair files, summaries, shape cache and locks; evaluate_results' rewrites."""
-    from fmap_hier.dataset import evaluate_results, run_dataset
+    from fmap_hier.dataset import RunOptions, evaluate_results, run_dataset
+    from fmap_hier.shape import ShapeOptions
 
     data = tmp_path / "data"
     make_dataset(data, n_shapes=2, level=2, n_rows=40)
     out = tmp_path / "res"
-    run = run_dataset(data, out, all_pairs=True, gt="vts", jobs=1, k=20, coarse=60,
-                      progress=False)
+    run = run_dataset(data, out, all_pairs=True, gt="vts", shape=ShapeOptions(k=20, coarse=60),
+                      run=RunOptions(jobs=1, progress=False))
     assert [r.status for r in run.pairs] == ["ok"]
     files = {str(p.relative_to(out)) for p in assert_plain_outputs(out, umask)}
     assert {"summary.csv", "summary.json", "pairs/shape0__shape1.h5"} <= files

@@ -13,8 +13,10 @@ from fmap_hier.commands._common import (
     add_repair_arguments,
     add_shape_pair_arguments,
     fmt_seconds,
+    pair_options,
     positive_int,
     repair_options,
+    shape_options,
 )
 from fmap_hier.dataset import GT_MODES
 
@@ -82,17 +84,14 @@ def _fmt_error(value: float | None) -> str:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.dataset import run_dataset
+    from fmap_hier.dataset import RunOptions, run_dataset
 
     result = run_dataset(
         args.dataset, args.output, pairs=args.pairs, all_pairs=args.all_pairs, gt=args.gt,
-        jobs=args.jobs, scheduler=args.scheduler, cache=args.cache,
-        cache_dir=args.cache_dir, k=args.k, coarse=args.coarse, cost=args.cost,
-        repair=repair_options(args),
-        refine=args.refine, fine_refine=args.fine_refine, lift=args.lift, k_lift=args.k_lift,
-        zoomout_final_iterations=args.zoomout_final_iterations, init=args.init,
-        symmetry=args.symmetry, pair_kind=args.pair_kind, collection=args.collection,
-        progress=not args.quiet)
+        shape=shape_options(args, repair_options(args)), pair=pair_options(args),
+        run=RunOptions(jobs=args.jobs, scheduler=args.scheduler, cache=args.cache,
+                       cache_dir=args.cache_dir, collection=args.collection,
+                       progress=not args.quiet))
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2), file=out)

@@ -59,7 +59,7 @@ from fmap_hier.dataset.results import (
     ShapeRow,
     orientation_fields,
 )
-from fmap_hier.dataset.run import GT_MODES, evaluate_results, run_dataset
+from fmap_hier.dataset.run import GT_MODES, RunOptions, evaluate_results, run_dataset
 from fmap_hier.errors import DatasetError
 
 __all__ = [
@@ -71,6 +71,7 @@ __all__ = [
     "DatasetError",
     "DatasetRun",
     "PairRow",
+    "RunOptions",
     "ShapeRow",
     "evaluate_results",
     "find_meshes",

@@ -8,7 +8,7 @@ import secrets
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,19 +38,49 @@ from fmap_hier.errors import DatasetError
 from fmap_hier.pipeline import PairOptions, pair_parameters
 from fmap_hier.shape import ShapeOptions
 from simplify.errors import FmapHierError, StorageError
-from simplify.repair import RepairOptions
 from simplify.validation import check_count
 
 #: Ground-truth modes of a dataset run.
 GT_MODES = ("identity", "vts")
 
 
-#: Defaults of the per-shape and per-pair options: the pipeline's own, so a dataset run matches
-#: like ``fmap_hier.match`` unless told otherwise.
-_SHAPE = {f.name: f.default for f in fields(ShapeOptions)}
+@dataclass(frozen=True)
+class RunOptions:
+    """How a dataset run is carried out (what each shape and pair computes is
+    :class:`~fmap_hier.shape.ShapeOptions` / :class:`~fmap_hier.pipeline.PairOptions`).
+
+    Attributes:
+        jobs: local worker processes (1: everything in the calling process).
+        scheduler: address ``tcp://HOST:PORT`` of a Dask scheduler to run the tasks on instead.
+        cache: keep prepared shapes in ``cache_dir`` (False: a temporary folder in the results
+            folder, deleted at the end). cache_dir: default ``RESULTS_DIR/cache``.
+        collection: after the pairs, repair the maps that the run's other maps outvote
+            (:mod:`fmap_hier.collection`; pairs with fewer than two intermediates are left
+            alone).
+        progress: tqdm bars on stderr for each stage.
+    """
+
+    jobs: int = 2
+    scheduler: str | None = None
+    cache: bool = True
+    cache_dir: str | os.PathLike[str] | None = None
+    collection: bool = True
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        check_count("jobs", self.jobs, error=DatasetError)
+        for name in ("cache", "collection", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                raise DatasetError(f"{name} must be True or False, got {getattr(self, name)!r}")
 
 
-_PAIR = {f.name: f.default for f in fields(PairOptions)}
+def _options(value: Any, cls: type, name: str) -> Any:
+    if value is None:
+        return cls()
+    if not isinstance(value, cls):
+        raise DatasetError(f"{name} must be a {cls.__name__} (or None for the defaults), got "
+                           f"{type(value).__name__}")
+    return value
 
 
 def run_dataset(
@@ -60,29 +90,9 @@ def run_dataset(
     pairs: str | os.PathLike[str] | Sequence[tuple[str, str]] | None = None,
     all_pairs: bool = False,
     gt: str | None = None,
-    jobs: int = 2,
-    scheduler: str | None = None,
-    cache: bool = True,
-    cache_dir: str | os.PathLike[str] | None = None,
-    k: int = _SHAPE["k"],
-    coarse: int = _SHAPE["coarse"],
-    cost: str = _SHAPE["cost"],
-    mass_weight: float | None = _SHAPE["mass_weight"],
-    descriptor: str = _SHAPE["descriptor"],
-    repair: bool | RepairOptions | None = _SHAPE["repair"],
-    refine: str | None = _PAIR["refine"],
-    fine_refine: str = _PAIR["fine_refine"],
-    lift: str = _PAIR["lift"],
-    k_init: int = _PAIR["k_init"],
-    k_lift: int = _PAIR["k_lift"],
-    regularization: float = _PAIR["regularization"],
-    zoomout_samples: int | None = _PAIR["zoomout_samples"],
-    zoomout_final_iterations: int = _PAIR["zoomout_final_iterations"],
-    init: str = _PAIR["init"],
-    symmetry: bool = _PAIR["symmetry"],
-    pair_kind: str = _PAIR["pair_kind"],
-    collection: bool = True,
-    progress: bool = True,
+    shape: ShapeOptions | None = None,
+    pair: PairOptions | None = None,
+    run: RunOptions | None = None,
 ) -> DatasetRun:
     """Match the pairs of a dataset folder (module docstring: stages, files, guarantees).
 
@@ -94,21 +104,12 @@ def run_dataset(
         all_pairs: instead, every unordered pair of the folder's meshes, (a, b) with a < b.
         gt: None, "identity" (vertex i ↔ i) or "vts" (TOSCA layout: ``corres/<name>.vts`` and,
             when present, the source's mirrored truth ``corres/<source>.sym.vts``).
-        jobs: local worker processes (1: everything in this process).
-        scheduler: address ``tcp://HOST:PORT`` of a Dask scheduler to run the tasks on instead.
-        cache: keep prepared shapes in ``cache_dir`` (False: a temporary folder in the results
-            folder, deleted at the end). cache_dir: default ``results_dir/cache``.
-        k, coarse, cost, mass_weight, descriptor, repair: per-shape options
-            (:func:`fmap_hier.shape.prepare_shape`); with ``repair`` every mesh is repaired
-            before use (recorded in each pair file's parameters, and in the cache key).
-        refine, fine_refine, lift, k_init, k_lift, regularization, zoomout_samples,
-            zoomout_final_iterations, init, symmetry, pair_kind: per-pair
-            options (:class:`fmap_hier.pipeline.PairOptions`; one BLAS thread per task).
-            Every default is the pipeline's (``ShapeOptions`` / ``PairOptions``).
-        collection: after the pairs, repair the maps that the run's other maps outvote
-            (:mod:`fmap_hier.collection`; pairs with fewer than two intermediate shapes are
-            left alone).
-        progress: tqdm bars on stderr for each stage.
+        shape: per-shape options (:class:`~fmap_hier.shape.ShapeOptions`; with ``repair``
+            every mesh is repaired before use, recorded in each pair file's parameters and in
+            the cache key). pair: per-pair options (:class:`~fmap_hier.pipeline.PairOptions`;
+            each task runs on one BLAS thread whatever its ``threads``). run: how the run is
+            carried out (:class:`RunOptions`). The defaults when None: a run matches like
+            ``fmap_hier.match``.
 
     Returns:
         :class:`DatasetRun`.
@@ -124,16 +125,11 @@ def run_dataset(
         raise DatasetError(f"dataset folder not found: {str(dataset)!r}")
     if gt is not None and gt not in GT_MODES:
         raise DatasetError(f"unknown ground truth {gt!r}; choose one of {GT_MODES} (or none)")
-    check_count("jobs", jobs, error=DatasetError)
-    if not isinstance(collection, bool):
-        raise DatasetError(f"collection must be True or False, got {collection!r}")
-    shape_opts = ShapeOptions(k=k, coarse=coarse, cost=cost, mass_weight=mass_weight,
-                              descriptor=descriptor, repair=repair)
-    pair_opts = PairOptions(refine=refine, k_init=k_init, k_lift=k_lift, lift=lift,
-                            regularization=regularization, fine_refine=fine_refine,
-                            zoomout_samples=zoomout_samples,
-                            zoomout_final_iterations=zoomout_final_iterations, init=init,
-                            symmetry=symmetry, pair_kind=pair_kind, threads=1)
+    shape_opts = _options(shape, ShapeOptions, "shape")
+    pair_opts = replace(_options(pair, PairOptions, "pair"), threads=1)
+    run = _options(run, RunOptions, "run")
+    jobs, scheduler, cache, cache_dir = run.jobs, run.scheduler, run.cache, run.cache_dir
+    collection, progress = run.collection, run.progress
     pair_list = _normalise_pairs(pairs, all_pairs, dataset)
 
     results = Path(results_dir)
@@ -165,8 +161,7 @@ def run_dataset(
                   "scheduler": scheduler, "shape": shape_opts.as_dict(),
                   "pair": asdict(pair_opts), "collection": collection}
     expected = pair_parameters(shape_opts, pair_opts)
-    shape_kwargs = {"k": k, "coarse": coarse, "cost": cost, "mass_weight": mass_weight,
-                    "descriptor": descriptor, "repair": shape_opts.repair}
+    shape_kwargs = {"options": shape_opts}  # prepare_shape's keywords in the tasks
     stage_seconds: dict[str, float] = {}
 
     try:

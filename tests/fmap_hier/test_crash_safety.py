@@ -12,7 +12,8 @@ from pathlib import Path
 
 from dataset_maker import FAST, shared_dataset
 
-from fmap_hier.dataset import run_dataset
+from fmap_hier.dataset import RunOptions, run_dataset
+from fmap_hier.shape import ShapeOptions
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "crash_test.py"
 
@@ -30,7 +31,8 @@ def test_killed_runs_resume_to_bit_identical_results(tmp_path_factory, tmp_path)
     data, _ = shared_dataset(tmp_path_factory)
     pairs = data / "pairs.txt"
     reference = tmp_path / "reference"
-    ref = run_dataset(data, reference, pairs=pairs, gt="vts", jobs=1, progress=False, **FAST)
+    ref = run_dataset(data, reference, pairs=pairs, gt="vts", shape=ShapeOptions(**FAST),
+                      run=RunOptions(jobs=1, progress=False))
     assert ref.counts["ok"] == 6
 
     out = tmp_path / "crashed"

@@ -118,3 +118,21 @@ def die_once_task(spec: dict) -> dict:
         marker.write_text("")
         os.kill(os.getpid(), signal.SIGKILL)
     return {"value": spec["value"]}
+
+
+def run_with(data: Path, out: Path, **kw):
+    """:func:`fmap_hier.dataset.run_dataset` with its options given as keywords, sorted into the
+    option objects by field name (a test convenience: the API takes the objects whole)."""
+    from dataclasses import fields
+
+    from fmap_hier.dataset import RunOptions, run_dataset
+    from fmap_hier.pipeline import PairOptions
+    from fmap_hier.shape import ShapeOptions
+
+    groups = {}
+    for cls in (ShapeOptions, PairOptions, RunOptions):
+        names = {f.name for f in fields(cls)}
+        given = {k: kw.pop(k) for k in list(kw) if k in names}
+        groups[cls] = cls(**given) if given else None
+    return run_dataset(data, out, shape=groups[ShapeOptions], pair=groups[PairOptions],
+                       run=groups[RunOptions], **kw)

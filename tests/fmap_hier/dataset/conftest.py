@@ -5,9 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from dataset_maker import FAST, shared_dataset
-
-from fmap_hier.dataset import run_dataset
+from dataset_maker import FAST, run_with, shared_dataset
 
 
 @pytest.fixture(scope="package")
@@ -21,6 +19,6 @@ def reference(dataset, tmp_path_factory):
     stage included); tests copy its folder before changing anything."""
     data, cache = dataset
     out = tmp_path_factory.mktemp("reference")
-    run = run_dataset(data, out, pairs=data / "pairs.txt", gt="vts", jobs=1, cache_dir=cache,
-                      progress=False, **FAST)
+    run = run_with(data, out, pairs=data / "pairs.txt", gt="vts", jobs=1, cache_dir=cache,
+                   progress=False, **FAST)
     return out, run

@@ -11,18 +11,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dataset_maker import FAST
+from dataset_maker import FAST, run_with
 
 from fmap_hier.correspondence import Correspondence
-from fmap_hier.dataset import DatasetError, run_dataset
+from fmap_hier.dataset import DatasetError
 from simplify.mesh_io import read_mesh
 
 VICTIM = "shape0__shape2.h5"
 
 
 def _run(data: Path, out: Path, cache: Path, **kw):
-    return run_dataset(data, out, pairs=data / "pairs.txt", gt="vts", jobs=1, cache_dir=cache,
-                       progress=False, **{**FAST, **kw})
+    return run_with(data, out, pairs=data / "pairs.txt", gt="vts", jobs=1, cache_dir=cache,
+                    progress=False, **{**FAST, **kw})
 
 
 def _mirror(V: np.ndarray) -> np.ndarray:

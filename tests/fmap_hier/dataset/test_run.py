@@ -17,6 +17,7 @@ from dataset_maker import (
     FAST,
     assert_same_results,
     pair_arrays,
+    run_with,
     write_broken_mesh,
 )
 
@@ -24,6 +25,7 @@ from fmap_hier.correspondence import Correspondence
 from fmap_hier.dataset import (
     SUMMARY_FIELDS,
     DatasetError,
+    RunOptions,
     evaluate_results,
     find_meshes,
     read_pairs_file,
@@ -36,7 +38,7 @@ N_PAIRS = 6  # 4 shapes, all pairs i < j
 
 def _run(data: Path, out: Path, cache_dir: Path | None, **kw):
     kw = {"pairs": data / "pairs.txt", "gt": "vts", "jobs": 1, "progress": False, **FAST, **kw}
-    return run_dataset(data, out, cache_dir=cache_dir, **kw)
+    return run_with(data, out, cache_dir=cache_dir, **kw)
 
 
 def _temporaries(folder: Path) -> list[Path]:
@@ -248,7 +250,7 @@ def test_all_pairs_and_argument_errors(dataset, tmp_path) -> None:
         ("shape0", "shape1"), ("shape0", "shape2"), ("shape0", "shape3"),
         ("shape1", "shape2"), ("shape1", "shape3"), ("shape2", "shape3"))]
     with pytest.raises(DatasetError, match="--pairs"):
-        run_dataset(data, tmp_path / "x", progress=False)
+        run_dataset(data, tmp_path / "x", run=RunOptions(progress=False))
     with pytest.raises(DatasetError, match="not found"):
         run_dataset(tmp_path / "nowhere", tmp_path / "x", all_pairs=True)
     with pytest.raises(DatasetError, match="not a shape name"):
@@ -256,7 +258,11 @@ def test_all_pairs_and_argument_errors(dataset, tmp_path) -> None:
     with pytest.raises(DatasetError, match="ground truth"):
         run_dataset(data, tmp_path / "x", all_pairs=True, gt="oracle")
     with pytest.raises(DatasetError, match="tcp://"):
-        run_dataset(data, tmp_path / "x", all_pairs=True, scheduler="localhost", **FAST)
+        run_with(data, tmp_path / "x", all_pairs=True, scheduler="localhost", **FAST)
+    with pytest.raises(DatasetError, match="jobs must be an integer >= 1"):
+        RunOptions(jobs=0)
+    with pytest.raises(DatasetError, match="shape must be a ShapeOptions"):
+        run_dataset(data, tmp_path / "x", all_pairs=True, shape={"k": 30})
 
 
 def test_stale_temporaries_of_dead_processes_are_removed(tmp_path) -> None:
