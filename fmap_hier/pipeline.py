@@ -50,7 +50,7 @@ from matching.validation import check_count, check_point_map
 from matching.zoomout import zoomout
 from simplify.repair import RepairReport
 from simplify.threads import blas_threads
-from simplify.validation import is_count
+from simplify.validation import is_count, options_or_default
 
 __all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "match", "match_shapes",
            "pair_parameters"]
@@ -686,8 +686,8 @@ def match(source: Any, target: Any, *, shape: ShapeOptions | None = None,
         :class:`~fmap_hier.correspondence.Correspondence`; its ``timings`` include the shape
         stage ("prepare_source", "prepare_target") and "total".
     """
-    shape = _options(shape, ShapeOptions, "shape")
-    pair = _options(pair, PairOptions, "pair")
+    shape = options_or_default(shape, ShapeOptions, "shape", error=MatchingError)
+    pair = options_or_default(pair, PairOptions, "pair", error=MatchingError)
     t_start = time.perf_counter()
     shapes, prep_times = prepare_shapes([source, target], names=[source_name, target_name],
                                         options=shape, jobs=jobs, cache=cache,
@@ -697,13 +697,3 @@ def match(source: Any, target: Any, *, shape: ShapeOptions | None = None,
     corr.timings["prepare_target"] = prep_times[1]
     corr.timings["total"] = time.perf_counter() - t_start
     return corr
-
-
-def _options(value: Any, cls: type, name: str) -> Any:
-    """``value`` when it is a ``cls``, the defaults for None, else MatchingError."""
-    if value is None:
-        return cls()
-    if not isinstance(value, cls):
-        raise MatchingError(f"{name} must be a {cls.__name__} (or None for the defaults), got "
-                            f"{type(value).__name__}")
-    return value

@@ -48,7 +48,7 @@ from simplify.errors import MeshError, SimplificationError
 from simplify.operators import normalize_area, vertex_masses
 from simplify.repair import RepairOptions, RepairReport, repair_mesh
 from simplify.result import Simplification
-from simplify.validation import check_count, validate_mesh
+from simplify.validation import check_count, options_or_default, validate_mesh
 
 __all__ = ["REPAIR", "LoadedMesh", "PreparedShape", "ShapeOptions", "load_mesh", "mesh_hash",
            "prepare_shape"]
@@ -278,12 +278,11 @@ def prepare_shape(
               "descriptor": descriptor, "repair": repair}
     if options is None:
         options = ShapeOptions(**fields)
-    elif not isinstance(options, ShapeOptions):
-        raise SimplificationError(f"options must be a ShapeOptions, got "
-                                  f"{type(options).__name__}")
-    elif fields != {f: getattr(ShapeOptions, f) for f in fields}:
-        raise SimplificationError("the shape options are given twice: as a ShapeOptions and as "
-                                  "separate keywords; give one or the other, not both")
+    else:
+        options = options_or_default(options, ShapeOptions, "options")
+        if fields != {f: getattr(ShapeOptions, f) for f in fields}:
+            raise SimplificationError("the shape options are given twice: as a ShapeOptions and "
+                                      "as separate keywords; give one or the other, not both")
     mesh = load_mesh(source, name=name, drop_unreferenced=drop_unreferenced,
                      repair=options.repair)
     return _prepare_loaded(mesh, mesh_hash(mesh.vertices, mesh.faces), options, cache=cache,
@@ -353,11 +352,7 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
 
     names = list(names) if names is not None else [None] * len(sources)
     check_count("jobs", jobs)
-    if options is None:
-        options = ShapeOptions()
-    elif not isinstance(options, ShapeOptions):
-        raise SimplificationError(f"options must be a ShapeOptions, got "
-                                  f"{type(options).__name__}")
+    options = options_or_default(options, ShapeOptions, "options")
     folder = shape_cache.resolve_cache_dir(cache_dir) if cache else None
     out: list[PreparedShape | None] = [None] * len(sources)
     seconds = [0.0] * len(sources)

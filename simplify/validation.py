@@ -34,6 +34,7 @@ __all__ = [
     "check_count",
     "connected_components",
     "is_count",
+    "options_or_default",
     "validate_mesh",
 ]
 
@@ -79,6 +80,18 @@ def check_count(name: str, value: Any, minimum: int = 1, maximum: int | None = N
         bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
         raise error(f"{name} must be an integer {bound}, got {value!r}")
     return int(value)
+
+
+def options_or_default(value: Any, cls: type, name: str, *,
+                       error: type[Exception] = SimplificationError) -> Any:
+    """An options object taken whole: ``value`` when it is a ``cls``, ``cls()`` (the defaults)
+    for None, else ``error`` naming the argument."""
+    if value is None:
+        return cls()
+    if not isinstance(value, cls):
+        raise error(f"{name} must be a {cls.__name__} (or None for the defaults), got "
+                    f"{type(value).__name__}")
+    return value
 
 
 # --------------------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ from fmap_hier.errors import DatasetError
 from fmap_hier.pipeline import PairOptions, pair_parameters
 from fmap_hier.shape import ShapeOptions
 from simplify.errors import FmapHierError, StorageError
-from simplify.validation import check_count
+from simplify.validation import check_count, options_or_default
 
 #: Ground-truth modes of a dataset run.
 GT_MODES = ("identity", "vts")
@@ -72,15 +72,6 @@ class RunOptions:
         for name in ("cache", "collection", "progress"):
             if not isinstance(getattr(self, name), bool):
                 raise DatasetError(f"{name} must be True or False, got {getattr(self, name)!r}")
-
-
-def _options(value: Any, cls: type, name: str) -> Any:
-    if value is None:
-        return cls()
-    if not isinstance(value, cls):
-        raise DatasetError(f"{name} must be a {cls.__name__} (or None for the defaults), got "
-                           f"{type(value).__name__}")
-    return value
 
 
 def run_dataset(
@@ -125,9 +116,10 @@ def run_dataset(
         raise DatasetError(f"dataset folder not found: {str(dataset)!r}")
     if gt is not None and gt not in GT_MODES:
         raise DatasetError(f"unknown ground truth {gt!r}; choose one of {GT_MODES} (or none)")
-    shape_opts = _options(shape, ShapeOptions, "shape")
-    pair_opts = replace(_options(pair, PairOptions, "pair"), threads=1)
-    run = _options(run, RunOptions, "run")
+    shape_opts = options_or_default(shape, ShapeOptions, "shape", error=DatasetError)
+    pair_opts = replace(options_or_default(pair, PairOptions, "pair", error=DatasetError),
+                        threads=1)
+    run = options_or_default(run, RunOptions, "run", error=DatasetError)
     jobs, scheduler, cache, cache_dir = run.jobs, run.scheduler, run.cache, run.cache_dir
     collection, progress = run.collection, run.progress
     pair_list = _normalise_pairs(pairs, all_pairs, dataset)
