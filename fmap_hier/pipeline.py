@@ -95,51 +95,33 @@ class PairOptions:
             on the fine meshes from the lifted map's nearest neighbours, k =
             :data:`FINE_BCICP_K`; for meshes up to :data:`FINE_BCICP_MAX_VERTICES`) or "none".
         zoomout_samples, zoomout_step: farthest-point samples of the ZoomOut iterations (None:
-            all vertices) and the size increase per step (matching's defaults: measured on
-            134 TOSCA-5K pairs, see the README). ``zoomout_samples="proxy"``: the fine polish
-            iterates on one fine vertex per proxy vertex (the one nearest to it) instead of
-            farthest-point samples — on cat0 → cat3 error 20.3 instead of 19.4 ×10⁻³, and no
-            faster since the default samples are precomputed per shape
-            (``PreparedShape.fine_samples``; fine polish 1.3 s against 1.4 s, README); direct
-            matching then uses the default samples.
+            all vertices; "proxy": one fine vertex per proxy vertex) and the size increase per
+            step; matching's defaults (measured: docs/benchmarks.md, "Matching vs pyFM").
         zoomout_final_iterations: full-resolution iterations at the final size after the last
-            ZoomOut step (``matching.zoomout``'s ``final_iterations``), wherever ZoomOut runs:
-            the fine polish (``fine_refine="zoomout"``; searching the ``n_probe`` nearest
-            proxy cells), direct matching, and the proxy match with ``refine="zoomout"``.
-            Unused by the other refinements. 0 here, unlike ``matching.match_meshes``'s 2: the
-            pipeline's budget is the fine polish's time (cat0 → cat3 cached: 2.7 s per pair
-            and 19.4 ×10⁻³ with 0, 4.4 s and 18.4 with 2; README), and direct matching uses the
-            same options so the two are compared like for like.
+            ZoomOut step, wherever ZoomOut runs (fine polish, direct matching,
+            ``refine="zoomout"``); 0: the pipeline's budget is the fine polish's time
+            (docs/design.md, "Hierarchical matching").
         n_probe: the fine point map compares each target vertex with the source vertices of
-            its ``n_probe`` nearest proxy cells only (:func:`matching.knn.
-            partitioned_nearest_neighbors`); 0 searches every source vertex. 16 gave 99.98 % of
-            the exact point map on cat0 → cat3 at 7.3× less time (8: 99.4 %, 9.9×).
+            its ``n_probe`` nearest proxy cells only
+            (:func:`matching.knn.partitioned_nearest_neighbors`); 0 searches every source
+            vertex. 16: nearly the exact map at a fraction of the time (docs/design.md).
         init: where the initial map is fitted with proxies: "fine" (then restricted to the
             proxies) or "proxy" (module docstring).
         orientation: orientation-preserving term in the initial map.
-        symmetry: search the map's orientation with the source's self-symmetry
-            (:mod:`matching.orientation_search`: the initial map and its compositions with the
-            symmetry, refined by ZoomOut, and a mirrored map replaced by a direct one; with the
-            target's symmetry too, the parts that do not commute with the two are tried one by
-            one, and the search also runs in the reverse direction and from k_init_search;
-            :data:`SEARCH_EXTRAS_MAX_VERTICES`), on the proxies or, for direct matching, on
-            the fine meshes; no effect when the source has no symmetry.
-        k_init_search: a second initial map size whose fit the orientation search also
-            starts from (near-isometric pairs; None: k_init's only). A descriptor fit's basin
-            depends on its size; 14 keeps the modes that correspond most reliably.
+        symmetry: search the map's orientation with the shapes' self-symmetries
+            (:mod:`matching.orientation_search`; docs/design.md, "Mirror flips"), on the proxies
+            or, for direct matching, on the fine meshes; no effect without a source symmetry.
+        k_init_search: a second initial map size the orientation search also starts from
+            (near-isometric pairs; None: k_init's only): a fit's basin depends on its size.
         pair_kind: "auto" tells near-isometric from non-isometric pairs by their spectra
-            (:func:`matching.isometry.spectral_distortion` above
-            :data:`~matching.isometry.NONISOMETRIC_DISTORTION`: non-isometric); or force
-            "near-isometric" / "non-isometric". A non-isometric pair's initial map uses the
-            wide-band descriptors :data:`NONISOMETRIC_DESCRIPTORS` at size
-            ``k_init_nonisometric`` instead of the shapes' own descriptors at ``k_init``.
+            (:func:`matching.isometry.spectral_distortion`), or force "near-isometric" /
+            "non-isometric". A non-isometric pair's initial map uses the wide-band descriptors
+            :data:`NONISOMETRIC_DESCRIPTORS` at size ``k_init_nonisometric``.
         k_init_nonisometric: size of a non-isometric pair's initial map.
         fine_refine_nonisometric: the fine polish of a non-isometric pair (``fine_refine``'s
-            values; "bcicp" by default: ZoomOut's upsampling assumes eigenfunctions that
-            correspond in order and moves a correct non-isometric map away from the truth, and
-            the original BCICP's repairs need the full resolution). With "bcicp", direct
-            matching of such a pair also refines its initial map by the fine-level BCICP
-            instead of ZoomOut.
+            values; "bcicp": ZoomOut's upsampling assumes eigenfunctions that correspond in
+            order; docs/design.md, "Non-isometric pairs"); with "bcicp" direct matching of such
+            a pair refines its initial map by the fine-level BCICP too.
         threads: BLAS threads (threadpoolctl) for the pair stage.
     """
 
