@@ -16,7 +16,7 @@ from matching.api import (
     initial_map_terms,
     match_meshes,
 )
-from matching.bcicp import BCICPResult, bcicp_refine
+from matching.bcicp import BCICPOptions, BCICPResult, bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors, hks, wks
 from matching.errors import MatchingError
@@ -49,6 +49,7 @@ from matching.zoomout import zoomout
 
 __all__ = [
     "REFINEMENTS",
+    "BCICPOptions",
     "BCICPResult",
     "DescriptorTerms",
     "FmapFit",

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from matching.bcicp import bcicp_refine
+from matching.bcicp import BCICPOptions, bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.descriptors import descriptors
 from matching.errors import MatchingError
@@ -420,7 +420,7 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         C, p2p = res.fmap_12, res.p2p_21
     elif refine == "bcicp":
         res = bcicp_refine(V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, fmap_12=start,
-                           p2p_21=start_p2p, k=k_init,
+                           p2p_21=start_p2p, options=BCICPOptions(k=k_init),
                            progress=progress)
         C, p2p, p2p_12 = res.fmap_12, res.p2p_21, res.p2p_12
     else:  # pmf

@@ -133,9 +133,11 @@ from matching.validation import (
     check_weights,
 )
 from simplify.operators import edge_adjacency, mesh_edges
+from simplify.validation import options_or_default
 
 __all__ = [
     "BCICPIteration",
+    "BCICPOptions",
     "BCICPResult",
     "RepairResult",
     "bcicp_refine",
@@ -680,20 +682,59 @@ def repair_point_maps(V1: np.ndarray, F1: np.ndarray, mass1: np.ndarray, V2: np.
                         n_coverage_repaired=int(totals[2]))
 
 
+@dataclass(frozen=True)
+class BCICPOptions:
+    """The options of :func:`bcicp_refine` (checked there, against the data they apply to).
+
+    Attributes:
+        n_iter: number of BCICP iterations at size ``k_final`` after the upsampling (0 returns
+            the upsampled maps, or the initial maps without upsampling).
+        k: basis size of the initial maps (k1 = k2 = k); default the shape of ``fmap_12``, or
+            min(K1, K2) without it. Larger initial fmaps are truncated.
+        k_final: basis size of the BCICP iterations; default min(K1, K2), all the eigenvectors
+            given. When larger than ``k``, the maps are first upsampled k → k_final by
+            bidirectional spectral upsampling (module docstring, step 0); ``k_final = k``
+            refines at the initial size only (the original scheme).
+        upsample_step: size increase per upsampling step.
+        geodesic_method: "heat" or "exact", when the geodesics are computed here.
+        orientation: detect and repair local orientation flips.
+        continuity_threshold: an edge is discontinuous when its image is longer than this times
+            max(scaled edge length, mean target edge length).
+        max_component_fraction: the largest fraction of the vertices that a piece cut off by
+            discontinuous edges may hold to be treated as an outlier component.
+        coverage_radius: coverage moves go at most this many mean edge lengths.
+        coverage_slack: largest increase of the (normalised) stress accepted for a coverage move.
+        coverage_rounds: coverage rounds per direction and iteration.
+        coverage_weight: penalty, in normalised stress units, for re-mapping a bad vertex onto a
+            target vertex already used by a trusted vertex.
+        orientation_weight: penalty for the fraction of a re-mapped vertex's triangles flipped.
+        inverse_weight: bonus for re-mapping a bad vertex b onto a target vertex y whose image
+            under the other direction is b (a mutual match).
+    """
+
+    n_iter: int = 5
+    k: int | None = None
+    k_final: int | None = None
+    upsample_step: int = 1
+    geodesic_method: str = "heat"
+    orientation: bool = True
+    continuity_threshold: float = 3.0
+    max_component_fraction: float = 0.2
+    coverage_radius: float = 2.0
+    coverage_slack: float = 1.0
+    coverage_rounds: int = 8
+    coverage_weight: float = 1.0
+    orientation_weight: float = 2.0
+    inverse_weight: float = 0.5
+
+
 def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.ndarray,
                  mass1: np.ndarray, V2: np.ndarray, F2: np.ndarray, evals2: np.ndarray,
                  evecs2: np.ndarray, mass2: np.ndarray, *,
                  fmap_12: np.ndarray | None = None, fmap_21: np.ndarray | None = None,
                  p2p_21: np.ndarray | None = None, p2p_12: np.ndarray | None = None,
-                 n_iter: int = 5, k: int | None = None, k_final: int | None = None,
-                 upsample_step: int = 1,
                  geodesics1: np.ndarray | None = None, geodesics2: np.ndarray | None = None,
-                 geodesic_method: str = "heat", orientation: bool = True,
-                 continuity_threshold: float = 3.0, max_component_fraction: float = 0.2,
-                 coverage_radius: float = 2.0, coverage_slack: float = 1.0,
-                 coverage_rounds: int = 8, coverage_weight: float = 1.0,
-                 orientation_weight: float = 2.0, inverse_weight: float = 0.5,
-                 progress: bool = False) -> BCICPResult:
+                 options: BCICPOptions | None = None, progress: bool = False) -> BCICPResult:
     """Refine a map between two small meshes with BCICP (see the module docstring).
 
     Args:
@@ -710,31 +751,9 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
             neighbours of Φ2 among the rows of Φ1 C_12ᵀ). When given, ``fmap_12`` is optional.
         p2p_12: (n1,) initial map 1 → 2; default ``fmap_to_p2p(C_21)``, with C_21 as above or,
             without fmaps, C_12ᵀ of the fmap of ``p2p_21``.
-        n_iter: number of BCICP iterations at size ``k_final`` after the upsampling (0 returns
-            the upsampled maps, or the initial maps without upsampling).
-        k: basis size of the initial maps (k1 = k2 = k); default the shape of ``fmap_12``, or
-            min(K1, K2) without it. Larger initial fmaps are truncated.
-        k_final: basis size of the BCICP iterations; default min(K1, K2), all the eigenvectors
-            given. When larger than ``k``, the maps are first upsampled k → k_final by
-            bidirectional spectral upsampling (module docstring, step 0); ``k_final = k``
-            refines at the initial size only (the original scheme).
-        upsample_step: size increase per upsampling step.
         geodesics1, geodesics2: optional precomputed dense (n, n) geodesic matrices, in the units
             of V; computed with :func:`matching.geodesics.geodesic_matrix` otherwise.
-        geodesic_method: "heat" (default) or "exact", when the geodesics are computed here.
-        orientation: detect and repair local orientation flips.
-        continuity_threshold: an edge is discontinuous when its image is longer than this times
-            max(scaled edge length, mean target edge length).
-        max_component_fraction: the largest fraction of the vertices that a piece cut off by
-            discontinuous edges may hold to be treated as an outlier component.
-        coverage_radius: coverage moves go at most this many mean edge lengths.
-        coverage_slack: largest increase of the (normalised) stress accepted for a coverage move.
-        coverage_rounds: coverage rounds per direction and iteration.
-        coverage_weight: penalty, in normalised stress units, for re-mapping a bad vertex onto a
-            target vertex already used by a trusted vertex.
-        orientation_weight: penalty for the fraction of a re-mapped vertex's triangles flipped.
-        inverse_weight: bonus for re-mapping a bad vertex b onto a target vertex y whose image
-            under the other direction is b (a mutual match).
+        options: :class:`BCICPOptions` (the defaults when None).
         progress: show a tqdm progress bar over the iterations.
 
     Returns:
@@ -745,14 +764,17 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
         before any computation); also what :func:`~matching.geodesics.geodesic_matrix` raises.
     """
     t_start = time.perf_counter()
+    o = options_or_default(options, BCICPOptions, "options", error=MatchingError)
+    n_iter, k, k_final, upsample_step = o.n_iter, o.k, o.k_final, o.upsample_step
+    geodesic_method = o.geodesic_method
     V1, F1, V2, F2 = _check_meshes(V1, F1, V2, F2, "bcicp_refine")
     n1, n2 = V1.shape[0], V2.shape[0]
     evecs1, mass1 = _check_spectrum("1", n1, evals1, evecs1, mass1)
     evecs2, mass2 = _check_spectrum("2", n2, evals2, evecs2, mass2)
     n_iter = check_count("n_iter", n_iter, 0)
-    opts = _repair_options(orientation, continuity_threshold, max_component_fraction,
-                           coverage_radius, coverage_slack, coverage_rounds, coverage_weight,
-                           orientation_weight, inverse_weight)
+    opts = _repair_options(o.orientation, o.continuity_threshold, o.max_component_fraction,
+                           o.coverage_radius, o.coverage_slack, o.coverage_rounds,
+                           o.coverage_weight, o.orientation_weight, o.inverse_weight)
     if fmap_12 is None and p2p_21 is None:
         raise MatchingError("bcicp_refine needs an initial fmap_12 or an initial p2p_21")
 

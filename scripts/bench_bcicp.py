@@ -51,7 +51,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from matching import Spectrum, match_meshes, read_vts
-from matching.bcicp import bcicp_refine
+from matching.bcicp import BCICPOptions, bcicp_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.geodesics import geodesic_distances, geodesic_matrix
 from matching.icp import icp_refine
@@ -232,14 +232,14 @@ def run_pair(A: ShapeData, B: ShapeData, args, table: FineTable) -> dict:
         t0 = time.perf_counter()
         res = bcicp_refine(A.Vc, A.Fc, A.cevals, A.cevecs, A.cmass, B.Vc, B.Fc, B.cevals,
                            B.cevecs, B.cmass, fmap_12=C0, geodesics1=A.Dc, geodesics2=B.Dc,
-                           k_final=k)
+                           options=BCICPOptions(k_final=k))
         out["bcicp"] = (res.p2p_21, time.perf_counter() - t0)
     if "bcicp-k20" in args.methods:
         # the refinement at the initial size only (k_final = 20, no upsampling): the old default
         t0 = time.perf_counter()
         res = bcicp_refine(A.Vc, A.Fc, A.cevals, A.cevecs, A.cmass, B.Vc, B.Fc, B.cevals,
                            B.cevecs, B.cmass, fmap_12=C0, geodesics1=A.Dc, geodesics2=B.Dc,
-                           k_final=20)
+                           options=BCICPOptions(k_final=20))
         out["bcicp-k20"] = (res.p2p_21, time.perf_counter() - t0)
     truth = coarse_truth(A, B, A.gt)
     truth_sym = coarse_truth(A, B, A.gt_sym)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 from meshes import icosphere
 
 from matching.bcicp import (
+    BCICPOptions,
     bcicp_refine,
     consistent_fmaps,
     joint_nearest_neighbors,
@@ -71,9 +74,17 @@ def _mean_error(p2p_21, pair) -> float:
     return float(pair["D1"][p2p_21, pair["true_21"]].mean())
 
 
+def _refine(*args, **kw):
+    """:func:`bcicp_refine` with its options given as keywords, sorted into the BCICPOptions
+    object by field name."""
+    names = {f.name for f in fields(BCICPOptions)}
+    options = BCICPOptions(**{k: kw.pop(k) for k in list(kw) if k in names})
+    return bcicp_refine(*args, options=options, **kw)
+
+
 def _run(pair, **kw):
-    return bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
-                        *pair["s2"], geodesics1=pair["D1"], geodesics2=pair["D2"], **kw)
+    return _refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
+                   *pair["s2"], geodesics1=pair["D1"], geodesics2=pair["D2"], **kw)
 
 
 def test_refinement_repairs_noisy_map(pair):
@@ -112,7 +123,7 @@ def test_refinement_from_fmap_only(pair):
     C12 = p2p_to_fmap(pair["true_21"], pair["s1"][1], pair["s2"][1], pair["s2"][2])
     C12 = C12 + 0.1 * np.random.default_rng(3).normal(size=C12.shape)
     res = _run(pair, fmap_12=C12, n_iter=2, orientation=False)
-    init = bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
+    init = _refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
                         *pair["s2"], geodesics1=pair["D1"], geodesics2=pair["D2"],
                         fmap_12=C12, n_iter=0)
     np.testing.assert_array_equal(init.p2p_21, fmap_to_p2p(C12, pair["s1"][1], pair["s2"][1]))
@@ -167,7 +178,7 @@ def test_upsampling_options_are_checked(pair, monkeypatch):
             (dict(fmap_12=np.eye(10)[:8], k_final=K),         # rectangular initial map
              rf"upsampling to k_final = {K} needs a square initial map, got \(8, 10\)")]:
         with pytest.raises(MatchingError, match=match):
-            bcicp_refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
+            _refine(pair["V1"], pair["F1"], *pair["s1"], pair["V2"], pair["F2"],
                          *pair["s2"], **kw)
 
 
@@ -254,7 +265,7 @@ def test_size_guard_raises_before_any_work(monkeypatch):
     F = np.array([[0, 1, 2]])
     evecs, evals, mass = np.zeros((n, 3)), np.zeros(3), np.ones(n)
     with pytest.raises(MatchingError, match="2,000 vertices"):
-        bcicp_refine(V, F, evals, evecs, mass, V, F, evals, evecs, mass,
+        _refine(V, F, evals, evecs, mass, V, F, evals, evecs, mass,
                      fmap_12=np.eye(3))
     with pytest.raises(MatchingError, match="proxies"):
         repair_point_maps(V, F, mass, V, F, mass, p2p_21=np.zeros(n, dtype=int),
@@ -299,4 +310,4 @@ def test_bad_inputs(pair, monkeypatch):
         args = [kw.pop(name) for name in ("V1", "F1", "evals1", "evecs1", "mass1", "V2", "F2",
                                           "evals2", "evecs2", "mass2")]
         with pytest.raises(MatchingError, match=match):
-            bcicp_refine(*args, **kw)
+            _refine(*args, **kw)
