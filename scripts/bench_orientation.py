@@ -71,6 +71,7 @@ def classify(args: argparse.Namespace) -> None:
     from fmap_hier.pipeline import (
         PairOptions,
         _fine_initial_map,
+        _init_spec,
         _lift_and_polish,
         evaluate_point_map,
     )
@@ -96,7 +97,9 @@ def classify(args: argparse.Namespace) -> None:
         gt = (data / "corres" / f"{a}.vts", data / "corres" / f"{b}.vts",
               data / "corres" / f"{a}.sym.vts")
         t0 = time.perf_counter()
-        C0 = _fine_initial_map(x, y, options, {})
+        # the near-isometric pair's initial map, as the pipeline fits it (TOSCA-5K pairs are)
+        C0 = _fine_initial_map(x, y, options, _init_spec(x, options, "near-isometric",
+                                                         x.coarse.evecs.shape[1]), {})
         k = options.k_init
         mirror = p2p_to_fmap(x.symmetry.p2p, x.coarse.evecs[:, :k], x.coarse.evecs[:, :k],
                              x.coarse.mass)
