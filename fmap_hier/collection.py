@@ -60,6 +60,7 @@ __all__ = [
     "intermediates",
     "invert_point_map",
     "map_disagreement",
+    "voted_pairs",
 ]
 
 #: A pair needs this many intermediate shapes for its consensus to be asked: with fewer, a
@@ -154,17 +155,35 @@ def map_disagreement(vertices: np.ndarray, p2p_a: np.ndarray, p2p_b: np.ndarray,
     return float(np.linalg.norm(vertices[p2p_a] - vertices[p2p_b], axis=1).mean() * scale)
 
 
-def intermediates(pair: Pair, pairs: Sequence[Pair], *,
-                  limit: int = MAX_INTERMEDIATES) -> tuple[str, ...]:
-    """The shapes Y (sorted, at most ``limit``) matched both to the pair's source and target
-    (in either direction) by ``pairs``."""
-    x, z = pair
+def _links(pairs: Sequence[Pair]) -> dict[str, set[str]]:
+    """Each shape's partners in ``pairs`` (either direction)."""
     linked: dict[str, set[str]] = {}
     for a, b in pairs:
         linked.setdefault(a, set()).add(b)
         linked.setdefault(b, set()).add(a)
-    common = (linked.get(x, set()) & linked.get(z, set())) - {x, z}
-    return tuple(sorted(common)[:limit])
+    return linked
+
+
+def _common(linked: Mapping[str, set[str]], pair: Pair, limit: int) -> tuple[str, ...]:
+    x, z = pair
+    return tuple(sorted((linked.get(x, set()) & linked.get(z, set())) - {x, z})[:limit])
+
+
+def intermediates(pair: Pair, pairs: Sequence[Pair], *,
+                  limit: int = MAX_INTERMEDIATES) -> tuple[str, ...]:
+    """The shapes Y (sorted, at most ``limit``) matched both to the pair's source and target
+    (in either direction) by ``pairs``."""
+    return _common(_links(pairs), pair, limit)
+
+
+def voted_pairs(pairs: Sequence[Pair], *, limit: int = MAX_INTERMEDIATES
+                ) -> dict[Pair, tuple[str, ...]]:
+    """The pairs the collection votes on — those with at least :data:`MIN_INTERMEDIATES`
+    intermediates — each with its intermediates (:func:`intermediates`, the partners of all
+    pairs gathered once)."""
+    linked = _links(pairs)
+    via = {p: _common(linked, p, limit) for p in pairs}
+    return {p: v for p, v in via.items() if len(v) >= MIN_INTERMEDIATES}
 
 
 class _Collection:
@@ -221,8 +240,7 @@ def _lower_median(values) -> float:
 
 def collection_repair(maps: Mapping[Pair, np.ndarray],
                       meshes: Mapping[str, tuple[np.ndarray, np.ndarray]], refine: Refine, *,
-                      rounds: int = ROUNDS, max_intermediates: int = MAX_INTERMEDIATES,
-                      progress: Callable[[int], None] | None = None
+                      rounds: int = ROUNDS, max_intermediates: int = MAX_INTERMEDIATES
                       ) -> tuple[dict[Pair, np.ndarray], dict[Pair, CollectionChoice]]:
     """Repair maps that the collection outvotes (module docstring).
 
@@ -233,7 +251,6 @@ def collection_repair(maps: Mapping[Pair, np.ndarray],
         refine: refines a batch of composed initial maps (see :data:`Refine`); called once per
             round with every request of the round, so that the caller can run them in parallel.
         rounds: candidate rounds (≥ 1). max_intermediates: intermediates per pair (≥ 2).
-        progress: called with the number of requests of each round once they are refined.
 
     Returns:
         (kept maps, choices): the maps after the repair (the same arrays where kept) and a
@@ -245,9 +262,8 @@ def collection_repair(maps: Mapping[Pair, np.ndarray],
     if missing:
         raise MatchingError(f"no mesh for the shapes {missing}")
     col = _Collection(maps, meshes)
-    pairs = list(col.current)
-    via = {p: intermediates(p, pairs, limit=max_intermediates) for p in pairs}
-    voted = [p for p in pairs if len(via[p]) >= MIN_INTERMEDIATES]
+    via = voted_pairs(list(col.current), limit=max_intermediates)
+    voted = list(via)
     before = {p: col.consensus(p, col.current[p], col.compositions(p, via[p])) for p in voted}
     options: dict[Pair, list[np.ndarray]] = {p: [col.current[p]] for p in voted}
     seeds: dict[Pair, list[str | None]] = {p: [None] for p in voted}
@@ -264,8 +280,6 @@ def collection_repair(maps: Mapping[Pair, np.ndarray],
         if not requests:
             break
         refined = refine([(p[0], p[1], init) for p, _, init in requests])
-        if progress is not None:
-            progress(len(requests))
         for (p, y, _), p2p in zip(requests, refined, strict=True):
             if p2p is not None:
                 options[p].append(np.asarray(p2p, dtype=np.int64))

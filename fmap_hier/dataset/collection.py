@@ -20,11 +20,10 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fmap_hier.collection import MIN_INTERMEDIATES, collection_repair, intermediates
+from fmap_hier.collection import collection_repair, voted_pairs
 from fmap_hier.dataset.executors import _progress
-from fmap_hier.dataset.files import remove_stale_temporaries
 from fmap_hier.dataset.pairs import pair_file_name
-from fmap_hier.dataset.results import _failure, _guarded, orientation_fields
+from fmap_hier.dataset.results import _guarded, orientation_fields
 from fmap_hier.dataset.tasks import _ground_truth_spec
 from simplify.atomic import temporary_name
 
@@ -58,28 +57,28 @@ def _promote_task(spec: dict[str, Any]) -> dict[str, Any]:
     from fmap_hier.storage import file_lock
     from simplify.threads import blas_threads
 
-    t0 = time.perf_counter()
-    try:
+    def work() -> dict[str, Any]:
         corr = Correspondence.load(spec["candidate"])
         if spec["gt"] is not None:
-            t1 = time.perf_counter()
+            t0 = time.perf_counter()
             mesh = load_mesh(spec["source_path"], repair=spec["repair"])
             with blas_threads(1):
                 corr = evaluate_correspondence(corr, mesh.vertices, mesh.faces, spec["gt"])
-            corr.timings["evaluate"] = time.perf_counter() - t1
+            corr.timings["evaluate"] = time.perf_counter() - t0
         corr = replace(corr, collection=spec["record"], parameters={
             **corr.parameters, "ground_truth": spec["gt_tag"], "collection": True})
         with file_lock(Path(spec["lock"])):
             corr.save(spec["out"])
-    except Exception as exc:
-        return {"status": "failed", **_failure(exc), "seconds": time.perf_counter() - t0}
+        ev = corr.evaluation
+        return {"status": "ok",
+                "mean_geodesic_error": None if ev is None else ev.mean_geodesic_error,
+                "mean_symmetric_geodesic_error": None if ev is None
+                else ev.mean_symmetric_geodesic_error, **orientation_fields(corr.orientation)}
+
+    try:
+        return _guarded(work, {})
     finally:
         Path(spec["candidate"]).unlink(missing_ok=True)
-    ev = corr.evaluation
-    return {"status": "ok", "seconds": time.perf_counter() - t0,
-            "mean_geodesic_error": None if ev is None else ev.mean_geodesic_error,
-            "mean_symmetric_geodesic_error": None if ev is None
-            else ev.mean_symmetric_geodesic_error, **orientation_fields(corr.orientation)}
 
 
 def _read_map(path: Path) -> np.ndarray | None:
@@ -109,7 +108,7 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
             if r is not None and r.status in ("ok", "skipped-existing")}
     maps = {p: m for p, i in done.items()
             if (m := _read_map(results / rows[i].result_file)) is not None}
-    if not any(len(intermediates(p, list(maps))) >= MIN_INTERMEDIATES for p in maps):
+    if not voted_pairs(list(maps)):
         return rows
     info = run["info"]
     meshes = {}
@@ -169,8 +168,8 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
                 rows[targets[j]] = replace(row, warnings=(
                     *row.warnings, f"collection: the chosen map was not saved: {rec['reason']}"))
     finally:
+        # the promote tasks deleted the chosen candidates; every other one goes now
         for paths in files.values():
             for path in paths:
                 path.unlink(missing_ok=True)
-        remove_stale_temporaries(results / "pairs", include_own=True)
     return rows

@@ -18,6 +18,7 @@ from fmap_hier.collection import (
     intermediates,
     invert_point_map,
     map_disagreement,
+    voted_pairs,
 )
 
 
@@ -156,3 +157,11 @@ def test_bad_arguments_are_reported() -> None:
     del meshes["s2"]
     with pytest.raises(ValueError, match="no mesh"):
         collection_repair(maps, meshes, _keep)
+
+
+def test_voted_pairs_are_those_with_enough_intermediates() -> None:
+    pairs = [("a", "b"), ("a", "c"), ("c", "b"), ("b", "d"), ("d", "a"), ("e", "a")]
+    voted = voted_pairs(pairs)
+    assert voted == {p: intermediates(p, pairs) for p in pairs
+                     if len(intermediates(p, pairs)) >= MIN_INTERMEDIATES}
+    assert voted == {("a", "b"): ("c", "d")}
