@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from meshes import SHARED_DATA, SPOT, icosphere, tetrahedron
 
-from simplify import mesh_io
+from simplify import _obj, _off, _ply, atomic, mesh_io
 from simplify.errors import MeshError
 from simplify.mesh_io import read_mesh, write_mesh
 
@@ -619,16 +619,19 @@ def test_failed_write_leaves_no_file(tmp_path, monkeypatch, ext):
             raise OSError("disk full")
         return real_format_rows(fmt, A)
 
-    real_format_rows = mesh_io._format_rows
-    monkeypatch.setattr(mesh_io, "_format_rows", failing_format_rows)
     if ext == ".ply":  # the PLY writer does not format text: fail inside the writer instead
-        real_write_ply = mesh_io._write_ply
+        real_write_ply = _ply._write_ply
 
         def failing_write_ply(fh, V, F, colors):
             real_write_ply(fh, V, F, colors)
             raise OSError("disk full")
 
+        # write_mesh looks the writer up in mesh_io (its dispatch) at call time
         monkeypatch.setattr(mesh_io, "_write_ply", failing_write_ply)
+    else:  # each text writer calls the _format_rows it imported
+        writer_module = {".obj": _obj, ".off": _off}[ext]
+        real_format_rows = writer_module._format_rows
+        monkeypatch.setattr(writer_module, "_format_rows", failing_format_rows)
     with pytest.raises(OSError, match="disk full"):
         write_mesh(tmp_path / f"m{ext}", V, F)
     assert leftover_files(tmp_path) == []
@@ -644,7 +647,7 @@ def test_failed_write_does_not_clobber_existing_file(tmp_path, monkeypatch, exc)
     def failing_fsync(fd):
         raise exc
 
-    monkeypatch.setattr(mesh_io.os, "fsync", failing_fsync)
+    monkeypatch.setattr(atomic.os, "fsync", failing_fsync)
     with pytest.raises(type(exc), match=str(exc)):
         write_mesh(path, V * 2, F)
     assert path.read_bytes() == before
@@ -657,7 +660,7 @@ def test_failed_replace_cleans_up(tmp_path, monkeypatch):
     def failing_replace(src, dst):
         raise PermissionError("denied")
 
-    monkeypatch.setattr(mesh_io.os, "replace", failing_replace)
+    monkeypatch.setattr(atomic.os, "replace", failing_replace)
     with pytest.raises(PermissionError, match="denied"):
         write_mesh(tmp_path / "m.obj", V, F)
     assert leftover_files(tmp_path) == []
