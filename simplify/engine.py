@@ -1,6 +1,8 @@
 """Greedy edge-collapse engine: state construction, the chunked run loop, and output extraction.
 
-The hot loop lives in :mod:`simplify._kernels` (numba, ``cache=True``). This module builds the
+The hot loop lives in the numba kernels (``cache=True``): the greedy loop in
+:mod:`simplify._collapse`, the state it runs on in :mod:`simplify._kernel_state` (whose
+docstring lists the other kernel modules). This module builds the
 kernel state from a validated mesh, drives the kernels chunk by chunk (so a tqdm bar can show
 progress and adjacency capacity can grow), and turns the final state into the coarse mesh, the
 sparse restriction P and the binary assignment.
@@ -14,16 +16,17 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from simplify import _kernels as kern
+from simplify import _collapse, _evaluate, _heap, _qem, _spectral_cost
+from simplify import _kernel_state as kstate
 
 #: The collapse costs: name → kernel code. The one registry of cost names (the API, the
 #: command line and the pictures read it); a new cost gets its kernel branch and a name here.
-COSTS = {"spectral": kern.COST_SPECTRAL, "qem": kern.COST_QEM,
-         "edge_length": kern.COST_EDGE_LENGTH}
+COSTS = {"spectral": kstate.COST_SPECTRAL, "qem": kstate.COST_QEM,
+         "edge_length": kstate.COST_EDGE_LENGTH}
 #: The cost names, in the registry's order.
 COST_NAMES: tuple[str, ...] = tuple(COSTS)
-PLACEMENTS = {"optimal": kern.PLACEMENT_OPTIMAL, "midpoint": kern.PLACEMENT_MIDPOINT,
-              "quadric": kern.PLACEMENT_QUADRIC}
+PLACEMENTS = {"optimal": kstate.PLACEMENT_OPTIMAL, "midpoint": kstate.PLACEMENT_MIDPOINT,
+              "quadric": kstate.PLACEMENT_QUADRIC}
 MIN_COMPONENT_VERTICES = 4
 
 
@@ -92,7 +95,7 @@ class CollapseEngine:
             ‖C‖_D −1 % on six TOSCA-5K shapes, but ‖C‖_D 2.65 vs 2.45 on full cat0.
         mass_weight: μ ≥ 0 of the optional mass-preservation term μ Σ_v (M̃_v − ρ_v)² ‖PF_v‖⁴
             added to the spectral cost (ours; 0 is the paper's cost). ρ_v is the fine mass merged
-            into v; the term is a local surrogate of ‖C‖_D² (see ``_kernels._mass_term``).
+            into v; the term is a local surrogate of ‖C‖_D² (see ``_spectral_cost._mass_term``).
     """
 
     def __init__(self, V: np.ndarray, F: np.ndarray, *, cost: str = "spectral",
@@ -127,7 +130,7 @@ class CollapseEngine:
         n_comp, comp = connected_components(adj, directed=False)
         comp = comp.astype(np.int64)
         self.n_components = int(n_comp)
-        self.state = kern.State(
+        self.state = kstate.State(
             X=X, F=F, face_alive=np.ones(F.shape[0], dtype=bool), vf=vf, vfc=vfc, ve=ve, vec=vec,
             e_uv=edges.copy(), e_alive=np.ones(n_edges, dtype=bool),
             e_cost=np.full(n_edges, np.inf), e_alpha=np.full(n_edges, 0.5),
@@ -140,27 +143,27 @@ class CollapseEngine:
             Q=np.zeros((n, 10)), group=np.arange(n, dtype=np.int64),
             tree_child=np.full((max(n - 1, 1), 2), -1, dtype=np.int64),
             tree_weight=np.zeros((max(n - 1, 1), 2)),
-            counters=np.zeros(kern.N_COUNTERS, dtype=np.int64),
+            counters=np.zeros(kstate.N_COUNTERS, dtype=np.int64),
             params=np.array([COSTS[cost], PLACEMENTS[placement], MIN_COMPONENT_VERTICES,
                              eager_radius],
                             dtype=np.int64),
         )
-        self.state.counters[kern.C_ALIVE] = n
+        self.state.counters[kstate.C_ALIVE] = n
         self.cost = cost
-        self._scratch = kern.make_scratch(n, capf, K)
+        self._scratch = kstate.make_scratch(n, capf, K)
         if spectral:
-            kern.init_spectral(self.state)
+            _spectral_cost.init_spectral(self.state)
             self.state.rho[:] = self.state.mass
         if cost == "qem" or placement == "quadric":
-            kern.init_quadrics(self.state)
+            _qem.init_quadrics(self.state)
         self._queued = False
 
     # -- queue ---------------------------------------------------------------------------
     def _build_queue(self) -> None:
         S = self.state
-        kern.evaluate_all(S, self._scratch)
-        S.counters[kern.C_HEAP] = S.e_uv.shape[0]
-        kern.heap_build(S.heap, S.hpos, S.e_cost, S.e_uv.shape[0])
+        _evaluate.evaluate_all(S, self._scratch)
+        S.counters[kstate.C_HEAP] = S.e_uv.shape[0]
+        _heap.heap_build(S.heap, S.hpos, S.e_cost, S.e_uv.shape[0])
         self._queued = True
 
     def _grow(self) -> None:
@@ -173,11 +176,11 @@ class CollapseEngine:
         ve = np.full((n, capf + 2), -1, dtype=np.int64)
         ve[:, : S.ve.shape[1]] = S.ve
         self.state = S._replace(vf=vf, ve=ve)
-        self._scratch = kern.make_scratch(n, capf, S.PF.shape[1])
+        self._scratch = kstate.make_scratch(n, capf, S.PF.shape[1])
 
     @property
     def n_alive(self) -> int:
-        return int(self.state.counters[kern.C_ALIVE])
+        return int(self.state.counters[kstate.C_ALIVE])
 
     def run(self, target: int, *, progress: bool = False, desc: str = "collapsing") -> bool:
         """Collapse until ``target`` vertices remain; False if no valid collapse was left."""
@@ -193,13 +196,13 @@ class CollapseEngine:
         try:
             while True:
                 before = self.n_alive
-                status = kern.run(self.state, self._scratch, target, chunk)
+                status = _collapse.run(self.state, self._scratch, target, chunk)
                 if bar is not None:
                     bar.update(before - self.n_alive)
-                if status == kern.STATUS_NEED_CAPACITY:
+                if status == kstate.STATUS_NEED_CAPACITY:
                     self._grow()
-                elif status != kern.STATUS_CHUNK_DONE:
-                    return status == kern.STATUS_TARGET_REACHED
+                elif status != kstate.STATUS_CHUNK_DONE:
+                    return status == kstate.STATUS_TARGET_REACHED
         finally:
             if bar is not None:
                 bar.close()
@@ -214,7 +217,7 @@ class CollapseEngine:
 
     def delta_energy(self, a: int, b: int, alpha: float) -> float:
         """Local spectral ΔE of collapsing b into a at placement α (inf when invalid)."""
-        return float(kern.delta_at(self.state, self._scratch, a, b, float(alpha)))
+        return float(_evaluate.delta_at(self.state, self._scratch, a, b, float(alpha)))
 
     def delta_energy_or_cost(self, a: int, b: int) -> float:
         """Queue key of collapsing b into a with this engine's cost (inf when invalid)."""
@@ -222,9 +225,9 @@ class CollapseEngine:
         e = self.find_edge(a, b)
         if S.e_uv[e, 0] != a:
             S.e_uv[e] = (a, b)
-        kern.evaluate_edge(S, self._scratch, e)
+        _evaluate.evaluate_edge(S, self._scratch, e)
         if S.hpos[e] >= 0:
-            kern._heap_fix(S.heap, S.hpos, S.e_cost, S.counters[kern.C_HEAP], e)
+            _heap._heap_fix(S.heap, S.hpos, S.e_cost, S.counters[kstate.C_HEAP], e)
         return float(S.e_cost[e])
 
     def collapse_edge(self, a: int, b: int, alpha: float) -> None:
@@ -233,11 +236,11 @@ class CollapseEngine:
         e = self.find_edge(a, b)
         if S.e_uv[e, 0] != a:
             S.e_uv[e] = (a, b)
-        if not kern.capacity_ok(S, a, b):
+        if not _collapse.capacity_ok(S, a, b):
             self._grow()
             S = self.state
         x = (1 - alpha) * S.X[a] + alpha * S.X[b]
-        kern.collapse(S, self._scratch, e, float(alpha), x)
+        _collapse.collapse(S, self._scratch, e, float(alpha), x)
 
     # -- output ------------------------------------------------------------------------------
     def current_mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -258,9 +261,9 @@ class CollapseEngine:
         S = self.state
         n = S.vf.shape[0]
         vertices, faces, alive = self.current_mesh()
-        n_coll = int(S.counters[kern.C_TIME])
+        n_coll = int(S.counters[kstate.C_TIME])
         roots = S.group[alive]
-        weight, root = kern.restriction_weights(S.tree_child, S.tree_weight, n, n_coll, roots)
+        weight, root = _collapse.restriction_weights(S.tree_child, S.tree_weight, n, n_coll, roots)
         row_of_root = np.full(n + n_coll, -1, dtype=np.int64)
         row_of_root[roots] = np.arange(alive.size)
         rows = row_of_root[root]
@@ -274,9 +277,9 @@ class CollapseEngine:
             vertices=vertices, faces=faces, restriction=P, assignment=assignment,
             restricted_basis=S.PF[alive].copy() if self.cost == "spectral" else None,
             reached_target=reached_target, n_collapses=n_coll,
-            n_rejections=int(c[kern.C_REJECT]), n_reevaluations=int(c[kern.C_REEVAL]),
-            rejections={"link": int(c[kern.C_REJECT_LINK]),
-                        "boundary": int(c[kern.C_REJECT_BOUNDARY]),
-                        "geometry": int(c[kern.C_REJECT_GEOMETRY]),
-                        "component": int(c[kern.C_REJECT_COMPONENT])},
+            n_rejections=int(c[kstate.C_REJECT]), n_reevaluations=int(c[kstate.C_REEVAL]),
+            rejections={"link": int(c[kstate.C_REJECT_LINK]),
+                        "boundary": int(c[kstate.C_REJECT_BOUNDARY]),
+                        "geometry": int(c[kstate.C_REJECT_GEOMETRY]),
+                        "component": int(c[kstate.C_REJECT_COMPONENT])},
         )
