@@ -10,6 +10,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from meshes import icosphere, wavy_grid
 
+import simplify._eigen_solvers as _eigen_solvers
 import simplify.eigen as eigen
 from simplify.eigen import laplacian_eigenpairs
 from simplify.errors import EigenSolverError, FmapHierError
@@ -358,7 +359,7 @@ def test_arpack_no_convergence_is_reported(bumpy, monkeypatch):
     def fail(*args, **kwargs):
         raise sla.ArpackNoConvergence("no convergence", np.zeros(2), np.zeros((len(m), 2)))
 
-    monkeypatch.setattr(eigen.sla, "eigsh", fail)
+    monkeypatch.setattr(_eigen_solvers.sla, "eigsh", fail)
     with pytest.raises(EigenSolverError, match="did not converge"):
         laplacian_eigenpairs(L, m, 10, method="arpack_cholmod")
 
@@ -366,8 +367,9 @@ def test_arpack_no_convergence_is_reported(bumpy, monkeypatch):
 def test_fallback_without_cholmod(bumpy, monkeypatch):
     L, m = bumpy
     ref = laplacian_eigenpairs(L, m, 10, method="arpack_superlu")
-    monkeypatch.setattr(eigen, "HAVE_CHOLMOD", False)
-    monkeypatch.setattr(eigen, "_SparseCholesky", None)
+    monkeypatch.setattr(eigen, "HAVE_CHOLMOD", False)  # the method choice
+    monkeypatch.setattr(_eigen_solvers, "HAVE_CHOLMOD", False)  # lobpcg's factorisation
+    monkeypatch.setattr(_eigen_solvers, "_SparseCholesky", None)
     monkeypatch.setattr(eigen, "_warned_no_cholmod", False)
     w, X = laplacian_eigenpairs(L, m, 10)  # auto → arpack_superlu, silently
     assert np.array_equal(w, ref[0])
