@@ -38,7 +38,9 @@ pair stage):
    better medoid available to a pair whose compositions passed through a flipped map.
 
 Pairs with fewer intermediates keep their maps: with one intermediate, a disagreement of the
-three maps cannot say which one is wrong.
+three maps cannot say which one is wrong. A dataset run therefore first matches the extra pairs
+that give every pair enough intermediates (:func:`completion_pairs`), among shapes the run
+already pairs with one of the pair's shapes.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from simplify.operators import surface_area
 __all__ = [
     "CollectionChoice",
     "collection_repair",
+    "completion_pairs",
     "compose_point_maps",
     "intermediates",
     "invert_point_map",
@@ -184,6 +187,51 @@ def voted_pairs(pairs: Sequence[Pair], *, limit: int = MAX_INTERMEDIATES
     linked = _links(pairs)
     via = {p: _common(linked, p, limit) for p in pairs}
     return {p: v for p, v in via.items() if len(v) >= MIN_INTERMEDIATES}
+
+
+def completion_pairs(pairs: Sequence[Pair], *,
+                     want: int | Mapping[Pair, int] = MIN_INTERMEDIATES) -> list[Pair]:
+    """Extra pairs to match so that every pair of ``pairs`` has ``want`` intermediates.
+
+    A pairs file that lists each shape's pairs sparsely (every 4th pair of a class, one
+    source matched to many targets, two classes matched across) leaves most pairs without
+    intermediates, so the collection cannot vote on them. For each pair (X, Z) in order, while
+    it has fewer than its ``want`` intermediates, the shapes Y already matched to exactly one
+    of X and Z are taken (by name) and the missing pair, (X, Y) or (Z, Y), is added; later
+    pairs count the added ones. A shape matched to neither is never used: a pair of the run is
+    the only evidence that two shapes are comparable (of one class, say), so one extra match
+    per intermediate suffices and no cross-class pair is invented.
+
+    Args:
+        pairs: the (source, target) pairs matched.
+        want: intermediates per pair (0: none added; at most :data:`MAX_INTERMEDIATES`), one
+            count for all or a count per pair (pairs it does not name: 0).
+
+    Returns:
+        The extra pairs (in neither direction among ``pairs``), each once, in the order added.
+    """
+    if isinstance(want, Mapping):
+        wanted = {p: check_count(f"want[{p}]", n, 0, MAX_INTERMEDIATES) for p, n in want.items()}
+    else:
+        count = check_count("want", want, 0, MAX_INTERMEDIATES)
+        wanted = dict.fromkeys(pairs, count)
+    linked = _links(pairs)
+    shapes = sorted(linked)
+    extra: list[Pair] = []
+    for x, z in pairs:
+        need = wanted.get((x, z), 0)
+        have = len(_common(linked, (x, z), MAX_INTERMEDIATES))
+        for y in shapes:
+            if have >= need:
+                break
+            if y in (x, z) or (y in linked[x]) == (y in linked[z]):
+                continue  # the pair itself, an intermediate already, or linked to neither
+            new = (x, y) if y in linked[z] else (z, y)
+            extra.append(new)
+            linked[new[0]].add(y)
+            linked[y].add(new[0])
+            have += 1
+    return extra
 
 
 class _Collection:

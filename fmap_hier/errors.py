@@ -18,6 +18,7 @@ __all__ = [
     "DatasetError",
     "EigenSolverError",
     "FmapHierError",
+    "InsufficientMemoryError",
     "MatchingError",
     "MeshError",
     "MirroredMapWarning",
@@ -29,6 +30,11 @@ __all__ = [
 
 class DatasetError(FmapHierError, ValueError):
     """A dataset run cannot start: bad folder, pairs file, option or scheduler address."""
+
+
+class InsufficientMemoryError(FmapHierError, MemoryError):
+    """The work asked for is estimated to need more memory than the machine has available
+    (:mod:`fmap_hier.memory`); raised before it starts, with the options that lower it."""
 
 
 class CacheWarning(UserWarning):

@@ -48,6 +48,7 @@ from matching.orientation_search import OrientationSearch
 from matching.symmetry import SUSPECT_SCORE, orientation_score
 from matching.validation import check_count, check_point_map
 from matching.zoomout import zoomout
+from simplify.progress import stage
 from simplify.repair import RepairReport
 from simplify.threads import blas_threads
 from simplify.validation import is_count, options_or_default
@@ -265,10 +266,11 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         p2p_init = initial_map if direct else \
             x.simplification.assignment[initial_map[y.proxy_representatives()]]
     elif not direct and options.init == "fine":
-        fmap_init = _fine_initial_map(x, y, options, init, timings)  # stage "fine_init"
-        if all(s is not None for s in symmetries):
-            # the reverse direction's, for the orientation search's reverse candidate
-            fmap_init_21 = _fine_initial_map(y, x, options, init, timings)
+        with stage("initial map on the fine meshes", progress):
+            fmap_init = _fine_initial_map(x, y, options, init, timings)  # stage "fine_init"
+            if all(s is not None for s in symmetries):
+                # the reverse direction's, for the orientation search's reverse candidate
+                fmap_init_21 = _fine_initial_map(y, x, options, init, timings)
     t0 = time.perf_counter()
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
@@ -287,19 +289,20 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     if (symmetries[0] is not None and extras and (fmap_init is not None or direct)
             and init.k <= k_match):
         search_inits = _search_inits(x, y, options, init, cached_descr, timings)
-    res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
-                       k_init=init.k, spectrum1=x.matched_spectrum,
-                       spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
-                       n_descr=init.n_descr, subsample=init.subsample,
-                       orientation=options.orientation, zoomout_samples=match_samples,
-                       zoomout_step=options.zoomout_step,
-                       zoomout_final_iterations=options.zoomout_final_iterations,
-                       descriptors1=x.descriptors if cached_descr else None,
-                       descriptors2=y.descriptors if cached_descr else None,
-                       fmap_init=fmap_init, fmap_init_21=fmap_init_21, p2p_init=p2p_init,
-                       symmetry1=symmetries[0], symmetry2=symmetries[1],
-                       search_inits=search_inits,
-                       threads=options.threads, progress=progress)
+    with stage("matching the fine meshes" if direct else "matching the proxies", progress):
+        res = match_meshes(Vx, Fx, Vy, Fy, refine=refine, k=k_match,
+                           k_init=init.k, spectrum1=x.matched_spectrum,
+                           spectrum2=y.matched_spectrum, descriptor=x.options.descriptor,
+                           n_descr=init.n_descr, subsample=init.subsample,
+                           orientation=options.orientation, zoomout_samples=match_samples,
+                           zoomout_step=options.zoomout_step,
+                           zoomout_final_iterations=options.zoomout_final_iterations,
+                           descriptors1=x.descriptors if cached_descr else None,
+                           descriptors2=y.descriptors if cached_descr else None,
+                           fmap_init=fmap_init, fmap_init_21=fmap_init_21, p2p_init=p2p_init,
+                           symmetry1=symmetries[0], symmetry2=symmetries[1],
+                           search_inits=search_inits,
+                           threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
     if fmap_init is None:
         timings[f"{'' if direct else 'coarse_'}init"] = res.timings.get("init", 0.0)
@@ -311,7 +314,7 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     coarse_fmap = coarse_p2p = None
     if direct_bcicp:
         t0 = time.perf_counter()
-        with blas_threads(options.threads):
+        with blas_threads(options.threads), stage("fine BCICP", progress):
             fmap, p2p = _fine_bcicp(x, y, res.p2p_21)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
@@ -319,7 +322,9 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
         fmap, p2p = res.fmap_12, res.p2p_21
     else:
         polish = _polish_options(x, y, options, isometry)
-        fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, polish, timings)
+        with stage("lift and fine polish", progress):
+            fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, polish,
+                                                                  timings)
     orientation = orientation_record(x, y, p2p, res.orientation)
     timings["total"] = time.perf_counter() - t_start
 
@@ -332,7 +337,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                           isometry=isometry)
     if gt is not None:
         t0 = time.perf_counter()
-        corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
+        with stage("evaluation against the ground truth", progress):
+            corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
         corr.timings["evaluate"] = time.perf_counter() - t0
     return corr
 

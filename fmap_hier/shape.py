@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from fmap_hier.errors import InsufficientMemoryError
+from fmap_hier.memory import check_shape_memory
 from fmap_hier.shape_data import (  # noqa: F401  (re-exported: their historic home)
     FINE_INIT_K,
     FINE_INIT_THREADS,
@@ -46,6 +48,7 @@ from matching.symmetry import self_symmetry
 from matching.zoomout import farthest_point_sampling
 from simplify.errors import MeshError, SimplificationError
 from simplify.operators import normalize_area, vertex_masses
+from simplify.progress import stage
 from simplify.repair import RepairOptions, RepairReport, repair_mesh
 from simplify.result import Simplification
 from simplify.validation import check_count, options_or_default, validate_mesh
@@ -174,7 +177,8 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
                                   f"{options.k} vertices (the mesh has {n})")
     if options.coarse == 0:
         t0 = time.perf_counter()
-        _, fine = mesh_spectrum(V, F, options.k)
+        with stage(f"{name}: eigensolve ({n:,} vertices, k = {options.k})", progress):
+            _, fine = mesh_spectrum(V, F, options.k)
         scale = float(normalize_area(V, F)[1])
         timings["eigensolve"] = time.perf_counter() - t0
         simp, coarse = None, None
@@ -199,29 +203,31 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
         timings["simplify"] = full.timings.get("reduction", 0.0)
         timings["coarse_eigensolve"] = full.timings.get("coarse_eigensolve", 0.0)
         matched = coarse
-    t0 = time.perf_counter()
-    descr = descriptors(matched.evals, matched.evecs, matched.mass, kind=options.descriptor,
-                        n_descr=options.n_descr, subsample=options.descr_subsample)
-    timings["descriptors"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
-    symmetry = self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
-                             k_init=min(SYMMETRY_K_INIT, matched.evals.size),
-                             threads=FINE_INIT_THREADS)
-    timings["symmetry"] = time.perf_counter() - t0
-    samples = None
-    if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
+    # descriptors, self-symmetry, ZoomOut samples and the initial map's terms
+    with stage(f"{name}: shape terms", progress):
         t0 = time.perf_counter()
-        samples = farthest_point_sampling(fine.evecs[:, :FINE_SAMPLES_DIM], FINE_SAMPLES_COUNT,
-                                          seed=FINE_SAMPLES_SEED)
-        timings["zoomout_samples"] = time.perf_counter() - t0
-    terms = None
-    if simp is not None and fine.evecs.shape[1] >= FINE_INIT_K:
+        descr = descriptors(matched.evals, matched.evecs, matched.mass, kind=options.descriptor,
+                            n_descr=options.n_descr, subsample=options.descr_subsample)
+        timings["descriptors"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        terms = initial_map_terms(V, F, fine, k_init=FINE_INIT_K, descriptor=options.descriptor,
-                                  n_descr=options.n_descr, subsample=options.descr_subsample,
-                                  threads=FINE_INIT_THREADS)
-        timings["init_terms"] = time.perf_counter() - t0
+        Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
+        symmetry = self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
+                                 k_init=min(SYMMETRY_K_INIT, matched.evals.size),
+                                 threads=FINE_INIT_THREADS)
+        timings["symmetry"] = time.perf_counter() - t0
+        samples = None
+        if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
+            t0 = time.perf_counter()
+            samples = farthest_point_sampling(fine.evecs[:, :FINE_SAMPLES_DIM], FINE_SAMPLES_COUNT,
+                                              seed=FINE_SAMPLES_SEED)
+            timings["zoomout_samples"] = time.perf_counter() - t0
+        terms = None
+        if simp is not None and fine.evecs.shape[1] >= FINE_INIT_K:
+            t0 = time.perf_counter()
+            terms = initial_map_terms(V, F, fine, k_init=FINE_INIT_K, descriptor=options.descriptor,
+                                      n_descr=options.n_descr, subsample=options.descr_subsample,
+                                      threads=FINE_INIT_THREADS)
+            timings["init_terms"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,
                          key=shape_key(digest, options), scale=scale, fine=fine,
@@ -369,8 +375,13 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
                 seconds[i] = time.perf_counter() - t0
                 continue
         todo.append((i, mesh, digest, time.perf_counter() - t0))
-    if len(todo) > 1 and jobs > 1 and min(item[1].vertices.shape[0] for item in todo) >= \
-            PARALLEL_MIN_VERTICES:
+    parallel = len(todo) > 1 and jobs > 1 and \
+        min(item[1].vertices.shape[0] for item in todo) >= PARALLEL_MIN_VERTICES
+    if todo:
+        check_shape_memory([mesh.vertices.shape[0] for _, mesh, *_ in todo], options.k,
+                           concurrent=min(jobs, len(todo)) if parallel else 1,
+                           error=InsufficientMemoryError)
+    if parallel:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
         from concurrent.futures.process import BrokenProcessPool
@@ -381,8 +392,11 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
             with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
                 futures = [(i, pool.submit(_prepare_worker, mesh, digest, options, cache,
                                            cache_dir)) for i, mesh, digest, _ in todo]
-                for i, fut in futures:
-                    out[i] = fut.result()
+                # the workers show no bars of their own (two processes would garble them)
+                with stage(f"preparing {len(todo)} shapes in {min(jobs, len(todo))} workers",
+                           progress):
+                    for i, fut in futures:
+                        out[i] = fut.result()
             share = (time.perf_counter() - t0) / len(todo)
             for i, *_, t_load in todo:
                 seconds[i] = t_load + share

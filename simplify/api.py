@@ -13,6 +13,7 @@ from simplify.energy import spectral_energy
 from simplify.engine import COSTS, MIN_COMPONENT_VERTICES, PLACEMENTS, CollapseEngine
 from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
+from simplify.progress import stage
 from simplify.result import Simplification
 from simplify.validation import check_count, is_count, validate_mesh
 
@@ -174,7 +175,8 @@ def simplify_mesh(
     Vu, scale = normalize_area(V, F)
     L, mass = laplacian_operators(Vu, F)
     t0 = time.perf_counter()
-    evals, evecs = laplacian_eigenpairs(L, mass, k)
+    with stage(f"eigensolve ({n:,} vertices, k = {k})", progress):
+        evals, evecs = laplacian_eigenpairs(L, mass, k)
     t_eig = time.perf_counter() - t0
 
     out, reached, t_red = _reduce(Vu, F, n_vertices, cost=cost, placement=placement,
@@ -293,7 +295,8 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
 
     Lw, mass_w = laplacian_operators(Vw, Fw)
     t0 = time.perf_counter()
-    evals_w, evecs_w = laplacian_eigenpairs(Lw, mass_w, k)
+    with stage(f"working eigensolve ({nw:,} vertices, k = {k})", progress):
+        evals_w, evecs_w = laplacian_eigenpairs(Lw, mass_w, k)
     timings["working_eigensolve"] = time.perf_counter() - t0
 
     out, reached, timings["reduction"] = _reduce(
@@ -308,7 +311,8 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
     if fine_spectrum:
         L, mass = laplacian_operators(Vu, F)
         t0 = time.perf_counter()
-        evals, evecs = laplacian_eigenpairs(L, mass, k)
+        with stage(f"eigensolve ({Vu.shape[0]:,} vertices, k = {k})", progress):
+            evals, evecs = laplacian_eigenpairs(L, mass, k)
         timings["eigensolve"] = time.perf_counter() - t0
         R = P
         spectrum_of = "input"

@@ -24,6 +24,7 @@ from fmap_hier.commands._common import (
     shape_options,
 )
 from simplify.errors import MeshError
+from simplify.resources import peak_memory_mb
 
 
 def gt_spec(text: str) -> Any:
@@ -156,6 +157,8 @@ def summary_dict(corr, *, seconds: float, output: Path) -> dict[str, Any]:
         "parameters": corr.parameters, "source_repair": corr.source_repair,
         "target_repair": corr.target_repair, "orientation": corr.orientation,
         "isometry": corr.isometry,
+        # the high-water marks so far: this process, and its largest shape worker
+        "peak_memory_mb": peak_memory_mb(),
     }
     if corr.evaluation is not None:
         d["mean_geodesic_error"] = corr.evaluation.mean_geodesic_error
@@ -235,4 +238,8 @@ def report(corr, args: argparse.Namespace, out: TextIO, *, seconds: float,
     stages["command"] = seconds
     width = max(len(s) for s in stages)
     lines += [f"  {s:<{width}}  {fmt_seconds(v)}" for s, v in stages.items()]
+    mem = peak_memory_mb()
+    lines.append(f"peak memory:  {mem['process']:,.0f} MB"
+                 + (f" (largest shape worker {mem['children']:,.0f} MB)" if mem["children"]
+                    else ""))
     print("\n".join(lines), file=out)

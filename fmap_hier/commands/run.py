@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import TextIO
 
+from fmap_hier.collection import MAX_INTERMEDIATES
 from fmap_hier.commands._common import (
     HelpFormatter,
     add_cache_arguments,
@@ -18,7 +19,7 @@ from fmap_hier.commands._common import (
     repair_options,
     shape_options,
 )
-from fmap_hier.dataset import GT_MODES
+from fmap_hier.dataset import GT_MODES, RunOptions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,6 +70,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "run's other maps outvote (its compositions through shapes matched to "
                         "both of its shapes disagree with it) is replaced by the refined "
                         "composition they agree on (needs two such shapes)")
+    p.add_argument("--collection-intermediates", dest="intermediates", type=int,
+                   choices=range(MAX_INTERMEDIATES + 1), default=RunOptions.intermediates,
+                   metavar="N",
+                   help="before the vote, a pair with fewer than N shapes matched to both of its "
+                        "shapes gets extra matches (one of its shapes with a shape the run pairs "
+                        "with the other), kept in RESULTS_DIR/collection/; non-isometric pairs "
+                        f"get {MAX_INTERMEDIATES}; 0: only the listed pairs vote "
+                        f"(0-{MAX_INTERMEDIATES}; default: %(default)s)")
     add_repair_arguments(p, before="matching them",
                          note="; the options and what changed are recorded in each pair file")
     add_cache_arguments(p, default="RESULTS_DIR/cache, so the results folder is self-contained",
@@ -84,14 +93,14 @@ def _fmt_error(value: float | None) -> str:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.dataset import RunOptions, run_dataset
+    from fmap_hier.dataset import run_dataset
 
     result = run_dataset(
         args.dataset, args.output, pairs=args.pairs, all_pairs=args.all_pairs, gt=args.gt,
         shape=shape_options(args, repair_options(args)), pair=pair_options(args),
         run=RunOptions(jobs=args.jobs, scheduler=args.scheduler, cache=args.cache,
                        cache_dir=args.cache_dir, collection=args.collection,
-                       progress=not args.quiet))
+                       intermediates=args.intermediates, progress=not args.quiet))
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2), file=out)
@@ -117,6 +126,9 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
               f"{len(replaced)} replaced by the map the collection agrees on"
               + (": " + ", ".join(f"{r.source} -> {r.target}" for r in replaced[:8])
                  + (", ..." if len(replaced) > 8 else "") if replaced else ""), file=out)
+    if result.completion_pairs:
+        print(f"             with {len(result.completion_pairs)} extra pair(s) matched for the "
+              "vote (RESULTS_DIR/collection/)", file=out)
     suspects = [r for r in result.pairs if r.suspect]
     if suspects:
         print(f"suspect      {len(suspects)} pair(s) whose map the orientation test flags as "
@@ -134,6 +146,10 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if summary["pair_seconds_mean"] is not None:
         print(f"  {'per pair (mean)':<22}{fmt_seconds(summary['pair_seconds_mean'])}  "
               f"({c['ok']} matched)", file=out)
+    mem = result.peak_memory_mb
+    if mem:
+        print(f"peak memory  {mem['process']:,.0f} MB in this process, {mem['children']:,.0f} MB "
+              "in the largest worker", file=out)
     for row in result.failures:
         print(f"failed       {row.source} -> {row.target}: "
               f"{args.option_spelling.explain(row.reason, row.fixes)}", file=err)

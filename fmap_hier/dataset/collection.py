@@ -12,6 +12,7 @@ were not chosen are deleted; a killed run leaves only temporaries, which the nex
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -20,14 +21,25 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fmap_hier.collection import collection_repair, voted_pairs
+from fmap_hier.collection import (
+    MAX_INTERMEDIATES,
+    collection_repair,
+    completion_pairs,
+    voted_pairs,
+)
 from fmap_hier.dataset.executors import _progress
+from fmap_hier.dataset.files import _is_current
 from fmap_hier.dataset.pairs import pair_file_name
 from fmap_hier.dataset.results import _guarded, orientation_fields
-from fmap_hier.dataset.tasks import _ground_truth_spec
+from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task
+from fmap_hier.storage import attr_text
 from simplify.atomic import temporary_name
 
-__all__ = ["collection_stage"]
+__all__ = ["COMPLETION_DIR", "collection_stage"]
+
+#: Folder of the results folder that keeps the extra pairs matched for the vote
+#: (:func:`fmap_hier.collection.completion_pairs`), in the pair file format, not evaluated.
+COMPLETION_DIR = "collection"
 
 
 def _candidate_task(spec: dict[str, Any]) -> dict[str, Any]:
@@ -89,17 +101,74 @@ def _read_map(path: Path) -> np.ndarray | None:
         return None
 
 
+def _is_nonisometric(path: Path) -> bool:
+    """Whether the pair file says its pair was matched as non-isometric."""
+    try:
+        with h5py.File(path, "r") as fh:
+            return json.loads(attr_text(fh.attrs["isometry"])).get("kind") == "non-isometric"
+    except (OSError, KeyError, ValueError, TypeError, AttributeError):
+        return False
+
+
 def _fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
     return {"status": "failed", "reason": reason, "seconds": 0.0}
 
 
-def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: bool) -> list:
-    """Stage 3 of a dataset run: ``rows`` (the run's :class:`~fmap_hier.dataset.PairRow`
-    list, None for none) after the collection's repairs (module docstring).
+def _completion(maps: dict, run: dict[str, Any], executor: Any, progress: bool
+                ) -> dict[tuple[str, str], np.ndarray]:
+    """The maps of the extra pairs that complete the pairs' intermediates: read from
+    ``RESULTS_DIR/collection/`` when current, else matched now (the pair task, no evaluation).
+    Extra pairs that fail are left out."""
+    results: Path = run["results"]
+    info = run["info"]
+    folder = results / COMPLETION_DIR
+    found: dict[tuple[str, str], np.ndarray] = {}
+    specs = []
+    # Non-isometric pairs' own maps are often wrong, and every composition through another
+    # such map carries its error: their vote needs as many intermediates as a pair uses.
+    want = {p: MAX_INTERMEDIATES if _is_nonisometric(results / run["files"][p])
+            else run["intermediates"] for p in maps}
+    for a, b in completion_pairs(list(maps), want=want):
+        ia, ib = info[a], info[b]
+        out = folder / pair_file_name(a, b)
+        if _is_current(out, run["expected"], ia["hash"], ib["hash"], None, False) \
+                and (m := _read_map(out)) is not None:
+            found[(a, b)] = m
+            continue
+        specs.append({
+            "source": a, "target": b, "source_path": str(ia["path"]),
+            "target_path": str(ib["path"]), "source_hash": ia["hash"],
+            "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
+            "shape": run["shape"], "pair": run["pair"], "expected": run["expected"],
+            "gt": None, "gt_tag": None, "out": str(out), "collection": False,
+            "lock": str(run["locks_dir"] / f"{COMPLETION_DIR}-{pair_file_name(a, b)[:-3]}.lock"),
+            "cache_dir": str(run["cache_dir"]), "results_dir": str(results)})
+    if specs:
+        folder.mkdir(exist_ok=True)
 
-    ``run`` carries the run's settings: ``info`` (per shape: ``path``), ``repair``, ``shape``
-    (prepare_shape keywords), ``pair`` (PairOptions fields), ``gt``, ``dataset``, ``results``,
-    ``cache_dir``, ``locks_dir``.
+    def fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+        return {"status": "failed", "reason": reason}
+
+    with _progress(len(specs), "completion", "pair", progress) as bar:
+        for j, rec in executor.map_unordered(_pair_task, specs, fail):
+            if rec["status"] == "ok":
+                m = _read_map(Path(specs[j]["out"]))
+                if m is not None:
+                    found[(specs[j]["source"], specs[j]["target"])] = m
+            bar.update()
+    return found
+
+
+def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: bool
+                     ) -> tuple[list, list[tuple[str, str]]]:
+    """Stage 3 of a dataset run: ``rows`` (the run's :class:`~fmap_hier.dataset.PairRow`
+    list, None for none) after the collection's repairs (module docstring), and the extra pairs
+    that took part in the vote (:func:`_completion`).
+
+    ``run`` carries the run's settings: ``info`` (per shape: ``path``, ``hash``, ``n``),
+    ``repair``, ``shape`` (prepare_shape keywords), ``pair`` (PairOptions fields),
+    ``expected`` (their pair file parameters), ``gt``, ``dataset``, ``results``,
+    ``cache_dir``, ``locks_dir``, ``intermediates``.
     """
     from fmap_hier.shape import load_mesh
 
@@ -108,8 +177,11 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
             if r is not None and r.status in ("ok", "skipped-existing")}
     maps = {p: m for p, i in done.items()
             if (m := _read_map(results / rows[i].result_file)) is not None}
+    run = {**run, "files": {p: rows[i].result_file for p, i in done.items()}}
+    extra = _completion(maps, run, executor, progress) if run["intermediates"] else {}
+    maps.update(extra)
     if not voted_pairs(list(maps)):
-        return rows
+        return rows, list(extra)
     info = run["info"]
     meshes = {}
     for name in {n for p in maps for n in p}:
@@ -142,6 +214,8 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
         _, choices = collection_repair(maps, meshes, refine)
         promote, targets = [], []
         for p, choice in choices.items():
+            if p not in done:
+                continue  # an extra pair: it voted, and its choice is not kept
             row = rows[done[p]]
             rows[done[p]] = row = replace(row, collection=row.collection or "kept",
                                           seconds=row.seconds + cost[p])
@@ -172,4 +246,4 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
         for paths in files.values():
             for path in paths:
                 path.unlink(missing_ok=True)
-    return rows
+    return rows, list(extra)

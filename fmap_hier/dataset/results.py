@@ -143,6 +143,12 @@ class DatasetRun:
         results_dir, cache_dir: folders used (``cache_dir`` None when it was a temporary one).
         summary_csv, summary_json: the summary files written.
         parameters: the run's options (as in ``summary.json``).
+        completion_pairs: the extra (source, target) pairs matched (or reused) for the
+            collection's vote (:func:`fmap_hier.collection.completion_pairs`), in
+            ``RESULTS_DIR/collection/``.
+        peak_memory_mb: {"process": the calling process's peak RSS, "children": its largest
+            local worker's} in MB at the end of the run (:func:`simplify.resources.
+            peak_memory_mb`; workers of a Dask scheduler are not counted).
     """
 
     pairs: list[PairRow]
@@ -154,6 +160,8 @@ class DatasetRun:
     summary_csv: Path
     summary_json: Path
     parameters: dict[str, Any]
+    completion_pairs: list[tuple[str, str]] = field(default_factory=list)
+    peak_memory_mb: dict[str, float] = field(default_factory=dict)
 
     @property
     def failures(self) -> list[PairRow]:
@@ -200,6 +208,8 @@ class DatasetRun:
             "n_flipped": self.n_flipped,
             "n_suspect": self.n_suspect,
             "n_replaced": sum(r.collection == "replaced" for r in self.pairs),
+            "completion_pairs": [list(p) for p in self.completion_pairs],
+            "peak_memory_mb": self.peak_memory_mb,
             "flip_rule": f"mean_geodesic_error > {FLIP_RATIO:g} x mean_symmetric_geodesic_error",
             "shape_seconds_mean": _mean(computed_shapes),
             "pair_seconds_mean": _mean(computed_pairs),

@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from fmap_hier.cache import NO_CACHE
-from fmap_hier.dataset.collection import collection_stage
+from fmap_hier.cache import NO_CACHE, shape_path
+from fmap_hier.collection import MAX_INTERMEDIATES, MIN_INTERMEDIATES
+from fmap_hier.dataset.collection import COMPLETION_DIR, collection_stage
 from fmap_hier.dataset.executors import _executor, _InProcess, _progress
 from fmap_hier.dataset.files import _existing_row, _is_current, remove_stale_temporaries
 from fmap_hier.dataset.pairs import (
@@ -35,9 +36,11 @@ from fmap_hier.dataset.results import (
 )
 from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task, _read_and_hash, _shape_task
 from fmap_hier.errors import DatasetError
+from fmap_hier.memory import check_shape_memory
 from fmap_hier.pipeline import PairOptions, pair_parameters
-from fmap_hier.shape import ShapeOptions
+from fmap_hier.shape import ShapeOptions, shape_key
 from simplify.errors import FmapHierError, StorageError
+from simplify.resources import peak_memory_mb
 from simplify.validation import check_count, options_or_default
 
 #: Ground-truth modes of a dataset run.
@@ -55,8 +58,15 @@ class RunOptions:
         cache: keep prepared shapes in ``cache_dir`` (False: a temporary folder in the results
             folder, deleted at the end). cache_dir: default ``RESULTS_DIR/cache``.
         collection: after the pairs, repair the maps that the run's other maps outvote
-            (:mod:`fmap_hier.collection`; pairs with fewer than two intermediates are left
-            alone).
+            (:mod:`fmap_hier.collection`).
+        intermediates: with the collection, a pair with fewer intermediates than this (shapes
+            matched to both of its shapes) gets extra matches first, each between one of its
+            shapes and a shape the run pairs with the other (:func:`~fmap_hier.collection.
+            completion_pairs`; kept in ``RESULTS_DIR/collection/``, reused by reruns, not in
+            the summary). Two is the fewest the vote can use; non-isometric pairs (recorded
+            in their pair files) get :data:`~fmap_hier.collection.MAX_INTERMEDIATES`, since
+            their single maps, and so the compositions through them, are often wrong.
+            0: only the listed pairs vote.
         progress: tqdm bars on stderr for each stage.
     """
 
@@ -65,10 +75,13 @@ class RunOptions:
     cache: bool = True
     cache_dir: str | os.PathLike[str] | None = None
     collection: bool = True
+    intermediates: int = MIN_INTERMEDIATES
     progress: bool = True
 
     def __post_init__(self) -> None:
         check_count("jobs", self.jobs, error=DatasetError)
+        check_count("intermediates", self.intermediates, 0, MAX_INTERMEDIATES,
+                    error=DatasetError)
         for name in ("cache", "collection", "progress"):
             if not isinstance(getattr(self, name), bool):
                 raise DatasetError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -145,16 +158,18 @@ def run_dataset(
         except OSError as exc:
             raise StorageError(f"cannot create the cache folder {str(cache_path)!r}: {exc}",
                                fixes=[NO_CACHE]) from exc
-    cleaned = [results, pairs_dir, cache_path]
+    cleaned = [results, pairs_dir, results / COMPLETION_DIR, cache_path]
     for folder in cleaned:
         remove_stale_temporaries(folder)
 
     parameters = {"dataset_dir": str(dataset.resolve()), "gt": gt, "jobs": jobs,
                   "scheduler": scheduler, "shape": shape_opts.as_dict(),
-                  "pair": asdict(pair_opts), "collection": collection}
+                  "pair": asdict(pair_opts), "collection": collection,
+                  "intermediates": run.intermediates if collection else 0}
     expected = pair_parameters(shape_opts, pair_opts)
     shape_kwargs = {"options": shape_opts}  # prepare_shape's keywords in the tasks
     stage_seconds: dict[str, float] = {}
+    completion: list[tuple[str, str]] = []
 
     try:
         # --- stage 0: read + hash every named mesh; decide what is left to do -----------------
@@ -214,6 +229,13 @@ def run_dataset(
             # --- stage 1: shapes ----------------------------------------------------------
             t0 = time.perf_counter()
             needed = list(dict.fromkeys(n for _, s in todo for n in (s["source"], s["target"])))
+            if scheduler is None:
+                # shapes without a cache file are prepared `jobs` at a time on this machine
+                uncached = [info[n]["n"] for n in needed if not shape_path(
+                    cache_path, shape_key(info[n]["hash"], shape_opts)).is_file()]
+                if uncached:
+                    check_shape_memory(uncached, shape_opts.k, concurrent=jobs,
+                                       error=DatasetError)
             shape_specs = [{"name": n, "path": str(info[n]["path"]), "shape": shape_kwargs,
                             "cache_dir": str(cache_path)} for n in needed]
             shape_records: dict[str, dict[str, Any]] = {}
@@ -259,10 +281,12 @@ def run_dataset(
             # --- stage 3: collection --------------------------------------------------------
             if collection:
                 t0 = time.perf_counter()
-                rows = collection_stage(rows, {
+                rows, completion = collection_stage(rows, {
                     "info": info, "repair": shape_opts.repair, "shape": shape_kwargs,
-                    "pair": asdict(pair_opts), "gt": gt, "dataset": dataset, "results": results,
-                    "cache_dir": cache_path, "locks_dir": locks_dir}, executor, progress)
+                    "pair": asdict(pair_opts), "expected": expected, "gt": gt,
+                    "dataset": dataset, "results": results, "cache_dir": cache_path,
+                    "locks_dir": locks_dir, "intermediates": run.intermediates},
+                    executor, progress)
                 stage_seconds["collection"] = time.perf_counter() - t0
         finally:
             executor.close()
@@ -290,7 +314,8 @@ def run_dataset(
                      seconds=time.perf_counter() - t_start, stage_seconds=stage_seconds,
                      results_dir=results, cache_dir=None if temporary_cache else cache_path,
                      summary_csv=results / "summary.csv", summary_json=results / "summary.json",
-                     parameters=parameters)
+                     parameters=parameters, completion_pairs=completion,
+                     peak_memory_mb=peak_memory_mb())
     _write_summaries(run)
     for folder in cleaned:
         if folder.is_dir():

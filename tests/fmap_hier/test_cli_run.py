@@ -73,6 +73,26 @@ def test_run_reports_the_collection_stage_and_turns_it_off(dataset, tmp_path, ca
     assert {p["collection"] for p in summary["pairs"]} == {""}
 
 
+def test_run_completes_a_sparse_pairs_file_for_the_vote(dataset, tmp_path, capsys) -> None:
+    data, cache = dataset
+    star = tmp_path / "star.txt"
+    star.write_text("shape0 shape1\nshape0 shape2\nshape0 shape3\n")
+    argv = ["run", data, "--pairs", star, "--jobs", "1", "--cache-dir", cache, "--quiet",
+            *FAST_ARGS]
+    rc, text, err = _cli([*argv, "-o", tmp_path / "on"], capsys)
+    assert rc == 0, err
+    assert "collection   3 pair(s) checked" in text
+    assert "with 3 extra pair(s) matched for the vote" in text
+    assert len(list((tmp_path / "on" / "collection").glob("*.h5"))) == 3
+    rc, text, err = _cli([*argv, "-o", tmp_path / "off", "--collection-intermediates", "0",
+                          "--json"], capsys)
+    summary = json.loads(text)
+    assert rc == 0 and summary["parameters"]["intermediates"] == 0
+    assert summary["completion_pairs"] == [] and {p["collection"] for p in summary["pairs"]} == {""}
+    rc, _, err = _cli([*argv, "-o", tmp_path / "bad", "--collection-intermediates", "9"], capsys)
+    assert rc == 2 and "--collection-intermediates: invalid choice: 9" in err
+
+
 def test_run_with_a_bad_mesh_exits_1_and_names_it(dataset, tmp_path, capsys) -> None:
     data, cache = dataset
     bad = tmp_path / "data"

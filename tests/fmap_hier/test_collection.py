@@ -14,12 +14,14 @@ from meshes import bilateral_creature
 from fmap_hier.collection import (
     MIN_INTERMEDIATES,
     collection_repair,
+    completion_pairs,
     compose_point_maps,
     intermediates,
     invert_point_map,
     map_disagreement,
     voted_pairs,
 )
+from matching.errors import MatchingError
 
 
 def _collection(n_shapes: int = 5):
@@ -165,3 +167,55 @@ def test_voted_pairs_are_those_with_enough_intermediates() -> None:
     assert voted == {p: intermediates(p, pairs) for p in pairs
                      if len(intermediates(p, pairs)) >= MIN_INTERMEDIATES}
     assert voted == {("a", "b"): ("c", "d")}
+
+
+def _undirected(pairs):
+    return {frozenset(p) for p in pairs}
+
+
+@pytest.mark.parametrize("pairs", [
+    # every 4th pair of a 6-shape class, a star, two classes matched across only
+    [p for i, p in enumerate(itertools.combinations("abcdef", 2)) if i % 4 == 0],
+    [("a", "b"), ("a", "c"), ("a", "d"), ("a", "e")],
+    [(m, g) for m in ("m1", "m2", "m3") for g in ("g1", "g2")],
+])
+def test_completion_gives_every_pair_its_intermediates(pairs) -> None:
+    for want in (1, 2, 3):
+        extra = completion_pairs(pairs, want=want)
+        assert not _undirected(extra) & _undirected(pairs)
+        assert len(_undirected(extra)) == len(extra)  # each once
+        everything = [*pairs, *extra]
+        shapes = {n for p in pairs for n in p}
+        for p in pairs:
+            reachable = len({n for q in pairs for n in q if set(q) & set(p)} - set(p))
+            assert len(intermediates(p, everything)) >= min(want, reachable)
+        assert {n for p in extra for n in p} <= shapes
+    assert completion_pairs(pairs, want=0) == []
+
+
+def test_completion_adds_one_match_per_intermediate_and_never_crosses_unlinked_shapes() -> None:
+    # men matched to gorillas only: a man-man or gorilla-gorilla pair completes each
+    cross = [("m1", "g1"), ("m1", "g2"), ("m2", "g1"), ("m2", "g2")]
+    assert completion_pairs(cross) == [("g1", "g2"), ("m1", "m2")]
+    # two unrelated components: nothing links x, y to a, b, c
+    extra = completion_pairs([("a", "b"), ("b", "c"), ("x", "y")])
+    assert extra == [("a", "c")]
+    assert completion_pairs([("x", "y")]) == []
+
+
+def test_completion_rejects_a_bad_count() -> None:
+    for bad in (-1, 9, 2.0, True):
+        with pytest.raises(MatchingError, match="want"):
+            completion_pairs([("a", "b")], want=bad)
+
+
+def test_completion_counts_can_differ_per_pair() -> None:
+    cross = [("m1", "g1"), ("m1", "g2"), ("m1", "g3"), ("m2", "g1"), ("m2", "g2"),
+             ("m2", "g3")]
+    few = completion_pairs(cross, want=1)
+    assert few == [("g1", "g2"), ("g3", "g1")]  # g1 is then an intermediate of m1/m2 -> g2, g3
+    many = completion_pairs(cross, want={("m1", "g1"): 3})
+    assert many == [("g1", "g2"), ("g1", "g3"), ("m1", "m2")]
+    assert completion_pairs(cross, want={}) == []
+    with pytest.raises(MatchingError, match="want"):
+        completion_pairs(cross, want={("m1", "g1"): -1})

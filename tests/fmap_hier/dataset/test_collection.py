@@ -88,3 +88,83 @@ def test_collection_must_be_a_bool(dataset, tmp_path) -> None:
     data, cache = dataset
     with pytest.raises(DatasetError, match="collection must be True or False"):
         _run(data, tmp_path / "x", cache, collection="yes")
+
+
+STAR = [("shape0", "shape1"), ("shape0", "shape2"), ("shape0", "shape3")]
+
+
+def _star_folder(reference, data: Path, out: Path) -> np.ndarray:
+    """A results folder with the reference's three pairs of shape0 (a star: no pair has an
+    intermediate), shape0 -> shape2 mirrored; returns the mirrored map."""
+    (out / "pairs").mkdir(parents=True)
+    for a, b in STAR:
+        shutil.copy(reference[0] / "pairs" / f"{a}__{b}.h5", out / "pairs")
+    victim = out / "pairs" / VICTIM
+    corr = Correspondence.load(victim)
+    flipped = _mirror(np.asarray(read_mesh(data / "shape0.off")[0]))[corr.p2p]
+    replace(corr, p2p=flipped, collection=None,
+            parameters={k: v for k, v in corr.parameters.items() if k != "collection"}
+            ).save(victim)
+    return flipped
+
+
+def test_a_sparse_pairs_list_is_completed_for_the_vote(reference, dataset, tmp_path) -> None:
+    data, cache = dataset
+    out = tmp_path / "star"
+    flipped = _star_folder(reference, data, out)
+    run = run_with(data, out, pairs=STAR, gt="vts", jobs=1, cache_dir=cache, progress=False,
+                   **FAST)
+    # (0,1) takes shapes 2 and 3 through (1,2) and (1,3); (0,2) then has 1 and takes 3
+    assert run.completion_pairs == [("shape1", "shape2"), ("shape1", "shape3"),
+                                    ("shape2", "shape3")]
+    extra = sorted(p.name for p in (out / "collection").glob("*.h5"))
+    assert extra == ["shape1__shape2.h5", "shape1__shape3.h5", "shape2__shape3.h5"]
+    assert Correspondence.load(out / "collection" / extra[0]).evaluation is None
+    assert [(r.source, r.target) for r in run.pairs] == STAR  # the summary lists the pairs asked
+    row = run.pairs[1]
+    assert row.collection == "replaced" and row.mean_geodesic_error < 0.02
+    assert np.mean(Correspondence.load(out / "pairs" / VICTIM).p2p == flipped) < 0.2
+    summary = json.loads(run.summary_json.read_text())
+    assert summary["completion_pairs"] == [list(p) for p in run.completion_pairs]
+    assert summary["parameters"]["intermediates"] == 2
+
+    # a rerun reuses the extra pairs' files
+    stamps = {name: (out / "collection" / name).stat().st_mtime_ns for name in extra}
+    again = run_with(data, out, pairs=STAR, gt="vts", jobs=1, cache_dir=cache, progress=False,
+                     **FAST)
+    assert again.completion_pairs == run.completion_pairs
+    assert {name: (out / "collection" / name).stat().st_mtime_ns for name in extra} == stamps
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]
+
+
+def test_without_completion_a_sparse_list_is_not_voted_on(reference, dataset, tmp_path) -> None:
+    data, cache = dataset
+    out = tmp_path / "star0"
+    flipped = _star_folder(reference, data, out)
+    run = run_with(data, out, pairs=STAR, gt="vts", jobs=1, cache_dir=cache, progress=False,
+                   intermediates=0, **FAST)
+    assert run.completion_pairs == [] and not (out / "collection").exists()
+    assert [r.collection for r in run.pairs] == ["", "", ""]
+    assert np.array_equal(Correspondence.load(out / "pairs" / VICTIM).p2p, flipped)
+
+
+@pytest.mark.parametrize("value", [-1, 9, 1.5, True])
+def test_intermediates_must_be_a_count_up_to_eight(dataset, tmp_path, value) -> None:
+    data, cache = dataset
+    with pytest.raises(DatasetError, match="intermediates must be an integer in"):
+        _run(data, tmp_path / "x", cache, intermediates=value)
+
+
+def test_a_pair_file_says_whether_its_pair_was_non_isometric(reference, tmp_path) -> None:
+    import h5py
+
+    from fmap_hier.dataset.collection import _is_nonisometric
+
+    path = tmp_path / VICTIM
+    shutil.copy(reference[0] / "pairs" / VICTIM, path)
+    assert not _is_nonisometric(path)  # the generated shapes are near-isometric
+    with h5py.File(path, "r+") as fh:
+        record = json.loads(fh.attrs["isometry"])
+        fh.attrs["isometry"] = json.dumps({**record, "kind": "non-isometric"})
+    assert _is_nonisometric(path)
+    assert not _is_nonisometric(tmp_path / "missing.h5")
