@@ -24,10 +24,13 @@ __all__ = ["BASE_MB", "BYTES_PER_VERTEX", "BYTES_PER_VERTEX_EIGENPAIR", "FEWER_E
 
 #: The interpreter and its libraries, per process.
 BASE_MB = 300.0
-#: Peak bytes per vertex independent of k (mesh, operators, factor, collapse state).
-BYTES_PER_VERTEX = 3000.0
-#: Peak bytes per vertex and eigenpair (Lanczos basis, eigenvectors, restricted basis).
-BYTES_PER_VERTEX_EIGENPAIR = 60.0
+#: Peak bytes per vertex independent of k (mesh, operators, factor, collapse state). Measured
+#: above the base: 3.3 KB at 111,500 vertices (k = 50), 5.6 KB at 222,914 and 6.8 KB at
+#: 891,650 (k = 50, QEM pre-reduction, fine eigenpairs): the factor's fill grows faster than
+#: n, so the constant is the largest size's (an over-estimate for small meshes, which is safe).
+BYTES_PER_VERTEX = 6500.0
+#: Peak bytes per vertex and eigenpair: 7.1 measured at 111,500 vertices (k = 50 → 100).
+BYTES_PER_VERTEX_EIGENPAIR = 8.0
 #: Share of the available memory an estimate may take (the estimate is not exact).
 HEADROOM = 0.9
 

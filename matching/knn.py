@@ -104,7 +104,10 @@ def _scan_cells(query: np.ndarray, reference: np.ndarray, ref_sq: np.ndarray,
     One GEMM per cell, between the queries that probe it and its rows, so the work runs at
     BLAS speed. A compiled scalar loop without fastmath (which the project avoids for
     determinism) measured about 3× slower on cat0 → cat3: 1.14 s for its scan alone against
-    0.43 s for this whole search, 8 cells. Ties go to the lowest row.
+    0.43 s for this whole search, 8 cells. Ties go to the lowest row. The queries of a cell are
+    taken in blocks whose (block × cell) distance matrix stays within a few MB: cells and the
+    queries probing them are uneven, and on a 445,848-vertex pair one unblocked cell product
+    took 10 GB.
     """
     q, n_probe = probes.shape
     m = cell_start.size - 1
@@ -120,15 +123,18 @@ def _scan_cells(query: np.ndarray, reference: np.ndarray, ref_sq: np.ndarray,
         start, stop = cell_start[c], cell_start[c + 1]
         if lo == hi or start == stop:
             continue
-        rows = pair_query[lo:hi]  # distinct: a query probes a cell at most once
-        d = query[rows] @ (-2.0 * reference[start:stop].T)
-        d += ref_sq[None, start:stop]
-        j = np.argmin(d, axis=1)
-        dj = d[np.arange(rows.size), j]
-        gj = j + start
-        better = (dj < best[rows]) | ((dj == best[rows]) & (gj < arg[rows]))
-        best[rows[better]] = dj[better]
-        arg[rows[better]] = gj[better]
+        cell_t = -2.0 * reference[start:stop].T
+        block = max(1, _BLOCK_BYTES // (query.itemsize * (stop - start)))
+        for b in range(lo, hi, block):
+            rows = pair_query[b:min(b + block, hi)]  # distinct: a query probes a cell once
+            d = query[rows] @ cell_t
+            d += ref_sq[None, start:stop]
+            j = np.argmin(d, axis=1)
+            dj = d[np.arange(rows.size), j]
+            gj = j + start
+            better = (dj < best[rows]) | ((dj == best[rows]) & (gj < arg[rows]))
+            best[rows[better]] = dj[better]
+            arg[rows[better]] = gj[better]
     return arg
 
 

@@ -240,6 +240,6 @@ def report(corr, args: argparse.Namespace, out: TextIO, *, seconds: float,
     lines += [f"  {s:<{width}}  {fmt_seconds(v)}" for s, v in stages.items()]
     mem = peak_memory_mb()
     lines.append(f"peak memory:  {mem['process']:,.0f} MB"
-                 + (f" (largest shape worker {mem['children']:,.0f} MB)" if mem["children"]
+                 + (f" (largest child process {mem['children']:,.0f} MB)" if mem["children"]
                     else ""))
     print("\n".join(lines), file=out)

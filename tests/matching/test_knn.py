@@ -28,6 +28,22 @@ def test_partitioned_search_is_exact_when_every_cell_is_probed():
                                   _brute(Q, R))
 
 
+def test_partitioned_search_blocks_large_cells_without_changing_the_result(monkeypatch):
+    # uneven cells: one holds most of the points; a tiny block budget splits every cell's
+    # queries into many blocks, and the answer must not change (nor differ from brute force
+    # when every cell is probed)
+    from matching import knn
+
+    rng = np.random.default_rng(3)
+    Q, R = rng.normal(size=(300, 6)), rng.normal(size=(500, 6))
+    cells = np.where(rng.random(500) < 0.8, 0, rng.integers(1, 6, size=500))
+    whole = partitioned_nearest_neighbors(Q, R, cells, n_probe=2)
+    monkeypatch.setattr(knn, "_BLOCK_BYTES", 512)  # 512 / (8 · ~400 rows) -> 1-row blocks
+    np.testing.assert_array_equal(partitioned_nearest_neighbors(Q, R, cells, n_probe=2), whole)
+    np.testing.assert_array_equal(partitioned_nearest_neighbors(Q, R, cells, n_probe=6),
+                                  _brute(Q, R))
+
+
 def test_partitioned_search_finds_neighbours_in_compact_cells():
     # reference points in 40 tight clusters; labels = cluster; queries near the points
     rng = np.random.default_rng(2)
