@@ -95,6 +95,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="evaluate against ground truth: 'identity' (same vertex order) or "
                         "SOURCE.vts,TARGET.vts[,SOURCE.sym.vts] (1-based rows, row j <-> row j)")
     add_pair_arguments(p)
+    p.add_argument("--jobs", "-j", type=positive_int, default=2, metavar="N",
+                   help="worker processes preparing the two shapes when neither is cached and "
+                        "both have 10,000 vertices or more (1: one after the other, in half the "
+                        "memory) (default: %(default)s)")
     add_repair_arguments(p, before="matching them",
                          note="; the options and what changed are recorded in OUT.h5")
     p.set_defaults(func=run)
@@ -131,7 +135,8 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
         corr = match_fn(source, target, shape=shape_options(args, repair),
                         pair=pair_options(args), gt=getattr(args, "gt", None),
                         cache=args.cache, cache_dir=args.cache_dir,
-                        progress=not (args.quiet or args.json), **extra)
+                        jobs=getattr(args, "jobs", 2), progress=not (args.quiet or args.json),
+                        **extra)
     for w in caught:
         if issubclass(w.category, (CacheWarning, MirroredMapWarning)):
             print(f"{PROG}: warning: {w.message}", file=err)

@@ -9,6 +9,7 @@ import pytest
 
 from fmap_hier.cli import main
 from fmap_hier.correspondence import Correspondence
+from fmap_hier.demo import example_mesh_path
 from simplify.mesh_io import write_mesh
 
 
@@ -118,3 +119,15 @@ def test_a_suspect_map_is_one_warning_line_and_the_pair_kind_is_reported(monkeyp
     line = match_command.isometry_summary(record, {"pair": {"k_init_nonisometric": 30}})
     assert line == ("non-isometric (told by the spectra; spectral distortion 0.310): "
                     "wide-band initial map 30 x 30, fine polish bcicp")
+
+
+def test_match_refuses_work_the_memory_cannot_hold(tmp_path, capsys, monkeypatch) -> None:
+    from fmap_hier import memory
+
+    monkeypatch.setattr(memory, "available_memory_mb", lambda: 10.0)
+    src = example_mesh_path()
+    rc = main(["match", str(src), str(src), "-o", str(tmp_path / "out.h5"), "--no-cache",
+               "--jobs", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "needs about" in err and "--k 50" in err
+    assert not (tmp_path / "out.h5").exists()
