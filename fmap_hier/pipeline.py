@@ -37,7 +37,7 @@ import numpy as np
 from fmap_hier.correspondence import Correspondence, Evaluation
 from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
-from matching.api import REFINEMENTS, fit_initial_map, match_meshes
+from matching.api import REFINEMENTS, MatchResult, fit_initial_map, match_meshes
 from matching.bcicp_fine import bcicp_fine_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.errors import MatchingError, MirroredMapWarning
@@ -236,10 +236,58 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
             raise MatchingError(f"initial_map must hold one {x.name} vertex per {y.name} "
                                 f"vertex, shape ({y.n_vertices},); got {np.shape(initial_map)}")
         initial_map = check_point_map(initial_map, y.n_vertices, x.n_vertices)
-    refine = options.resolved_refine(direct)
-    K = x.options.k
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
+    plan = _plan_pair(x, y, options, direct, initial_map, timings, progress)
+    res = _match_level(x, y, options, plan, timings, progress)
+    fmap, p2p, coarse_fmap, coarse_p2p = _fine_level(x, y, options, plan, res, timings,
+                                                     progress)
+    # here, not in a step: the mirrored-map warning points at match_shapes's caller
+    orientation = orientation_record(x, y, p2p, res.orientation)
+    timings["total"] = time.perf_counter() - t_start
+
+    params = pair_parameters(x.options, options)
+    corr = Correspondence(fmap=fmap, p2p=p2p, coarse_fmap=coarse_fmap, coarse_p2p=coarse_p2p,
+                          source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
+                          target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
+                          timings=timings, source_repair=_report_dict(x.repair_report),
+                          target_repair=_report_dict(y.repair_report), orientation=orientation,
+                          isometry=plan.isometry)
+    if gt is not None:
+        t0 = time.perf_counter()
+        with stage("evaluation against the ground truth", progress):
+            corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
+        corr.timings["evaluate"] = time.perf_counter() - t0
+    return corr
+
+
+@dataclass(frozen=True)
+class _PairPlan:
+    """How :func:`match_shapes` matches a pair, decided before the matching
+    (:func:`_plan_pair`): the refinement, the pair's isometry record (the fine polish adds
+    its ``fine_refine``), the matched size, the initial map and its orientation search."""
+
+    direct: bool
+    refine: str
+    isometry: dict[str, Any]
+    direct_bcicp: bool
+    k_match: int
+    init: _InitSpec
+    meshes: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # matched Vx, Fx, Vy, Fy
+    symmetries: tuple[np.ndarray | None, np.ndarray | None]
+    extras: bool
+    fmap_init: np.ndarray | None
+    fmap_init_21: np.ndarray | None
+    p2p_init: np.ndarray | None
+
+
+def _plan_pair(x: PreparedShape, y: PreparedShape, options: PairOptions, direct: bool,
+               initial_map: np.ndarray | None, timings: dict[str, float],
+               progress: bool) -> _PairPlan:
+    """Step 1 of :func:`match_shapes`: the pair's plan, with the initial maps fitted on the
+    fine meshes (the hierarchy's "fine" init) or carried from ``initial_map``."""
+    refine = options.resolved_refine(direct)
+    K = x.options.k
     isometry = isometry_record(x, y, options)
     # Direct matching of a non-isometric pair: the fine-level BCICP refines the (searched)
     # initial map itself, instead of ZoomOut (which drifts on such pairs).
@@ -271,6 +319,18 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
             if all(s is not None for s in symmetries):
                 # the reverse direction's, for the orientation search's reverse candidate
                 fmap_init_21 = _fine_initial_map(y, x, options, init, timings)
+    return _PairPlan(direct, refine, isometry, direct_bcicp, k_match, init, (Vx, Fx, Vy, Fy),
+                     symmetries, extras, fmap_init, fmap_init_21, p2p_init)
+
+
+def _match_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: _PairPlan,
+                 timings: dict[str, float], progress: bool) -> MatchResult:
+    """Step 2 of :func:`match_shapes`: :func:`matching.match_meshes` on the proxies, or on
+    the fine meshes for direct matching (with the orientation search's second start)."""
+    direct, refine, k_match, init = plan.direct, plan.refine, plan.k_match, plan.init
+    K = x.options.k
+    Vx, Fx, Vy, Fy = plan.meshes
+    symmetries, extras, fmap_init = plan.symmetries, plan.extras, plan.fmap_init
     t0 = time.perf_counter()
     match_samples = options.zoomout_samples
     if match_samples == "proxy":
@@ -299,7 +359,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
                            zoomout_final_iterations=options.zoomout_final_iterations,
                            descriptors1=x.descriptors if cached_descr else None,
                            descriptors2=y.descriptors if cached_descr else None,
-                           fmap_init=fmap_init, fmap_init_21=fmap_init_21, p2p_init=p2p_init,
+                           fmap_init=fmap_init, fmap_init_21=plan.fmap_init_21,
+                           p2p_init=plan.p2p_init,
                            symmetry1=symmetries[0], symmetry2=symmetries[1],
                            search_inits=search_inits,
                            threads=options.threads, progress=progress)
@@ -310,37 +371,31 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     if "orientation_search" in res.timings:
         timings[f"{'' if direct else 'coarse_'}orientation_search"] = \
             res.timings["orientation_search"]
+    return res
 
+
+def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: _PairPlan,
+                res: MatchResult, timings: dict[str, float], progress: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Step 3 of :func:`match_shapes`: the fine map ``(fmap, p2p, coarse_fmap, coarse_p2p)``
+    from the matched one: the fine-level BCICP (direct, non-isometric), the match itself
+    (direct), else lifted and polished."""
+    isometry = plan.isometry
     coarse_fmap = coarse_p2p = None
-    if direct_bcicp:
+    if plan.direct_bcicp:
         t0 = time.perf_counter()
         with blas_threads(options.threads), stage("fine BCICP", progress):
             fmap, p2p = _fine_bcicp(x, y, res.p2p_21)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
-    elif direct:
+    elif plan.direct:
         fmap, p2p = res.fmap_12, res.p2p_21
     else:
         polish = _polish_options(x, y, options, isometry)
         with stage("lift and fine polish", progress):
             fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, polish,
                                                                   timings)
-    orientation = orientation_record(x, y, p2p, res.orientation)
-    timings["total"] = time.perf_counter() - t_start
-
-    params = pair_parameters(x.options, options)
-    corr = Correspondence(fmap=fmap, p2p=p2p, coarse_fmap=coarse_fmap, coarse_p2p=coarse_p2p,
-                          source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
-                          target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
-                          timings=timings, source_repair=_report_dict(x.repair_report),
-                          target_repair=_report_dict(y.repair_report), orientation=orientation,
-                          isometry=isometry)
-    if gt is not None:
-        t0 = time.perf_counter()
-        with stage("evaluation against the ground truth", progress):
-            corr = evaluate_correspondence(corr, x.vertices, x.faces, gt)
-        corr.timings["evaluate"] = time.perf_counter() - t0
-    return corr
+    return fmap, p2p, coarse_fmap, coarse_p2p
 
 
 @dataclass(frozen=True)

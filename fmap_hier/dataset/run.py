@@ -87,6 +87,29 @@ class RunOptions:
                 raise DatasetError(f"{name} must be True or False, got {getattr(self, name)!r}")
 
 
+@dataclass(frozen=True)
+class _RunContext:
+    """What the stages of one :func:`run_dataset` call read: its options and folders."""
+
+    dataset: Path
+    gt: str | None
+    shape_opts: ShapeOptions
+    pair_opts: PairOptions
+    run: RunOptions
+    results: Path
+    pairs_dir: Path
+    locks_dir: Path
+    cache_path: Path
+    temporary_cache: Path | None
+    expected: dict[str, Any]
+    shape_kwargs: dict[str, Any]
+
+    @property
+    def cleaned(self) -> list[Path]:
+        """The folders whose stale temporary files the run removes, at its start and end."""
+        return [self.results, self.pairs_dir, self.results / COMPLETION_DIR, self.cache_path]
+
+
 def run_dataset(
     dataset_dir: str | os.PathLike[str],
     results_dir: str | os.PathLike[str],
@@ -124,6 +147,55 @@ def run_dataset(
         Errors of single shapes or pairs are never raised: they fail their pairs.
     """
     t_start = time.perf_counter()
+    ctx, pair_list, parameters = _start_run(dataset_dir, results_dir, pairs, all_pairs, gt,
+                                            shape, pair, run)
+    run, collection = ctx.run, ctx.run.collection
+    stage_seconds: dict[str, float] = {}
+    completion: list[tuple[str, str]] = []
+
+    try:
+        # --- stage 0: read + hash every named mesh; decide what is left to do -----------------
+        t0 = time.perf_counter()
+        names, info = _read_meshes(ctx, pair_list)
+        rows, todo = _plan_pairs(ctx, pair_list, info)
+        stage_seconds["read"] = time.perf_counter() - t0
+
+        executor = _executor(run.jobs, run.scheduler) if todo or collection else _InProcess()
+        try:
+            # --- stage 1: shapes ----------------------------------------------------------
+            t0 = time.perf_counter()
+            shape_records = _shape_stage(ctx, todo, info, executor)
+            stage_seconds["shapes"] = time.perf_counter() - t0
+
+            # --- stage 2: pairs -----------------------------------------------------------
+            t0 = time.perf_counter()
+            _pair_stage(ctx, todo, shape_records, rows, executor)
+            stage_seconds["pairs"] = time.perf_counter() - t0
+
+            # --- stage 3: collection --------------------------------------------------------
+            if collection:
+                t0 = time.perf_counter()
+                rows, completion = _collection_stage(ctx, rows, info, executor)
+                stage_seconds["collection"] = time.perf_counter() - t0
+        finally:
+            executor.close()
+
+        shape_rows = _shape_rows(names, info, shape_records)
+    finally:
+        if ctx.temporary_cache is not None:
+            shutil.rmtree(ctx.temporary_cache, ignore_errors=True)
+
+    return _finish_run(ctx, rows, shape_rows, t_start, stage_seconds, parameters, completion)
+
+
+def _start_run(dataset_dir: str | os.PathLike[str], results_dir: str | os.PathLike[str],
+               pairs: str | os.PathLike[str] | Sequence[tuple[str, str]] | None,
+               all_pairs: bool, gt: str | None, shape: ShapeOptions | None,
+               pair: PairOptions | None, run: RunOptions | None
+               ) -> tuple[_RunContext, list[tuple[str, str]], dict[str, Any]]:
+    """The checks and set-up of :func:`run_dataset` (its arguments): its context, the pair
+    list and the summary's ``parameters``; the folders made and their stale temporaries
+    removed."""
     dataset = Path(dataset_dir)
     if not dataset.is_dir():
         raise DatasetError(f"dataset folder not found: {str(dataset)!r}")
@@ -133,183 +205,30 @@ def run_dataset(
     pair_opts = replace(options_or_default(pair, PairOptions, "pair", error=DatasetError),
                         threads=1)
     run = options_or_default(run, RunOptions, "run", error=DatasetError)
-    jobs, scheduler, cache, cache_dir = run.jobs, run.scheduler, run.cache, run.cache_dir
-    collection, progress = run.collection, run.progress
     pair_list = _normalise_pairs(pairs, all_pairs, dataset)
 
-    results = Path(results_dir)
-    pairs_dir, locks_dir = results / "pairs", results / ".locks"
-    try:
-        for folder in (results, pairs_dir, locks_dir):
-            folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create the results folder {str(results)!r}: {exc}") from exc
-    results = results.resolve()
-    pairs_dir, locks_dir = results / "pairs", results / ".locks"
-    temporary_cache = None
-    if not cache:
-        temporary_cache = results / f".tmp-cache-{os.getpid()}-{secrets.token_hex(4)}"
-        temporary_cache.mkdir()
-        cache_path = temporary_cache
-    else:
-        cache_path = Path(cache_dir).resolve() if cache_dir is not None else results / "cache"
-        try:
-            cache_path.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise StorageError(f"cannot create the cache folder {str(cache_path)!r}: {exc}",
-                               fixes=[NO_CACHE]) from exc
-    cleaned = [results, pairs_dir, results / COMPLETION_DIR, cache_path]
-    for folder in cleaned:
+    results, temporary_cache, cache_path = _results_folders(Path(results_dir), run)
+    ctx = _RunContext(dataset, gt, shape_opts, pair_opts, run, results, results / "pairs",
+                      results / ".locks", cache_path, temporary_cache,
+                      expected=pair_parameters(shape_opts, pair_opts),
+                      shape_kwargs={"options": shape_opts})  # prepare_shape's keywords (tasks)
+    for folder in ctx.cleaned:
         remove_stale_temporaries(folder)
 
-    parameters = {"dataset_dir": str(dataset.resolve()), "gt": gt, "jobs": jobs,
-                  "scheduler": scheduler, "shape": shape_opts.as_dict(),
+    collection = run.collection
+    parameters = {"dataset_dir": str(dataset.resolve()), "gt": gt, "jobs": run.jobs,
+                  "scheduler": run.scheduler, "shape": shape_opts.as_dict(),
                   "pair": asdict(pair_opts), "collection": collection,
                   "intermediates": run.intermediates if collection else 0}
-    expected = pair_parameters(shape_opts, pair_opts)
-    shape_kwargs = {"options": shape_opts}  # prepare_shape's keywords in the tasks
-    stage_seconds: dict[str, float] = {}
-    completion: list[tuple[str, str]] = []
+    return ctx, pair_list, parameters
 
-    try:
-        # --- stage 0: read + hash every named mesh; decide what is left to do -----------------
-        t0 = time.perf_counter()
-        names = list(dict.fromkeys(name for pair in pair_list for name in pair))
-        info: dict[str, dict[str, Any]] = {}
-        with _progress(len(names), "read", "mesh", progress) as bar:
-            for name in names:
-                path = _resolve_mesh(dataset, name)
-                entry: dict[str, Any] = {"path": path}
-                if path is None:
-                    entry["reason"] = (f"no mesh file {name}{{{','.join(MESH_EXTENSIONS)}}} in "
-                                       f"{dataset}")
-                else:
-                    try:
-                        entry["n"], entry["hash"] = _read_and_hash(path, shape_opts.repair)
-                    except Exception as exc:
-                        entry.update(_failure(exc))
-                info[name] = entry
-                bar.update()
 
-        rows: list[PairRow | None] = [None] * len(pair_list)
-        todo: list[tuple[int, dict[str, Any]]] = []
-        for i, (a, b) in enumerate(pair_list):
-            ia, ib = info[a], info[b]
-            bad = [(f"{role} {name}", e) for role, name, e in
-                   (("source", a, ia), ("target", b, ib)) if "reason" in e]
-            if bad:
-                rows[i] = PairRow(a, b, "failed", **_failures(bad),
-                                  n_source=ia.get("n"), n_target=ib.get("n"))
-                continue
-            out = pairs_dir / pair_file_name(a, b)
-            gt_tag = gt
-            if _is_current(out, expected, ia["hash"], ib["hash"], gt_tag, collection):
-                try:
-                    rows[i] = _existing_row(out, a, b, results)
-                    continue
-                except (OSError, KeyError, ValueError):
-                    pass  # unreadable after all: redo it
-            gt_arg, problem = _ground_truth_spec(gt, dataset, a, b, ia["n"], ib["n"])
-            if problem:
-                rows[i] = PairRow(a, b, "failed", reason=problem, n_source=ia["n"],
-                                  n_target=ib["n"])
-                continue
-            todo.append((i, {
-                "source": a, "target": b, "source_path": str(ia["path"]),
-                "target_path": str(ib["path"]), "source_hash": ia["hash"],
-                "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
-                "shape": shape_kwargs, "pair": asdict(pair_opts), "expected": expected,
-                "gt": gt_arg, "gt_tag": gt_tag, "out": str(out), "collection": collection,
-                "lock": str(locks_dir / f"{pair_file_name(a, b)[:-3]}.lock"),
-                "cache_dir": str(cache_path), "results_dir": str(results)}))
-        stage_seconds["read"] = time.perf_counter() - t0
-
-        executor = _executor(jobs, scheduler) if todo or collection else _InProcess()
-        try:
-            # --- stage 1: shapes ----------------------------------------------------------
-            t0 = time.perf_counter()
-            needed = list(dict.fromkeys(n for _, s in todo for n in (s["source"], s["target"])))
-            if scheduler is None:
-                # shapes without a cache file are prepared `jobs` at a time on this machine
-                uncached = [info[n]["n"] for n in needed if not shape_path(
-                    cache_path, shape_key(info[n]["hash"], shape_opts)).is_file()]
-                if uncached:
-                    check_shape_memory(uncached, shape_opts.k, concurrent=jobs,
-                                       error=DatasetError)
-            shape_specs = [{"name": n, "path": str(info[n]["path"]), "shape": shape_kwargs,
-                            "cache_dir": str(cache_path)} for n in needed]
-            shape_records: dict[str, dict[str, Any]] = {}
-
-            def shape_fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
-                return {"name": spec["name"], "status": "failed", "reason": reason,
-                        "seconds": 0.0, "warnings": []}
-
-            with _progress(len(shape_specs), "shapes", "shape", progress) as bar:
-                for i, rec in executor.map_unordered(_shape_task, shape_specs, shape_fail):
-                    shape_records[shape_specs[i]["name"]] = rec
-                    bar.update()
-            stage_seconds["shapes"] = time.perf_counter() - t0
-
-            # --- stage 2: pairs -----------------------------------------------------------
-            t0 = time.perf_counter()
-            specs = []
-            for i, spec in todo:
-                a, b = spec["source"], spec["target"]
-                bad = [(f"{role} {name}", shape_records[name])
-                       for role, name in (("source", a), ("target", b))
-                       if shape_records[name]["status"] == "failed"]
-                if bad:
-                    rows[i] = PairRow(a, b, "failed", **_failures(bad),
-                                      n_source=spec["n_source"], n_target=spec["n_target"])
-                else:
-                    specs.append((i, spec))
-
-            def pair_fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
-                return {"source": spec["source"], "target": spec["target"], "status": "failed",
-                        "reason": reason, "n_source": spec["n_source"],
-                        "n_target": spec["n_target"]}
-
-            with _progress(len(specs), "pairs", "pair", progress) as bar:
-                for j, rec in executor.map_unordered(_pair_task, [s for _, s in specs],
-                                                     pair_fail):
-                    rec = {key: rec[key] for key in rec if key != "flipped"}
-                    rec["warnings"] = tuple(rec.get("warnings", ()))
-                    rows[specs[j][0]] = PairRow(**rec)
-                    bar.update()
-            stage_seconds["pairs"] = time.perf_counter() - t0
-
-            # --- stage 3: collection --------------------------------------------------------
-            if collection:
-                t0 = time.perf_counter()
-                rows, completion = collection_stage(rows, {
-                    "info": info, "repair": shape_opts.repair, "shape": shape_kwargs,
-                    "pair": asdict(pair_opts), "expected": expected, "gt": gt,
-                    "dataset": dataset, "results": results, "cache_dir": cache_path,
-                    "locks_dir": locks_dir, "intermediates": run.intermediates},
-                    executor, progress)
-                stage_seconds["collection"] = time.perf_counter() - t0
-        finally:
-            executor.close()
-
-        shape_rows = []
-        for name in names:
-            e, rec = info[name], shape_records.get(name)
-            if "reason" in e:
-                shape_rows.append(ShapeRow(name, str(e["path"] or ""), "failed", e["reason"],
-                                           fixes=tuple(e.get("fixes", ()))))
-            elif rec is None:
-                shape_rows.append(ShapeRow(name, str(e["path"]), "not-needed",
-                                           n_vertices=e["n"], mesh_hash=e["hash"]))
-            else:
-                shape_rows.append(ShapeRow(
-                    name, str(e["path"]), rec["status"], rec["reason"], rec["seconds"],
-                    rec.get("n_vertices", e["n"]), rec.get("mesh_hash", e["hash"]),
-                    rec.get("timings", {}), tuple(rec.get("warnings", ())),
-                    tuple(rec.get("fixes", ()))))
-    finally:
-        if temporary_cache is not None:
-            shutil.rmtree(temporary_cache, ignore_errors=True)
-
+def _finish_run(ctx: _RunContext, rows: list[PairRow | None], shape_rows: list[ShapeRow],
+                t_start: float, stage_seconds: dict[str, float], parameters: dict[str, Any],
+                completion: list[tuple[str, str]]) -> DatasetRun:
+    """The run's :class:`DatasetRun` (started at ``t_start``), its summaries written and the
+    temporary files left in its folders removed."""
+    results, temporary_cache, cache_path = ctx.results, ctx.temporary_cache, ctx.cache_path
     run = DatasetRun(pairs=[r for r in rows if r is not None], shapes=shape_rows,
                      seconds=time.perf_counter() - t_start, stage_seconds=stage_seconds,
                      results_dir=results, cache_dir=None if temporary_cache else cache_path,
@@ -317,10 +236,195 @@ def run_dataset(
                      parameters=parameters, completion_pairs=completion,
                      peak_memory_mb=peak_memory_mb())
     _write_summaries(run)
-    for folder in cleaned:
+    for folder in ctx.cleaned:
         if folder.is_dir():
             remove_stale_temporaries(folder, include_own=True)
     return run
+
+
+def _results_folders(results: Path, run: RunOptions) -> tuple[Path, Path | None, Path]:
+    """Create the results folder (``pairs/``, ``.locks/``) and the shape cache's; returns
+    ``(results folder, resolved; the temporary cache folder or None; the cache folder)``."""
+    pairs_dir, locks_dir = results / "pairs", results / ".locks"
+    try:
+        for folder in (results, pairs_dir, locks_dir):
+            folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"cannot create the results folder {str(results)!r}: {exc}") from exc
+    results = results.resolve()
+    temporary_cache = None
+    if not run.cache:
+        temporary_cache = results / f".tmp-cache-{os.getpid()}-{secrets.token_hex(4)}"
+        temporary_cache.mkdir()
+        cache_path = temporary_cache
+    else:
+        cache_dir = run.cache_dir
+        cache_path = Path(cache_dir).resolve() if cache_dir is not None else results / "cache"
+        try:
+            cache_path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StorageError(f"cannot create the cache folder {str(cache_path)!r}: {exc}",
+                               fixes=[NO_CACHE]) from exc
+    return results, temporary_cache, cache_path
+
+
+def _read_meshes(ctx: _RunContext, pair_list: list[tuple[str, str]]
+                 ) -> tuple[list[str], dict[str, dict[str, Any]]]:
+    """Stage 0, first part: the names of the run's meshes (first use order) and, per name, its
+    ``path`` and either ``n`` and ``hash`` or the ``reason`` (and fixes) it cannot be read."""
+    names = list(dict.fromkeys(name for pair in pair_list for name in pair))
+    info: dict[str, dict[str, Any]] = {}
+    with _progress(len(names), "read", "mesh", ctx.run.progress) as bar:
+        for name in names:
+            path = _resolve_mesh(ctx.dataset, name)
+            entry: dict[str, Any] = {"path": path}
+            if path is None:
+                entry["reason"] = (f"no mesh file {name}{{{','.join(MESH_EXTENSIONS)}}} in "
+                                   f"{ctx.dataset}")
+            else:
+                try:
+                    entry["n"], entry["hash"] = _read_and_hash(path, ctx.shape_opts.repair)
+                except Exception as exc:
+                    entry.update(_failure(exc))
+            info[name] = entry
+            bar.update()
+    return names, info
+
+
+def _plan_pairs(ctx: _RunContext, pair_list: list[tuple[str, str]],
+                info: dict[str, dict[str, Any]]
+                ) -> tuple[list[PairRow | None], list[tuple[int, dict[str, Any]]]]:
+    """Stage 0, second part: the row of each pair that is decided already (failed mesh or
+    ground truth, current pair file), None for the others, and the others' pair task specs
+    (with their index in ``pair_list``)."""
+    gt, collection, results = ctx.gt, ctx.run.collection, ctx.results
+    rows: list[PairRow | None] = [None] * len(pair_list)
+    todo: list[tuple[int, dict[str, Any]]] = []
+    for i, (a, b) in enumerate(pair_list):
+        ia, ib = info[a], info[b]
+        bad = [(f"{role} {name}", e) for role, name, e in
+               (("source", a, ia), ("target", b, ib)) if "reason" in e]
+        if bad:
+            rows[i] = PairRow(a, b, "failed", **_failures(bad),
+                              n_source=ia.get("n"), n_target=ib.get("n"))
+            continue
+        out = ctx.pairs_dir / pair_file_name(a, b)
+        gt_tag = gt
+        if _is_current(out, ctx.expected, ia["hash"], ib["hash"], gt_tag, collection):
+            try:
+                rows[i] = _existing_row(out, a, b, results)
+                continue
+            except (OSError, KeyError, ValueError):
+                pass  # unreadable after all: redo it
+        gt_arg, problem = _ground_truth_spec(gt, ctx.dataset, a, b, ia["n"], ib["n"])
+        if problem:
+            rows[i] = PairRow(a, b, "failed", reason=problem, n_source=ia["n"],
+                              n_target=ib["n"])
+            continue
+        todo.append((i, {
+            "source": a, "target": b, "source_path": str(ia["path"]),
+            "target_path": str(ib["path"]), "source_hash": ia["hash"],
+            "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
+            "shape": ctx.shape_kwargs, "pair": asdict(ctx.pair_opts), "expected": ctx.expected,
+            "gt": gt_arg, "gt_tag": gt_tag, "out": str(out), "collection": collection,
+            "lock": str(ctx.locks_dir / f"{pair_file_name(a, b)[:-3]}.lock"),
+            "cache_dir": str(ctx.cache_path), "results_dir": str(results)}))
+    return rows, todo
+
+
+def _shape_fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+    return {"name": spec["name"], "status": "failed", "reason": reason,
+            "seconds": 0.0, "warnings": []}
+
+
+def _shape_stage(ctx: _RunContext, todo: list[tuple[int, dict[str, Any]]],
+                 info: dict[str, dict[str, Any]], executor: Any) -> dict[str, dict[str, Any]]:
+    """Stage 1: prepare (or read from the cache) the shapes of the pairs to do; their records
+    by name."""
+    shape_opts, cache_path, jobs = ctx.shape_opts, ctx.cache_path, ctx.run.jobs
+    needed = list(dict.fromkeys(n for _, s in todo for n in (s["source"], s["target"])))
+    if ctx.run.scheduler is None:
+        # shapes without a cache file are prepared `jobs` at a time on this machine
+        uncached = [info[n]["n"] for n in needed if not shape_path(
+            cache_path, shape_key(info[n]["hash"], shape_opts)).is_file()]
+        if uncached:
+            check_shape_memory(uncached, shape_opts.k, concurrent=jobs,
+                               error=DatasetError)
+    shape_specs = [{"name": n, "path": str(info[n]["path"]), "shape": ctx.shape_kwargs,
+                    "cache_dir": str(cache_path)} for n in needed]
+    shape_records: dict[str, dict[str, Any]] = {}
+    with _progress(len(shape_specs), "shapes", "shape", ctx.run.progress) as bar:
+        for i, rec in executor.map_unordered(_shape_task, shape_specs, _shape_fail):
+            shape_records[shape_specs[i]["name"]] = rec
+            bar.update()
+    return shape_records
+
+
+def _pair_fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+    return {"source": spec["source"], "target": spec["target"], "status": "failed",
+            "reason": reason, "n_source": spec["n_source"],
+            "n_target": spec["n_target"]}
+
+
+def _pair_stage(ctx: _RunContext, todo: list[tuple[int, dict[str, Any]]],
+                shape_records: dict[str, dict[str, Any]], rows: list[PairRow | None],
+                executor: Any) -> None:
+    """Stage 2: match the pairs to do whose shapes were prepared, filling their ``rows`` (and
+    those of the pairs whose shapes failed)."""
+    specs = []
+    for i, spec in todo:
+        a, b = spec["source"], spec["target"]
+        bad = [(f"{role} {name}", shape_records[name])
+               for role, name in (("source", a), ("target", b))
+               if shape_records[name]["status"] == "failed"]
+        if bad:
+            rows[i] = PairRow(a, b, "failed", **_failures(bad),
+                              n_source=spec["n_source"], n_target=spec["n_target"])
+        else:
+            specs.append((i, spec))
+    with _progress(len(specs), "pairs", "pair", ctx.run.progress) as bar:
+        for j, rec in executor.map_unordered(_pair_task, [s for _, s in specs],
+                                             _pair_fail):
+            rec = {key: rec[key] for key in rec if key != "flipped"}
+            rec["warnings"] = tuple(rec.get("warnings", ()))
+            rows[specs[j][0]] = PairRow(**rec)
+            bar.update()
+
+
+def _collection_stage(ctx: _RunContext, rows: list[PairRow | None],
+                      info: dict[str, dict[str, Any]], executor: Any
+                      ) -> tuple[list[PairRow | None], list[tuple[str, str]]]:
+    """Stage 3: :func:`fmap_hier.dataset.collection.collection_stage` with the run's
+    settings."""
+    run = ctx.run
+    return collection_stage(rows, {
+        "info": info, "repair": ctx.shape_opts.repair, "shape": ctx.shape_kwargs,
+        "pair": asdict(ctx.pair_opts), "expected": ctx.expected, "gt": ctx.gt,
+        "dataset": ctx.dataset, "results": ctx.results, "cache_dir": ctx.cache_path,
+        "locks_dir": ctx.locks_dir, "intermediates": run.intermediates},
+        executor, run.progress)
+
+
+def _shape_rows(names: list[str], info: dict[str, dict[str, Any]],
+                shape_records: dict[str, dict[str, Any]]) -> list[ShapeRow]:
+    """The summary's row of each mesh: unreadable, not needed (every pair of it was decided
+    in stage 0) or as stage 1 prepared it."""
+    shape_rows = []
+    for name in names:
+        e, rec = info[name], shape_records.get(name)
+        if "reason" in e:
+            shape_rows.append(ShapeRow(name, str(e["path"] or ""), "failed", e["reason"],
+                                       fixes=tuple(e.get("fixes", ()))))
+        elif rec is None:
+            shape_rows.append(ShapeRow(name, str(e["path"]), "not-needed",
+                                       n_vertices=e["n"], mesh_hash=e["hash"]))
+        else:
+            shape_rows.append(ShapeRow(
+                name, str(e["path"]), rec["status"], rec["reason"], rec["seconds"],
+                rec.get("n_vertices", e["n"]), rec.get("mesh_hash", e["hash"]),
+                rec.get("timings", {}), tuple(rec.get("warnings", ())),
+                tuple(rec.get("fixes", ()))))
+    return shape_rows
 
 
 def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None
