@@ -22,6 +22,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from fmap_hier import __version__
 from fmap_hier.commands import COMMANDS
 from fmap_hier.commands._common import PROG, HelpFormatter, OptionSpelling, example_mesh_path
 from simplify.errors import FmapHierError
@@ -31,8 +32,6 @@ __all__ = ["PROG", "build_parser", "command_parser", "example_mesh_path", "main"
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``fmap-hier`` command."""
-    from fmap_hier import __version__
-
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Functional maps on spectrum-preserving coarse proxies of triangle meshes.",

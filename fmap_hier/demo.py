@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simplify.api import simplify_mesh
 from simplify.mesh_io import read_mesh
 
 __all__ = ["DemoPair", "bend", "demo_pair", "example_mesh_path"]
@@ -72,8 +73,6 @@ def demo_pair(*, n_target: int = 2500, angle: float = 0.9, seed: int = 0) -> Dem
     """Make the demo pair (module docstring); deterministic for a given seed."""
     import igl
     from scipy.spatial import cKDTree
-
-    from simplify.api import simplify_mesh
 
     V1, F1 = read_mesh(example_mesh_path())
     Vs, Fs = igl.upsample(V1, F1)

@@ -26,9 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from fmap_hier.colored_ply import coordinate_colors, scalar_colors, transfer_colors
+from matching.evaluation import plot_cumulative_curves
+from simplify import simplify_mesh
 from simplify.atomic import save_png
 from simplify.engine import COST_NAMES
-from simplify.errors import FmapHierError, StorageError
+from simplify.errors import FmapHierError, SimplificationWarning, StorageError
+from simplify.report import spectral_report
+from simplify.validation import boundary_edges
 
 __all__ = [
     "QualityCurves",
@@ -154,10 +158,6 @@ def quality_curves(V: np.ndarray, F: np.ndarray, sizes: Sequence[float], *,
     """
     import warnings
 
-    from simplify import simplify_mesh
-    from simplify.errors import SimplificationWarning
-    from simplify.report import spectral_report
-
     n = int(np.shape(V)[0])
     targets = _target_sizes(sizes, n)
     costs = tuple(costs)
@@ -253,8 +253,6 @@ def plot_error_curves(curves: Mapping[str, np.ndarray], path: str | os.PathLike[
     Delegates to :func:`matching.evaluation.plot_cumulative_curves` (the same curve computation
     and figure as the matching benchmarks).
     """
-    from matching.evaluation import plot_cumulative_curves
-
     path = Path(path)
     if not path.parent.is_dir():
         raise StorageError(f"cannot write {str(path)!r}: directory {str(path.parent)!r} does "
@@ -294,8 +292,6 @@ def view_rotation(V: np.ndarray, *, up: str = "y", elev: float = 15.0,
 
 
 def _is_closed(F: np.ndarray, n: int) -> bool:
-    from simplify.validation import boundary_edges
-
     return len(boundary_edges(F)) == 0
 
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from fmap_hier import cache as shape_cache
 from fmap_hier.errors import InsufficientMemoryError
 from fmap_hier.memory import check_shape_memory
 from fmap_hier.shape_data import (  # noqa: F401  (re-exported: their historic home)
@@ -46,6 +47,8 @@ from matching.descriptors import descriptors
 from matching.spectrum import Spectrum, mesh_spectrum
 from matching.symmetry import self_symmetry
 from matching.zoomout import farthest_point_sampling
+from simplify import mesh_io  # its readers looked up at call time: tests stand in for them
+from simplify.api import simplify_mesh
 from simplify.errors import MeshError, SimplificationError
 from simplify.operators import normalize_area, vertex_masses
 from simplify.progress import stage
@@ -119,8 +122,6 @@ def load_mesh(source: Any, *, name: str | None = None, drop_unreferenced: bool =
         MeshError: missing, unreadable or invalid mesh; an invalid mesh that the repair would
             fix carries the fix :data:`REPAIR`, errors of a file name it.
     """
-    from simplify import mesh_io  # looked up at call time: tests stand in for the reader
-
     t0 = time.perf_counter()
     options = RepairOptions.coerce(repair)
     path = None
@@ -166,8 +167,6 @@ def load_mesh(source: Any, *, name: str | None = None, drop_unreferenced: bool =
 def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: str,
                   digest: str | None = None, progress: bool = False) -> PreparedShape:
     """Run the per-shape stage on a validated mesh (no cache)."""
-    from simplify.api import simplify_mesh
-
     digest = digest or mesh_hash(V, F)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
@@ -305,7 +304,6 @@ def _with_load(shape: PreparedShape, mesh: LoadedMesh) -> PreparedShape:
 def _prepare_loaded(mesh: LoadedMesh, digest: str, options: ShapeOptions, *, cache: bool,
                     cache_dir: Any, progress: bool) -> PreparedShape:
     """:func:`prepare_shape` after the mesh was loaded (:func:`load_mesh`) and hashed."""
-    from fmap_hier import cache as shape_cache
 
     def compute() -> PreparedShape:
         return compute_shape(mesh.vertices, mesh.faces, options, name=mesh.label,
@@ -354,8 +352,6 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
         The shapes, and the wall seconds each took (its own preparation, or its share of the
         parallel batch).
     """
-    from fmap_hier import cache as shape_cache
-
     names = list(names) if names is not None else [None] * len(sources)
     check_count("jobs", jobs)
     options = options_or_default(options, ShapeOptions, "options")

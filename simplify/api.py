@@ -15,7 +15,7 @@ from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.progress import stage
 from simplify.result import Simplification
-from simplify.validation import check_count, is_count, validate_mesh
+from simplify.validation import check_count, connected_components, is_count, validate_mesh
 
 #: μ = MASS_WEIGHT_SCALE · K · w: with M-orthonormal bases at unit area E grows like K³ and the
 #: mass term like K², so this keeps one w meaningful across K (w = 1 ↔ μ = 10⁶ at K = 100).
@@ -244,8 +244,6 @@ def _coarse_spectrum(out, k: int):
 
 
 def _count_components(F: np.ndarray, n: int) -> int:
-    from simplify.validation import connected_components
-
     return int(np.unique(connected_components(F, n)).size)
 
 

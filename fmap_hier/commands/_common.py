@@ -8,6 +8,10 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from fmap_hier.demo import example_mesh_path
+from fmap_hier.pipeline import FINE_REFINES, INITS, LIFTS, PAIR_KINDS, PairOptions
+from fmap_hier.shape import ShapeOptions
+from fmap_hier.storage import write_text_atomic
+from matching.api import REFINEMENTS
 from simplify.engine import COST_NAMES
 from simplify.errors import (
     Fix,
@@ -16,6 +20,7 @@ from simplify.errors import (
     StorageError,
     describe_fixes,
 )
+from simplify.repair import NONMANIFOLD_EDGE_MODES, RepairOptions
 
 __all__ = ["COSTS", "PROG", "HelpFormatter", "OptionSpelling", "add_cache_arguments",
            "add_repair_arguments", "add_shape_pair_arguments", "check_output",
@@ -103,16 +108,6 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
     """The per-shape and per-pair options that ``match``, ``demo`` and ``run`` share, with the
     defaults of :class:`fmap_hier.shape.ShapeOptions` and
     :class:`fmap_hier.pipeline.PairOptions`."""
-    from fmap_hier.pipeline import (
-        FINE_REFINES,
-        INITS,
-        LIFTS,
-        PAIR_KINDS,
-        PairOptions,
-    )
-    from fmap_hier.shape import ShapeOptions
-    from matching.api import REFINEMENTS
-
     shape, pair = ShapeOptions(), PairOptions()
     p.add_argument("--coarse", type=non_negative_int, default=shape.coarse, metavar="N",
                    help="proxy size in vertices; 0 matches the fine meshes directly (the "
@@ -171,8 +166,6 @@ def check_output(path: Path, *inputs: Path) -> None:
 def write_vts(path: Path, indices: Iterable[int]) -> None:
     """Write a ``.vts`` file atomically: the 0-based ``indices`` (n,), one 1-based index per
     line (the ground-truth convention of :func:`matching.evaluation.read_vts`)."""
-    from fmap_hier.storage import write_text_atomic
-
     write_text_atomic(path, "".join(f"{int(i) + 1}\n" for i in indices))
 
 
@@ -202,8 +195,6 @@ def add_repair_arguments(p: argparse.ArgumentParser, *, before: str | None,
     group is opt-in, behind a ``--repair`` switch, and ``note`` ends its description. None
     (the ``repair`` command, which always repairs): the options alone.
     """
-    from simplify.repair import NONMANIFOLD_EDGE_MODES, RepairOptions
-
     defaults = RepairOptions()
     if before is None:
         group = p.add_argument_group("repair options")
@@ -242,16 +233,12 @@ PAIR_ARGUMENTS = ("refine", "fine_refine", "lift", "k_lift", "regularization", "
 def shape_options(args: argparse.Namespace, repair=None):
     """The :class:`fmap_hier.shape.ShapeOptions` of the command line (``repair``: the
     :func:`repair_options`)."""
-    from fmap_hier.shape import ShapeOptions
-
     return ShapeOptions(**{name: getattr(args, name) for name in SHAPE_ARGUMENTS
                            if hasattr(args, name)}, repair=repair)
 
 
 def pair_options(args: argparse.Namespace):
     """The :class:`fmap_hier.pipeline.PairOptions` of the command line."""
-    from fmap_hier.pipeline import PairOptions
-
     return PairOptions(**{name: getattr(args, name) for name in PAIR_ARGUMENTS
                           if hasattr(args, name)})
 
@@ -263,8 +250,6 @@ def repair_options(args: argparse.Namespace):
     Raises:
         SimplificationError: a repair option given without ``--repair``.
     """
-    from simplify.repair import RepairOptions
-
     defaults = RepairOptions()
     given = {"nonmanifold_edges": args.nonmanifold_edges,
              "min_component_vertices": args.min_component_vertices,

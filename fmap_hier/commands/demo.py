@@ -7,9 +7,14 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from fmap_hier import demo as demo_meshes  # demo_pair looked up at the call: tests replace it
+from fmap_hier.colored_ply import write_correspondence_meshes
 from fmap_hier.commands._common import HelpFormatter, write_vts
 from fmap_hier.commands.match import add_pair_arguments, report, run_match
+from fmap_hier.pipeline import match
+from fmap_hier.plots import plot_correspondence
 from simplify.errors import StorageError
+from simplify.mesh_io import write_mesh
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,17 +42,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.demo import demo_pair
-    from fmap_hier.pipeline import match
-    from simplify.mesh_io import write_mesh
-
     folder = Path(args.output_dir)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StorageError(f"cannot create the output folder {str(folder)!r}: {exc}") from exc
     t0 = time.perf_counter()
-    pair = demo_pair()
+    pair = demo_meshes.demo_pair()
     write_mesh(folder / "source.obj", pair.V1, pair.F1)
     write_mesh(folder / "target.obj", pair.V2, pair.F2)
     write_vts(folder / "source.vts", pair.gt_source)
@@ -58,9 +59,6 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     result = corr.save(folder / "result.h5")
     written = ["source.obj", "target.obj", "source.vts", "target.vts", "result.h5"]
     if not args.no_pictures:
-        from fmap_hier.colored_ply import write_correspondence_meshes
-        from fmap_hier.plots import plot_correspondence
-
         plot_correspondence(pair.V1, pair.F1, pair.V2, pair.F2, corr.p2p,
                             folder / "correspondence.png")
         write_correspondence_meshes(folder / "spot", pair.V1, pair.F1, pair.V2, pair.F2, corr.p2p)

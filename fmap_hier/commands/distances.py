@@ -22,6 +22,8 @@ from typing import TextIO
 
 import numpy as np
 
+from fmap_hier import __version__
+from fmap_hier.colored_ply import scalar_colors, write_colored_mesh
 from fmap_hier.commands._common import (
     COSTS,
     PROG,
@@ -31,7 +33,19 @@ from fmap_hier.commands._common import (
     int_at_least,
     non_negative_int,
 )
-from simplify.errors import FmapHierError, MeshError, StorageError
+from fmap_hier.plots import plot_scalar_field
+from fmap_hier.proxy_distances import proxy_distances, proxy_hks, proxy_spectrum
+from fmap_hier.storage import load_simplification, read_attributes, sha256_file, write_hdf5_atomic
+from simplify import mesh_io, simplify_mesh
+from simplify.eigen import laplacian_eigenpairs
+from simplify.errors import FmapHierError, MeshError, SimplificationWarning, StorageError
+from simplify.operators import laplacian_operators, normalize_area
+from simplify.spectral_distances import (
+    default_diffusion_time,
+    heat_kernel_signature,
+    hks_times,
+    spectral_distances,
+)
 
 FORMAT = "fmap-hier/spectral-values"
 FORMAT_VERSION = 1
@@ -152,8 +166,6 @@ def _check_dest(label: str, dest: str | None, mesh_path: Path) -> None:
 def write_values(path: str | os.PathLike[str], values: np.ndarray, *, sources: np.ndarray | None,
                  times: np.ndarray | None, attrs: dict) -> Path:
     """Write the output file (layout: module docstring) atomically."""
-    from fmap_hier import __version__
-    from fmap_hier.storage import write_hdf5_atomic
 
     def fill(fh) -> None:
         fh.create_dataset("values", data=np.asarray(values, dtype=np.float64))
@@ -171,8 +183,6 @@ def write_values(path: str | os.PathLike[str], values: np.ndarray, *, sources: n
 
 
 def _load_proxy(path: str, mesh_path: Path, n: int):
-    from fmap_hier.storage import load_simplification, read_attributes, sha256_file
-
     simp = load_simplification(path)
     if simp.n_fine != n:
         raise StorageError(f"--proxy {path!r} simplifies a mesh of {simp.n_fine} vertices, but "
@@ -207,18 +217,6 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             raise FmapHierError("--kind diffusion takes one time --t T")
     if args.proxy is not None and args.coarse is not None:
         raise FmapHierError("give --coarse M or --proxy FILE, not both")
-
-    from fmap_hier.proxy_distances import proxy_distances, proxy_hks, proxy_spectrum
-    from simplify import mesh_io, simplify_mesh
-    from simplify.eigen import laplacian_eigenpairs
-    from simplify.errors import SimplificationWarning
-    from simplify.operators import laplacian_operators, normalize_area
-    from simplify.spectral_distances import (
-        default_diffusion_time,
-        heat_kernel_signature,
-        hks_times,
-        spectral_distances,
-    )
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -307,12 +305,8 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     attrs.update({f"timing_{s}": np.float64(v) for s, v in timings.items()})
     write_values(args.output, values, sources=sources, times=times, attrs=attrs)
     if args.ply:
-        from fmap_hier.colored_ply import scalar_colors, write_colored_mesh
-
         write_colored_mesh(args.ply, V, F, scalar_colors(values[show]))
     if args.png:
-        from fmap_hier.plots import plot_scalar_field
-
         label = (f"HKS, t = {times[show]:.3g}" if args.kind == "hks"
                  else f"{args.kind} distance from vertex {int(sources[show])}")
         where = "on the mesh" if not coarse else f"on a {coarse}-vertex {cost} proxy"

@@ -10,7 +10,8 @@ from typing import TextIO
 import numpy as np
 
 from fmap_hier.commands._common import HelpFormatter
-from fmap_hier.dataset import GT_MODES
+from fmap_hier.dataset import FLIP_RATIO, GT_MODES, DatasetError, evaluate_results
+from fmap_hier.plots import plot_error_curves, read_result_errors
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,9 +65,6 @@ def _symmetric_errors(results: Path, rows) -> np.ndarray | None:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.dataset import FLIP_RATIO, DatasetError, evaluate_results
-    from fmap_hier.plots import plot_error_curves, read_result_errors
-
     results = Path(args.results)
     rows = evaluate_results(results, gt=args.gt, dataset_dir=args.dataset,
                             cache_dir=args.cache_dir, force=args.force,

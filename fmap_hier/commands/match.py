@@ -23,7 +23,11 @@ from fmap_hier.commands._common import (
     repair_options,
     shape_options,
 )
+from fmap_hier.errors import CacheWarning
+from fmap_hier.pipeline import match
+from matching.errors import MirroredMapWarning
 from simplify.errors import MeshError
+from simplify.repair import RepairReport
 from simplify.resources import peak_memory_mb
 
 
@@ -105,8 +109,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.pipeline import match
-
     out_path = Path(args.output)
     src, tgt = Path(args.source), Path(args.target)
     for path in (src, tgt):
@@ -127,9 +129,6 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
     """Call :func:`fmap_hier.pipeline.match` with the command-line options; the cache's
     warnings (a stale or corrupt file being rebuilt) and a suspect map's warning go to ``err``
     as one line each."""
-    from fmap_hier.errors import CacheWarning
-    from matching.errors import MirroredMapWarning
-
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CacheWarning)
         corr = match_fn(source, target, shape=shape_options(args, repair),
@@ -148,8 +147,6 @@ def run_match(match_fn, source, target, args: argparse.Namespace, err: TextIO, *
 def repair_summary(report: dict[str, Any]) -> str:
     """One line of what a repair changed (a :class:`simplify.repair.RepairReport` as a dict,
     as a result file records it)."""
-    from simplify.repair import RepairReport
-
     return "; ".join(line.strip() for line in RepairReport(**report).lines()[1:-1])
 
 

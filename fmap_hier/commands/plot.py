@@ -8,9 +8,19 @@ from typing import TextIO
 
 import numpy as np
 
+from fmap_hier.colored_ply import write_correspondence_meshes
 from fmap_hier.commands._common import HelpFormatter, example_mesh_path, positive_int
+from fmap_hier.plots import (
+    plot_correspondence,
+    plot_error_curves,
+    plot_fmap,
+    plot_quality_curves,
+    quality_curves,
+    read_result_errors,
+)
 from simplify.engine import COST_NAMES
 from simplify.errors import FmapHierError, MeshError, StorageError
+from simplify.mesh_io import read_mesh
 
 
 def _sizes(text: str) -> list[float]:
@@ -149,8 +159,6 @@ def _read_dataset(path: str, name: str) -> tuple[np.ndarray, dict]:
 
 
 def _mesh(arg: str):
-    from simplify.mesh_io import read_mesh
-
     path = example_mesh_path() if arg == "example" else Path(arg)
     if not path.is_file():
         raise MeshError(f"mesh not found: {arg!r}")
@@ -158,8 +166,6 @@ def _mesh(arg: str):
 
 
 def run_fmap(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.plots import plot_fmap
-
     _check_png(args.output)
     C, attrs = _read_dataset(args.file, args.dataset)
     if C.ndim != 2:
@@ -173,8 +179,6 @@ def run_fmap(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
 
 def run_quality(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.plots import plot_quality_curves, quality_curves
-
     _check_png(args.output)
     bad = [c for c in args.costs if c not in COST_NAMES]
     if bad or not args.costs:
@@ -195,8 +199,6 @@ def run_quality(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
 
 def run_errors(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.plots import plot_error_curves, read_result_errors
-
     _check_png(args.output)
     if args.labels is not None and len(args.labels) != len(args.dirs):
         raise FmapHierError(f"--labels gives {len(args.labels)} labels for {len(args.dirs)} "
@@ -219,8 +221,6 @@ def run_errors(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
 
 def run_correspondence(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.plots import plot_correspondence
-
     _check_png(args.output)
     V1, F1 = _mesh(args.source)
     V2, F2 = _mesh(args.target)
@@ -237,8 +237,6 @@ def run_correspondence(args: argparse.Namespace, out: TextIO, err: TextIO) -> in
     names = (str(attrs.get("source_name") or Path(args.source).stem),
              str(attrs.get("target_name") or Path(args.target).stem))
     if args.ply_prefix:
-        from fmap_hier.colored_ply import write_correspondence_meshes
-
         prefix = Path(args.ply_prefix)
         if not prefix.parent.is_dir():
             raise StorageError(f"--ply-prefix directory does not exist: {str(prefix.parent)!r}")

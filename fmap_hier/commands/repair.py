@@ -19,7 +19,9 @@ from fmap_hier.commands._common import (
     repair_options,
     write_vts,
 )
+from fmap_hier.shape import load_mesh
 from simplify.errors import MeshError, StorageError
+from simplify.mesh_io import SUPPORTED_EXTENSIONS, write_mesh
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,8 +67,6 @@ def _check_paths(mesh: Path, outputs: list[Path]) -> None:
             written (folder missing, a folder, the input itself, two outputs the same file, an
             extension that is no mesh format).
     """
-    from simplify.mesh_io import SUPPORTED_EXTENSIONS
-
     if not mesh.is_file():
         raise MeshError(f"input mesh not found (or not a file): {str(mesh)!r}")
     for path in outputs:
@@ -79,9 +79,6 @@ def _check_paths(mesh: Path, outputs: list[Path]) -> None:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.shape import load_mesh
-    from simplify.mesh_io import write_mesh
-
     t0 = time.perf_counter()
     mesh_path, out_path = Path(args.mesh), Path(args.output)
     map_path = Path(args.vertex_map) if args.vertex_map else None

@@ -19,7 +19,7 @@ from fmap_hier.commands._common import (
     repair_options,
     shape_options,
 )
-from fmap_hier.dataset import GT_MODES, RunOptions
+from fmap_hier.dataset import GT_MODES, RunOptions, run_dataset
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -93,8 +93,6 @@ def _fmt_error(value: float | None) -> str:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.dataset import run_dataset
-
     result = run_dataset(
         args.dataset, args.output, pairs=args.pairs, all_pairs=args.all_pairs, gt=args.gt,
         shape=shape_options(args, repair_options(args)), pair=pair_options(args),

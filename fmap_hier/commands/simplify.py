@@ -8,6 +8,7 @@ import warnings
 from pathlib import Path
 from typing import TextIO
 
+import simplify  # simplify.simplify_mesh looked up at the call: the CLI tests stub it
 from fmap_hier.commands._common import (
     COSTS,
     PROG,
@@ -20,6 +21,9 @@ from fmap_hier.commands._common import (
     positive_int,
     repair_options,
 )
+from fmap_hier.shape import load_mesh
+from fmap_hier.storage import save_simplification, sha256_file
+from simplify import mesh_io
 from simplify.errors import MeshError, SimplificationError, SimplificationWarning, StorageError
 from simplify.report import spectral_report
 from simplify.result import Simplification
@@ -113,8 +117,6 @@ def _prereduce_arg(text: str) -> str | int | None:
 
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from fmap_hier.storage import save_simplification, sha256_file
-
     t_start = time.perf_counter()
     mesh_path = example_mesh_path() if args.mesh == "example" else Path(args.mesh)
     out_path = Path(args.output)
@@ -134,11 +136,6 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             raise StorageError(f"{label} would overwrite the input mesh {str(mesh_path)!r}")
     if args.mesh_out and Path(args.mesh_out).resolve() == out_path.resolve():
         raise StorageError("--mesh-out and --output name the same file")
-
-    # Lazy, and after the cheap checks: the CLI must import (and report usage errors) even where
-    # the engine cannot be imported.
-    from fmap_hier.shape import load_mesh
-    from simplify import mesh_io, simplify_mesh
 
     repair = repair_options(args)
     t0 = time.perf_counter()
@@ -166,7 +163,7 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SimplificationWarning)
-        result = simplify_mesh(V, F, n_target, cost=args.cost, k=args.k,
+        result = simplify.simplify_mesh(V, F, n_target, cost=args.cost, k=args.k,
                                placement=args.placement, mass_weight=args.mass_weight,
                                progress=not args.quiet,
                                **({} if getattr(args, "prereduce", "auto") == "auto"

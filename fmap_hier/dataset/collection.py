@@ -27,13 +27,17 @@ from fmap_hier.collection import (
     completion_pairs,
     voted_pairs,
 )
+from fmap_hier.correspondence import Correspondence
 from fmap_hier.dataset.executors import _progress
 from fmap_hier.dataset.files import _is_current
 from fmap_hier.dataset.pairs import pair_file_name
 from fmap_hier.dataset.results import _guarded, orientation_fields
 from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task
-from fmap_hier.storage import attr_text
+from fmap_hier.pipeline import PairOptions, evaluate_correspondence, match_shapes
+from fmap_hier.shape import load_mesh, prepare_shape
+from fmap_hier.storage import attr_text, file_lock
 from simplify.atomic import temporary_name
+from simplify.threads import blas_threads
 
 __all__ = ["COMPLETION_DIR", "collection_stage"]
 
@@ -44,9 +48,6 @@ COMPLETION_DIR = "collection"
 
 def _candidate_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Refine one composed initial map into a candidate file; returns its point map."""
-    from fmap_hier.pipeline import PairOptions, match_shapes
-    from fmap_hier.shape import prepare_shape
-    from simplify.threads import blas_threads
 
     def work() -> dict[str, Any]:
         with blas_threads(1):
@@ -63,11 +64,6 @@ def _candidate_task(spec: dict[str, Any]) -> dict[str, Any]:
 
 def _promote_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Evaluate a chosen candidate and put it in place of the pair file; returns its row."""
-    from fmap_hier.correspondence import Correspondence
-    from fmap_hier.pipeline import evaluate_correspondence
-    from fmap_hier.shape import load_mesh
-    from fmap_hier.storage import file_lock
-    from simplify.threads import blas_threads
 
     def work() -> dict[str, Any]:
         corr = Correspondence.load(spec["candidate"])
@@ -170,8 +166,6 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
     ``expected`` (their pair file parameters), ``gt``, ``dataset``, ``results``,
     ``cache_dir``, ``locks_dir``, ``intermediates``.
     """
-    from fmap_hier.shape import load_mesh
-
     results: Path = run["results"]
     done = {(r.source, r.target): i for i, r in enumerate(rows)
             if r is not None and r.status in ("ok", "skipped-existing")}

@@ -10,6 +10,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from fmap_hier.correspondence import read_parameters
 from fmap_hier.dataset.results import PairRow, orientation_fields
 from fmap_hier.storage import attr_text
 
@@ -67,8 +68,6 @@ def _is_current(path: Path, expected: dict[str, Any], source_hash: str, target_h
     """Whether the pair file ``path`` holds the result of these parameters and meshes (and an
     evaluation against ``gt_tag`` when one is asked for); a map the collection stage put there
     counts only for a run with that stage."""
-    from fmap_hier.correspondence import read_parameters
-
     found = read_parameters(path)
     if found is None:
         return False

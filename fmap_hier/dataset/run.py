@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from fmap_hier.cache import NO_CACHE, shape_path
+from fmap_hier.cache import NO_CACHE, load_shape, shape_path
 from fmap_hier.collection import MAX_INTERMEDIATES, MIN_INTERMEDIATES
+from fmap_hier.correspondence import Correspondence
 from fmap_hier.dataset.collection import COMPLETION_DIR, collection_stage
 from fmap_hier.dataset.executors import _executor, _InProcess, _progress
 from fmap_hier.dataset.files import _existing_row, _is_current, remove_stale_temporaries
@@ -37,8 +38,8 @@ from fmap_hier.dataset.results import (
 from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task, _read_and_hash, _shape_task
 from fmap_hier.errors import DatasetError
 from fmap_hier.memory import check_shape_memory
-from fmap_hier.pipeline import PairOptions, pair_parameters
-from fmap_hier.shape import ShapeOptions, shape_key
+from fmap_hier.pipeline import PairOptions, evaluate_correspondence, pair_parameters
+from fmap_hier.shape import ShapeOptions, load_mesh, mesh_hash, shape_key
 from simplify.errors import FmapHierError, StorageError
 from simplify.resources import peak_memory_mb
 from simplify.validation import check_count, options_or_default
@@ -432,8 +433,6 @@ def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None
     """The validated source mesh of a result: from the dataset (loaded as the run loaded it,
     repaired when it was, and checked against the stored hash), else from the shape cache;
     DatasetError when neither has it."""
-    from fmap_hier.shape import load_mesh, mesh_hash, shape_key
-
     tried = []
     if dataset is not None:
         path = _resolve_mesh(dataset, corr.source_name)
@@ -446,8 +445,6 @@ def _source_mesh(corr, dataset: Path | None, cache_dir: Path | None
         else:
             tried.append(f"no {corr.source_name} mesh in {dataset}")
     if cache_dir is not None and cache_dir.is_dir():
-        from fmap_hier.cache import load_shape
-
         try:
             options = ShapeOptions(**corr.parameters["shape"])
         except (KeyError, TypeError, FmapHierError):
@@ -477,9 +474,6 @@ def evaluate_results(results_dir: str | os.PathLike[str], *, gt: str | None = No
         One :class:`PairRow` per pair file (sorted by file name) with status "ok" (it had an
         evaluation), "evaluated" (evaluated now), "not-evaluated" (no ``gt``) or "failed".
     """
-    from fmap_hier.correspondence import Correspondence
-    from fmap_hier.pipeline import evaluate_correspondence
-
     results = Path(results_dir)
     pairs_dir = results / "pairs"
     if not pairs_dir.is_dir():

@@ -11,15 +11,15 @@ from typing import Any
 
 from fmap_hier.dataset.files import _existing_row, _is_current
 from fmap_hier.dataset.results import _failure, _guarded, _warning_texts, orientation_fields
-from fmap_hier.pipeline import PairOptions
+from fmap_hier.pipeline import PairOptions, match_shapes
+from fmap_hier.shape import load_mesh, mesh_hash, prepare_shape
 from fmap_hier.storage import file_lock
 from simplify.repair import RepairOptions
+from simplify.threads import blas_threads
 
 
 def _shape_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Prepare one shape into the cache; returns a small record (never the arrays)."""
-    from fmap_hier.shape import prepare_shape
-    from simplify.threads import blas_threads
 
     def work() -> dict[str, Any]:
         with blas_threads(1):
@@ -34,10 +34,6 @@ def _shape_task(spec: dict[str, Any]) -> dict[str, Any]:
 
 def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Match one pair and write its result file; returns the summary row as a dict."""
-    from fmap_hier.pipeline import match_shapes
-    from fmap_hier.shape import prepare_shape
-    from simplify.threads import blas_threads
-
     t0 = time.perf_counter()
     out = Path(spec["out"])
     row = {"source": spec["source"], "target": spec["target"], "n_source": spec["n_source"],
@@ -97,7 +93,5 @@ def _ground_truth_spec(gt: str | None, dataset: Path, source: str, target: str,
 
 def _read_and_hash(path: Path, repair: RepairOptions | None) -> tuple[int, str]:
     """Vertex count and hash of the mesh that a shape task prepares from ``path``."""
-    from fmap_hier.shape import load_mesh, mesh_hash
-
     mesh = load_mesh(path, repair=repair)
     return int(mesh.vertices.shape[0]), mesh_hash(mesh.vertices, mesh.faces)

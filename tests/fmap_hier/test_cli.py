@@ -21,7 +21,7 @@ import scipy.sparse as sp
 from meshes import icosphere, write_off
 
 import simplify
-from fmap_hier.cli import main
+from fmap_hier.cli import build_parser, main
 from fmap_hier.storage import load_simplification, read_attributes, sha256_file
 from simplify.errors import SimplificationError, SimplificationWarning
 from simplify.result import Simplification
@@ -140,6 +140,7 @@ def _tiny_result(n_target: int, *, reached: bool = True) -> Simplification:
 @pytest.fixture
 def stub_engine(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
     """Replace read_mesh/write_mesh/simplify_mesh by stubs; record their calls."""
+    build_parser()  # every command module imported first, so that none binds a stub for good
     calls: dict[str, Any] = {"written": []}
     try:
         from simplify import mesh_io
