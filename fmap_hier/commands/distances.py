@@ -196,6 +196,57 @@ def _load_proxy(path: str, mesh_path: Path, n: int):
 
 def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     t_start = time.perf_counter()
+    mesh_path = _check_arguments(args)
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    V, F = mesh_io.read_mesh(mesh_path)
+    timings["read"] = time.perf_counter() - t0
+    n = V.shape[0]
+    sources = None if args.source is None else np.asarray(args.source, dtype=np.int64)
+    if sources is not None and sources.max() >= n:
+        raise FmapHierError(f"--source {int(sources.max())} is out of range: the mesh has {n} "
+                            f"vertices (valid indices 0..{n - 1})")
+    coarse = 600 if args.coarse is None and args.proxy is None else args.coarse
+    k = 100 if args.k is None else args.k
+
+    proxy, fine_evals, fine_evecs, coarse, cost, k = _spectrum(args, mesh_path, V, F, coarse, k,
+                                                               timings, err)
+
+    t0 = time.perf_counter()
+    values, times = _values(args, proxy, fine_evals, fine_evecs, sources)
+    timings["evaluate"] = time.perf_counter() - t0
+
+    show = args.show if args.show is not None else (
+        values.shape[0] // 2 if args.kind == "hks" else 0)
+    if show >= values.shape[0]:
+        raise FmapHierError(f"--show {show}: there are only {values.shape[0]} rows of values")
+
+    t0 = time.perf_counter()
+    attrs = {"kind": args.kind, "n_vertices": np.int64(n), "coarse": np.int64(coarse),
+             "cost": cost, "lift": args.lift if coarse else "none", "k": np.int64(k),
+             "input_file": mesh_path.name}
+    attrs.update({f"timing_{s}": np.float64(v) for s, v in timings.items()})
+    write_values(args.output, values, sources=sources, times=times, attrs=attrs)
+    if args.ply:
+        write_colored_mesh(args.ply, V, F, scalar_colors(values[show]))
+    if args.png:
+        label = (f"HKS, t = {times[show]:.3g}" if args.kind == "hks"
+                 else f"{args.kind} distance from vertex {int(sources[show])}")
+        where = "on the mesh" if not coarse else f"on a {coarse}-vertex {cost} proxy"
+        plot_scalar_field(V, F, values[show], args.png, title=f"{label} ({where})",
+                          marks=None if sources is None else sources[show:show + 1],
+                          up=args.up)
+    timings["write"] = time.perf_counter() - t0
+    timings["command"] = time.perf_counter() - t_start
+
+    if not args.quiet:
+        _print_summary(out, args, n, sources, times, coarse, cost, k, values, timings)
+    return 0
+
+
+def _check_arguments(args: argparse.Namespace) -> Path:
+    """The input mesh's path, after the checks of the arguments that need no computation."""
     mesh_path = example_mesh_path() if args.mesh == "example" else Path(args.mesh)
     if not mesh_path.is_file():
         raise MeshError(f"input mesh not found: {str(mesh_path)!r}")
@@ -217,21 +268,17 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             raise FmapHierError("--kind diffusion takes one time --t T")
     if args.proxy is not None and args.coarse is not None:
         raise FmapHierError("give --coarse M or --proxy FILE, not both")
+    return mesh_path
 
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    V, F = mesh_io.read_mesh(mesh_path)
-    timings["read"] = time.perf_counter() - t0
+
+def _spectrum(args: argparse.Namespace, mesh_path: Path, V: np.ndarray, F: np.ndarray,
+              coarse: int, k: int, timings: dict[str, float], err: TextIO):
+    """What the values are computed from: ``(proxy, fine_evals, fine_evecs, coarse, cost,
+    k)``, the proxy's spectrum (:func:`~fmap_hier.proxy_distances.proxy_spectrum`; read with
+    ``--proxy``, else simplified) or, with ``--coarse 0``, None and the mesh's eigenpairs."""
     n = V.shape[0]
-    sources = None if args.source is None else np.asarray(args.source, dtype=np.int64)
-    if sources is not None and sources.max() >= n:
-        raise FmapHierError(f"--source {int(sources.max())} is out of range: the mesh has {n} "
-                            f"vertices (valid indices 0..{n - 1})")
-    coarse = 600 if args.coarse is None and args.proxy is None else args.coarse
-    k = 100 if args.k is None else args.k
-
     t0 = time.perf_counter()
-    proxy = None
+    proxy = fine_evecs = None
     if args.proxy is not None:
         simp = _load_proxy(args.proxy, mesh_path, n)
         fine_evals = simp.fine_eigenvalues
@@ -272,8 +319,14 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         proxy = proxy_spectrum(simp, fine_vertices=V if args.lift == "barycentric" else None)
         timings["proxy"] = time.perf_counter() - t1
         coarse, cost = simp.n_coarse, simp.cost
+    return proxy, fine_evals, fine_evecs, coarse, cost, k
 
-    t0 = time.perf_counter()
+
+def _values(args: argparse.Namespace, proxy, fine_evals: np.ndarray,
+            fine_evecs: np.ndarray | None, sources: np.ndarray | None
+            ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The values (one row per source or HKS time) and the times (None: the commute and
+    biharmonic distances have none)."""
     if args.kind == "hks":
         times = np.asarray(args.t) if args.t is not None else hks_times(fine_evals, 5)
         if proxy is None:
@@ -290,47 +343,25 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         else:
             values = proxy_distances(proxy, sources, kind=args.kind, t=t,
                                      source_map=args.lift, lift=args.lift)
-    values = np.ascontiguousarray(values)
-    timings["evaluate"] = time.perf_counter() - t0
+    return np.ascontiguousarray(values), times
 
-    show = args.show if args.show is not None else (
-        values.shape[0] // 2 if args.kind == "hks" else 0)
-    if show >= values.shape[0]:
-        raise FmapHierError(f"--show {show}: there are only {values.shape[0]} rows of values")
 
-    t0 = time.perf_counter()
-    attrs = {"kind": args.kind, "n_vertices": np.int64(n), "coarse": np.int64(coarse),
-             "cost": cost, "lift": args.lift if coarse else "none", "k": np.int64(k),
-             "input_file": mesh_path.name}
-    attrs.update({f"timing_{s}": np.float64(v) for s, v in timings.items()})
-    write_values(args.output, values, sources=sources, times=times, attrs=attrs)
-    if args.ply:
-        write_colored_mesh(args.ply, V, F, scalar_colors(values[show]))
-    if args.png:
-        label = (f"HKS, t = {times[show]:.3g}" if args.kind == "hks"
-                 else f"{args.kind} distance from vertex {int(sources[show])}")
-        where = "on the mesh" if not coarse else f"on a {coarse}-vertex {cost} proxy"
-        plot_scalar_field(V, F, values[show], args.png, title=f"{label} ({where})",
-                          marks=None if sources is None else sources[show:show + 1],
-                          up=args.up)
-    timings["write"] = time.perf_counter() - t0
-    timings["command"] = time.perf_counter() - t_start
-
-    if not args.quiet:
-        lines = [
-            f"input:      {args.mesh} ({n} vertices)",
-            f"computed:   {args.kind} " + (f"from {sources.size} source(s)" if sources is not None
-                                           else f"at {times.size} time(s)")
-            + (f", t = {', '.join(f'{x:.4g}' for x in times)}" if times is not None else ""),
-            "where:      " + ("on the input mesh" if not coarse else
-                              f"on a {coarse}-vertex {cost} proxy, lifted by {args.lift}"),
-            f"eigenpairs: K = {k}",
-            f"values:     {values.shape[0]} x {values.shape[1]}, range "
-            f"[{values.min():.4g}, {values.max():.4g}]",
-            f"output:     {args.output}" + "".join(f", {x}" for x in (args.ply, args.png) if x),
-            "timings (s):",
-        ]
-        width = max(len(s) for s in timings)
-        lines += [f"  {s:<{width}}  {fmt_seconds(v)}" for s, v in timings.items()]
-        print("\n".join(lines), file=out)
-    return 0
+def _print_summary(out: TextIO, args: argparse.Namespace, n: int, sources: np.ndarray | None,
+                   times: np.ndarray | None, coarse: int, cost: str, k: int,
+                   values: np.ndarray, timings: dict[str, float]) -> None:
+    lines = [
+        f"input:      {args.mesh} ({n} vertices)",
+        f"computed:   {args.kind} " + (f"from {sources.size} source(s)" if sources is not None
+                                       else f"at {times.size} time(s)")
+        + (f", t = {', '.join(f'{x:.4g}' for x in times)}" if times is not None else ""),
+        "where:      " + ("on the input mesh" if not coarse else
+                          f"on a {coarse}-vertex {cost} proxy, lifted by {args.lift}"),
+        f"eigenpairs: K = {k}",
+        f"values:     {values.shape[0]} x {values.shape[1]}, range "
+        f"[{values.min():.4g}, {values.max():.4g}]",
+        f"output:     {args.output}" + "".join(f", {x}" for x in (args.ply, args.png) if x),
+        "timings (s):",
+    ]
+    width = max(len(s) for s in timings)
+    lines += [f"  {s:<{width}}  {fmt_seconds(v)}" for s, v in timings.items()]
+    print("\n".join(lines), file=out)

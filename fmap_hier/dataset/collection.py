@@ -23,6 +23,7 @@ import numpy as np
 
 from fmap_hier.collection import (
     MAX_INTERMEDIATES,
+    CollectionChoice,
     collection_repair,
     completion_pairs,
     voted_pairs,
@@ -206,38 +207,48 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
 
     try:
         _, choices = collection_repair(maps, meshes, refine)
-        promote, targets = [], []
-        for p, choice in choices.items():
-            if p not in done:
-                continue  # an extra pair: it voted, and its choice is not kept
-            row = rows[done[p]]
-            rows[done[p]] = row = replace(row, collection=row.collection or "kept",
-                                          seconds=row.seconds + cost[p])
-            if not choice.replaced:
-                continue
-            a, b = p
-            gt_arg, _ = _ground_truth_spec(run["gt"], run["dataset"], a, b, row.n_source,
-                                           row.n_target)
-            name = pair_file_name(a, b)
-            promote.append({"candidate": str(files[p][choice.candidate - 1]),
-                            "out": str(results / "pairs" / name), "gt": gt_arg,
-                            "gt_tag": run["gt"], "source_path": str(info[a]["path"]),
-                            "repair": run["repair"], "record": choice.as_record(),
-                            "lock": str(run["locks_dir"] / f"{name[:-3]}.lock")})
-            targets.append(done[p])
-        for j, rec in executor.map_unordered(_promote_task, promote, _fail):
-            row = rows[targets[j]]
-            if rec["status"] == "ok":
-                fields = {k: rec[k] for k in ("mean_geodesic_error", "orientation_score",
-                                              "mean_symmetric_geodesic_error", "suspect")}
-                rows[targets[j]] = replace(row, status="ok", collection="replaced",
-                                           seconds=row.seconds + rec["seconds"], **fields)
-            else:
-                rows[targets[j]] = replace(row, warnings=(
-                    *row.warnings, f"collection: the chosen map was not saved: {rec['reason']}"))
+        _keep_choices(rows, done, choices, files, cost, run, executor)
     finally:
         # the promote tasks deleted the chosen candidates; every other one goes now
         for paths in files.values():
             for path in paths:
                 path.unlink(missing_ok=True)
     return rows, list(extra)
+
+
+def _keep_choices(rows: list, done: dict[tuple[str, str], int],
+                  choices: dict[tuple[str, str], CollectionChoice],
+                  files: dict[tuple[str, str], list[Path]], cost: dict[tuple[str, str], float],
+                  run: dict[str, Any], executor: Any) -> None:
+    """Record the collection's choice in the ``rows`` of the run's pairs (``done``: their
+    index), and put each chosen candidate (of ``files``) in place of its pair file."""
+    results, info = run["results"], run["info"]
+    promote, targets = [], []
+    for p, choice in choices.items():
+        if p not in done:
+            continue  # an extra pair: it voted, and its choice is not kept
+        row = rows[done[p]]
+        rows[done[p]] = row = replace(row, collection=row.collection or "kept",
+                                      seconds=row.seconds + cost[p])
+        if not choice.replaced:
+            continue
+        a, b = p
+        gt_arg, _ = _ground_truth_spec(run["gt"], run["dataset"], a, b, row.n_source,
+                                       row.n_target)
+        name = pair_file_name(a, b)
+        promote.append({"candidate": str(files[p][choice.candidate - 1]),
+                        "out": str(results / "pairs" / name), "gt": gt_arg,
+                        "gt_tag": run["gt"], "source_path": str(info[a]["path"]),
+                        "repair": run["repair"], "record": choice.as_record(),
+                        "lock": str(run["locks_dir"] / f"{name[:-3]}.lock")})
+        targets.append(done[p])
+    for j, rec in executor.map_unordered(_promote_task, promote, _fail):
+        row = rows[targets[j]]
+        if rec["status"] == "ok":
+            fields = {k: rec[k] for k in ("mean_geodesic_error", "orientation_score",
+                                          "mean_symmetric_geodesic_error", "suspect")}
+            rows[targets[j]] = replace(row, status="ok", collection="replaced",
+                                       seconds=row.seconds + rec["seconds"], **fields)
+        else:
+            rows[targets[j]] = replace(row, warnings=(
+                *row.warnings, f"collection: the chosen map was not saved: {rec['reason']}"))
