@@ -31,6 +31,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import read_pairs, table  # noqa: E402
 
+from simplify.mesh_io import read_mesh  # noqa: E402
+
 
 def match(folder: Path, source: str, target: str, cache: Path, extra: list[str],
           timeout: float) -> dict:
@@ -71,8 +73,6 @@ def main(argv: list[str] | None = None) -> int:
     rows, records, reference = [], [], None
     try:
         for source, target in pairs:
-            from simplify.mesh_io import read_mesh
-
             n = max(read_mesh(args.folder / f"{name}.off", validate=False)[0].shape[0]
                     for name in (source, target))
             runs = [("hierarchy, scratch", "h", []), ("hierarchy, cached", "h", []),

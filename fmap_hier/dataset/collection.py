@@ -33,7 +33,7 @@ from fmap_hier.dataset.executors import _progress
 from fmap_hier.dataset.files import _is_current
 from fmap_hier.dataset.pairs import pair_file_name
 from fmap_hier.dataset.results import _guarded, orientation_fields
-from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task
+from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task, pair_task_spec
 from fmap_hier.pipeline import PairOptions, evaluate_correspondence, match_shapes
 from fmap_hier.shape import load_mesh, prepare_shape
 from fmap_hier.storage import attr_text, file_lock
@@ -90,20 +90,27 @@ def _promote_task(spec: dict[str, Any]) -> dict[str, Any]:
         Path(spec["candidate"]).unlink(missing_ok=True)
 
 
-def _read_map(path: Path) -> np.ndarray | None:
+def _read_pair(path: Path) -> tuple[np.ndarray, bool] | None:
+    """A pair file's point map and whether it says its pair was matched as non-isometric
+    (False when it does not say), or None when the map cannot be read."""
     try:
         with h5py.File(path, "r") as fh:
-            return fh["p2p"][()].astype(np.int64)
+            p2p = fh["p2p"][()].astype(np.int64)
+            record = fh.attrs.get("isometry")
     except (OSError, KeyError, ValueError):
         return None
+    return p2p, _says_nonisometric(record)
 
 
-def _is_nonisometric(path: Path) -> bool:
-    """Whether the pair file says its pair was matched as non-isometric."""
+def _read_map(path: Path) -> np.ndarray | None:
+    read = _read_pair(path)
+    return None if read is None else read[0]
+
+
+def _says_nonisometric(record: Any) -> bool:
     try:
-        with h5py.File(path, "r") as fh:
-            return json.loads(attr_text(fh.attrs["isometry"])).get("kind") == "non-isometric"
-    except (OSError, KeyError, ValueError, TypeError, AttributeError):
+        return json.loads(attr_text(record)).get("kind") == "non-isometric"
+    except (ValueError, TypeError, AttributeError):
         return False
 
 
@@ -111,11 +118,12 @@ def _fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
     return {"status": "failed", "reason": reason, "seconds": 0.0}
 
 
-def _completion(maps: dict, run: dict[str, Any], executor: Any, progress: bool
-                ) -> dict[tuple[str, str], np.ndarray]:
-    """The maps of the extra pairs that complete the pairs' intermediates: read from
-    ``RESULTS_DIR/collection/`` when current, else matched now (the pair task, no evaluation).
-    Extra pairs that fail are left out."""
+def _completion(maps: dict, nonisometric: set, run: dict[str, Any], executor: Any,
+                progress: bool) -> dict[tuple[str, str], np.ndarray]:
+    """The maps of the extra pairs that complete the intermediates of the pairs of ``maps``
+    (those in ``nonisometric`` were matched as such): read from ``RESULTS_DIR/collection/``
+    when current, else matched now (the pair task, no evaluation). Extra pairs that fail are
+    left out."""
     results: Path = run["results"]
     info = run["info"]
     folder = results / COMPLETION_DIR
@@ -123,8 +131,7 @@ def _completion(maps: dict, run: dict[str, Any], executor: Any, progress: bool
     specs = []
     # Non-isometric pairs' own maps are often wrong, and every composition through another
     # such map carries its error: their vote needs as many intermediates as a pair uses.
-    want = {p: MAX_INTERMEDIATES if _is_nonisometric(results / run["files"][p])
-            else run["intermediates"] for p in maps}
+    want = {p: MAX_INTERMEDIATES if p in nonisometric else run["intermediates"] for p in maps}
     for a, b in completion_pairs(list(maps), want=want):
         ia, ib = info[a], info[b]
         out = folder / pair_file_name(a, b)
@@ -132,22 +139,15 @@ def _completion(maps: dict, run: dict[str, Any], executor: Any, progress: bool
                 and (m := _read_map(out)) is not None:
             found[(a, b)] = m
             continue
-        specs.append({
-            "source": a, "target": b, "source_path": str(ia["path"]),
-            "target_path": str(ib["path"]), "source_hash": ia["hash"],
-            "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
-            "shape": run["shape"], "pair": run["pair"], "expected": run["expected"],
-            "gt": None, "gt_tag": None, "out": str(out), "collection": False,
-            "lock": str(run["locks_dir"] / f"{COMPLETION_DIR}-{pair_file_name(a, b)[:-3]}.lock"),
-            "cache_dir": str(run["cache_dir"]), "results_dir": str(results)})
+        specs.append(pair_task_spec(
+            a, b, ia, ib, out=out,
+            lock=run["locks_dir"] / f"{COMPLETION_DIR}-{pair_file_name(a, b)[:-3]}.lock",
+            shape=run["shape"], pair=run["pair"], expected=run["expected"], gt=None,
+            gt_tag=None, collection=False, cache_dir=run["cache_dir"], results_dir=results))
     if specs:
         folder.mkdir(exist_ok=True)
-
-    def fail(spec: dict[str, Any], reason: str) -> dict[str, Any]:
-        return {"status": "failed", "reason": reason}
-
     with _progress(len(specs), "completion", "pair", progress) as bar:
-        for j, rec in executor.map_unordered(_pair_task, specs, fail):
+        for j, rec in executor.map_unordered(_pair_task, specs, _fail):
             if rec["status"] == "ok":
                 m = _read_map(Path(specs[j]["out"]))
                 if m is not None:
@@ -170,10 +170,12 @@ def collection_stage(rows: list, run: dict[str, Any], executor: Any, progress: b
     results: Path = run["results"]
     done = {(r.source, r.target): i for i, r in enumerate(rows)
             if r is not None and r.status in ("ok", "skipped-existing")}
-    maps = {p: m for p, i in done.items()
-            if (m := _read_map(results / rows[i].result_file)) is not None}
-    run = {**run, "files": {p: rows[i].result_file for p, i in done.items()}}
-    extra = _completion(maps, run, executor, progress) if run["intermediates"] else {}
+    read = {p: r for p, i in done.items()
+            if (r := _read_pair(results / rows[i].result_file)) is not None}
+    maps = {p: p2p for p, (p2p, _) in read.items()}
+    nonisometric = {p for p, (_, flag) in read.items() if flag}
+    extra = (_completion(maps, nonisometric, run, executor, progress)
+             if run["intermediates"] else {})
     maps.update(extra)
     if not voted_pairs(list(maps)):
         return rows, list(extra)

@@ -35,7 +35,13 @@ from fmap_hier.dataset.results import (
     _write_summaries,
     orientation_fields,
 )
-from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task, _read_and_hash, _shape_task
+from fmap_hier.dataset.tasks import (
+    _ground_truth_spec,
+    _pair_task,
+    _read_and_hash,
+    _shape_task,
+    pair_task_spec,
+)
 from fmap_hier.errors import DatasetError
 from fmap_hier.memory import check_shape_memory
 from fmap_hier.pipeline import PairOptions, evaluate_correspondence, pair_parameters
@@ -322,14 +328,11 @@ def _plan_pairs(ctx: _RunContext, pair_list: list[tuple[str, str]],
             rows[i] = PairRow(a, b, "failed", reason=problem, n_source=ia["n"],
                               n_target=ib["n"])
             continue
-        todo.append((i, {
-            "source": a, "target": b, "source_path": str(ia["path"]),
-            "target_path": str(ib["path"]), "source_hash": ia["hash"],
-            "target_hash": ib["hash"], "n_source": ia["n"], "n_target": ib["n"],
-            "shape": ctx.shape_kwargs, "pair": asdict(ctx.pair_opts), "expected": ctx.expected,
-            "gt": gt_arg, "gt_tag": gt_tag, "out": str(out), "collection": collection,
-            "lock": str(ctx.locks_dir / f"{pair_file_name(a, b)[:-3]}.lock"),
-            "cache_dir": str(ctx.cache_path), "results_dir": str(results)}))
+        todo.append((i, pair_task_spec(
+            a, b, ia, ib, out=out, lock=ctx.locks_dir / f"{pair_file_name(a, b)[:-3]}.lock",
+            shape=ctx.shape_kwargs, pair=asdict(ctx.pair_opts), expected=ctx.expected,
+            gt=gt_arg, gt_tag=gt_tag, collection=collection, cache_dir=ctx.cache_path,
+            results_dir=results)))
     return rows, todo
 
 

@@ -32,6 +32,24 @@ def _shape_task(spec: dict[str, Any]) -> dict[str, Any]:
     return _guarded(work, {"name": spec["name"]})
 
 
+def pair_task_spec(source: str, target: str, source_info: dict[str, Any],
+                   target_info: dict[str, Any], *, out: Path, lock: Path,
+                   shape: dict[str, Any], pair: dict[str, Any], expected: dict[str, Any],
+                   gt: Any, gt_tag: str | None, collection: bool, cache_dir: Path,
+                   results_dir: Path) -> dict[str, Any]:
+    """The argument of :func:`_pair_task` (picklable): the pair's names, its shapes' ``path``,
+    ``hash`` and ``n`` (as stage 0 read them), the result file and its lock, the shape and
+    pair options with the file parameters they give, the ground truth (``gt``: the
+    ``match_shapes`` argument, ``gt_tag``: the run's mode), whether the run has the collection
+    stage, the cache and results folders."""
+    return {"source": source, "target": target, "source_path": str(source_info["path"]),
+            "target_path": str(target_info["path"]), "source_hash": source_info["hash"],
+            "target_hash": target_info["hash"], "n_source": source_info["n"],
+            "n_target": target_info["n"], "shape": shape, "pair": pair, "expected": expected,
+            "gt": gt, "gt_tag": gt_tag, "out": str(out), "collection": collection,
+            "lock": str(lock), "cache_dir": str(cache_dir), "results_dir": str(results_dir)}
+
+
 def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
     """Match one pair and write its result file; returns the summary row as a dict."""
     t0 = time.perf_counter()

@@ -158,13 +158,15 @@ def test_intermediates_must_be_a_count_up_to_eight(dataset, tmp_path, value) -> 
 def test_a_pair_file_says_whether_its_pair_was_non_isometric(reference, tmp_path) -> None:
     import h5py
 
-    from fmap_hier.dataset.collection import _is_nonisometric
+    from fmap_hier.dataset.collection import _read_pair
 
     path = tmp_path / VICTIM
     shutil.copy(reference[0] / "pairs" / VICTIM, path)
-    assert not _is_nonisometric(path)  # the generated shapes are near-isometric
+    p2p, flag = _read_pair(path)
+    assert not flag  # the generated shapes are near-isometric
+    assert np.array_equal(p2p, Correspondence.load(path).p2p)
     with h5py.File(path, "r+") as fh:
         record = json.loads(fh.attrs["isometry"])
         fh.attrs["isometry"] = json.dumps({**record, "kind": "non-isometric"})
-    assert _is_nonisometric(path)
-    assert not _is_nonisometric(tmp_path / "missing.h5")
+    assert _read_pair(path)[1]
+    assert _read_pair(tmp_path / "missing.h5") is None
