@@ -190,7 +190,8 @@ def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: 
         # The lift and the fine point map need the input's own eigenpairs, also for meshes
         # that the simplifier pre-reduces (``fine_spectrum=True``).
         full = simplify_mesh(V, F, options.coarse, cost=options.cost, k=options.k,
-                             mass_weight=options.mass_weight, progress=progress,
+                             mass_weight=options.mass_weight, schedule=options.schedule,
+                             progress=progress,
                              fine_spectrum=True)
         scale = float(full.scale)
         fine = Spectrum(full.fine_eigenvalues, full.fine_eigenvectors,

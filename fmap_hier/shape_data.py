@@ -20,6 +20,7 @@ from matching.zoomout import farthest_point_sampling
 from simplify.errors import Fix, SimplificationError
 from simplify.repair import RepairOptions, RepairReport
 from simplify.result import Simplification
+from simplify.schedule import SCHEDULES
 from simplify.validation import check_count, is_count
 
 __all__ = ["FINE_INIT_K", "FINE_INIT_THREADS", "FINE_SAMPLES_COUNT", "FINE_SAMPLES_DIM",
@@ -30,7 +31,7 @@ __all__ = ["FINE_INIT_K", "FINE_INIT_THREADS", "FINE_SAMPLES_COUNT", "FINE_SAMPL
 #: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
 #: the descriptors, ``orientation_operators``, ``multiplicative_operators`` or the descriptor
 #: normalisation of ``matching`` must bump it.)
-PIPELINE_VERSION = 3
+PIPELINE_VERSION = 4
 
 #: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
 #: stage's defaults (``PairOptions``: a k_lift = k_init = 20 start, 2,500 samples, seed 0):
@@ -71,6 +72,8 @@ class ShapeOptions:
         coarse: proxy size in vertices; 0 = no proxy (direct matching on the fine mesh).
         cost: the simplifier's collapse cost ("spectral", "qem", "edge_length").
         mass_weight: the spectral cost's mass-preservation weight (None: its default).
+        schedule: the simplifier's collapse schedule, "auto" (QEM, then the spectral cost) or
+            "single" (the cost alone); see :mod:`simplify.schedule`.
         descriptor: "wks" or "hks"; n_descr and descr_subsample as in
             :func:`matching.descriptors.descriptors`.
         repair: repair the input mesh first (:class:`simplify.repair.RepairOptions`; also
@@ -83,6 +86,7 @@ class ShapeOptions:
     coarse: int = 600
     cost: str = "spectral"
     mass_weight: float | None = None
+    schedule: str = "auto"
     descriptor: str = "wks"
     n_descr: int = 100
     descr_subsample: int = 5
@@ -99,6 +103,9 @@ class ShapeOptions:
                 f"a proxy of {self.coarse} vertices cannot hold k = {self.k} eigenvectors",
                 fixes=[Fix("coarse", 3 * self.k, "or more: a proxy that holds them"),
                        NO_PROXY])
+        if self.schedule not in SCHEDULES:
+            raise SimplificationError(f"unknown schedule {self.schedule!r}; choose one of "
+                                      f"{SCHEDULES}", fixes=[Fix("schedule", "auto")])
         if self.descriptor not in KINDS:
             raise MatchingError(f"unknown descriptor {self.descriptor!r}; choose one of {KINDS}")
         object.__setattr__(self, "repair", RepairOptions.coerce(self.repair))
@@ -108,7 +115,7 @@ class ShapeOptions:
         out: dict[str, Any] = {
             "k": int(self.k), "coarse": int(self.coarse), "cost": self.cost,
             "mass_weight": None if self.mass_weight is None else float(self.mass_weight),
-            "descriptor": self.descriptor, "n_descr": int(self.n_descr),
+            "schedule": self.schedule, "descriptor": self.descriptor, "n_descr": int(self.n_descr),
             "descr_subsample": int(self.descr_subsample)}
         if self.repair is not None:
             out["repair"] = self.repair.as_dict()

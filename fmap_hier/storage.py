@@ -88,8 +88,8 @@ REQUIRED_ATTRS: tuple[str, ...] = (
 
 _RESERVED_ATTRS = frozenset(
     {"format", "format_version", "n_reevaluations", "scale", "package_version", "input_file",
-     "input_sha256", "placement", "mass_weight", "prereduced_vertices", "spectrum_of",
-     *REQUIRED_ATTRS}
+     "input_sha256", "placement", "mass_weight", "schedule", "prereduced_vertices",
+     "spectrum_of", *REQUIRED_ATTRS}
 )
 
 
@@ -186,6 +186,7 @@ def _simplification_attrs(result: Simplification, *, input_path=None, input_sha2
         "cost": str(result.cost),
         "placement": str(result.placement),
         "mass_weight": np.float64(result.mass_weight),
+        "schedule": str(result.schedule),
         "k": np.int64(result.k),
         "n_fine": np.int64(result.n_fine),
         "n_coarse": np.int64(result.n_coarse),
@@ -440,6 +441,7 @@ def _load(fh: h5py.File) -> Simplification:
         cost=str(attrs["cost"]),
         placement=str(attrs.get("placement", "optimal")),
         mass_weight=float(attrs.get("mass_weight", 0.0)),
+        schedule=str(attrs.get("schedule", "single")),
         k=int(attrs["k"]),
         n_collapses=int(attrs["n_collapses"]),
         n_rejections=int(attrs["n_rejections"]),

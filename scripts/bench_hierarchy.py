@@ -12,6 +12,8 @@ each, ``../shared/data/tosca_fullres``), in one process:
 * **hierarchy (scratch)**: ``fmap_hier.match`` with an empty cache — both shapes' eigenpairs
   and spectral simplification included;
 * **hierarchy (cached)**: the same call again, both shapes read from the cache;
+* the same hierarchy with proxies simplified by the spectral cost alone (``schedule="single"``,
+  the paper's; the default ``"auto"`` collapses with QEM first, :mod:`simplify.schedule`);
 * the same hierarchy with ``qem`` proxies (the paper's claim: spectral proxies match better),
   and pair-stage variants on the cached shapes (``--variants``): lift by point map, no fine
   polish, ICP polish;
@@ -70,6 +72,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="comma-separated pair-stage variants on cached shapes, or 'none' "
                         f"(available: {', '.join(VARIANTS)})")
     p.add_argument("--no-qem", action="store_true", help="skip the QEM-proxy hierarchy")
+    p.add_argument("--no-single", action="store_true",
+                   help="skip the hierarchy with the spectral cost alone (schedule='single')")
     p.add_argument("--oracle", action="store_true",
                    help="add the polish-from-the-truth bounds (identity truth)")
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
@@ -98,10 +102,10 @@ def main(argv=None) -> int:
                         cache=False)
 
         def run(label: str, *, coarse: int, cache_dir: Path, cost: str = "spectral",
-                **pair) -> fmap_hier.Correspondence:
+                schedule: str = "auto", **pair) -> fmap_hier.Correspondence:
             t0 = time.perf_counter()
             corr = fmap_hier.match(src, tgt, shape=ShapeOptions(k=args.k, coarse=coarse,
-                                                                cost=cost),
+                                                                cost=cost, schedule=schedule),
                                    pair=PairOptions(**pair), gt="identity",
                                    cache_dir=cache_dir)
             seconds = time.perf_counter() - t0 - corr.timings.get("evaluate", 0.0)
@@ -121,6 +125,11 @@ def main(argv=None) -> int:
         run("direct ZoomOut (cached), symmetry=off", coarse=0, cache_dir=cache, symmetry=False)
         run("hierarchy spectral (scratch)", coarse=args.coarse, cache_dir=cache)
         run("hierarchy spectral (cached)", coarse=args.coarse, cache_dir=cache)
+        if not args.no_single:
+            run("hierarchy spectral, schedule=single (scratch)", coarse=args.coarse,
+                cache_dir=cache, schedule="single")
+            run("hierarchy spectral, schedule=single (cached)", coarse=args.coarse,
+                cache_dir=cache, schedule="single")
         if not args.no_qem:
             run("hierarchy qem (scratch)", coarse=args.coarse, cost="qem", cache_dir=cache)
             run("hierarchy qem (cached)", coarse=args.coarse, cost="qem", cache_dir=cache)

@@ -161,7 +161,16 @@ def collapse(S, W, e, alpha, x):
     for i in range(vec[a]):
         g = ve[a, i]
         _refresh(S, W, g, t)
-        if radius >= 2:
+        if radius == 1:
+            # A rejected edge (inf) is never popped while valid ones remain: re-evaluate the
+            # rejected edges of the 1-ring, which this collapse may have made valid. (Finite
+            # stale keys are re-evaluated when popped.)
+            v = _other(e_uv, g, a)
+            for j in range(vec[v]):
+                g2 = ve[v, j]
+                if not np.isfinite(S.e_cost[g2]):
+                    _refresh(S, W, g2, t)
+        elif radius >= 2:
             v = _other(e_uv, g, a)
             for j in range(vec[v]):
                 g2 = ve[v, j]

@@ -58,12 +58,15 @@ def _qem_optimum(q, out):
 
 @njit(cache=True, error_model="numpy")
 def init_quadrics(S):
-    """Area-weighted Garland–Heckbert face quadrics plus boundary-constraint planes."""
+    """Area-weighted Garland–Heckbert quadrics of the live faces plus boundary-constraint
+    planes, added to S.Q (zero before the first call)."""
     F = S.F
     X = S.X
     Q = S.Q
     nrm = np.empty(3)
     for f in range(F.shape[0]):
+        if not S.face_alive[f]:
+            continue
         i0 = F[f, 0]
         _normal(X, i0, F[f, 1], F[f, 2], nrm)
         ln = np.sqrt(nrm[0] ** 2 + nrm[1] ** 2 + nrm[2] ** 2)
@@ -77,6 +80,8 @@ def init_quadrics(S):
             _add_plane(Q, F[f, c], nx, ny, nz, d, 0.5 * ln)
     # Boundary edges: a plane through the edge, perpendicular to its face.
     for f in range(F.shape[0]):
+        if not S.face_alive[f]:
+            continue
         _normal(X, F[f, 0], F[f, 1], F[f, 2], nrm)
         for c in range(3):
             i = F[f, c]

@@ -3,8 +3,8 @@
 :func:`_spectral_base` takes the faces of a candidate collapse out of the L̃PF rows and masses
 of its closed 1-ring, :func:`_spectral_delta` adds the new faces back for one placement and
 returns ΔE (with the optional mass term :func:`_mass_term`), and :func:`_recompute_vertex` /
-:func:`init_spectral` compute the per-vertex quantities from scratch. Notation:
-:mod:`simplify._kernel_state`.
+:func:`init_spectral` / :func:`refresh_spectral` compute the per-vertex quantities from
+scratch. Notation: :mod:`simplify._kernel_state`.
 """
 
 from __future__ import annotations
@@ -206,3 +206,16 @@ def init_spectral(S):
         for k in range(K):
             S.PZ[v, k] = S.LPF[v, k] / S.mass[v]
         S.Ev[v] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def refresh_spectral(S):
+    """L̃PF rows, masses and E_v of every live vertex from the current mesh, keeping PF and PZ.
+
+    For a switch to the spectral cost after collapses made with another one (the QEM phase of
+    :mod:`simplify.schedule`): PF and PZ were merged through those collapses like through
+    spectral ones, so E = Σ E_v is then the true energy of the current P (no longer 0).
+    """
+    for v in range(S.X.shape[0] - 1):
+        if S.v_alive[v]:
+            _recompute_vertex(v, S.X, S.F, S.vf, S.vfc, S.PF, S.PZ, S.LPF, S.mass, S.Ev)

@@ -15,6 +15,7 @@ from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.progress import stage
 from simplify.result import Simplification
+from simplify.schedule import SCHEDULES, collapse_schedule
 from simplify.validation import check_count, connected_components, is_count, validate_mesh
 
 #: μ = MASS_WEIGHT_SCALE · K · w: with M-orthonormal bases at unit area E grows like K³ and the
@@ -47,6 +48,7 @@ def simplify_mesh(
     progress: bool = False,
     prereduce: int | str | None = "auto",
     fine_spectrum: bool | str = "auto",
+    schedule: str = "auto",
 ) -> Simplification:
     """Simplify a triangle mesh to ``n_vertices`` vertices by greedy edge collapse.
 
@@ -96,6 +98,12 @@ def simplify_mesh(
             ``fine_eigenvalues`` / ``fine_eigenvectors`` are then Y's — see
             ``Simplification.spectrum_of``); ``"auto"``: True up to AUTO_FINE_SPECTRUM_MAX =
             500,000 input vertices. Ignored without pre-reduction.
+        schedule: ``"auto"`` (default, ours; spectral cost only): QEM collapses while the mesh
+            has more than 80·K vertices, then the spectral cost with lazy re-evaluation down to
+            30·K, then the spectral cost as the paper runs it; one engine carries the fine
+            basis through all three, so P and C are those of the input. ``"single"``: the
+            requested cost from the first collapse to the last. See :mod:`simplify.schedule`
+            and the README's measurements.
 
     Returns:
         A :class:`~simplify.result.Simplification` (coarse mesh in the input's units;
@@ -125,6 +133,11 @@ def simplify_mesh(
             f"a mass-preservation weight ({mass_weight:g}) applies to the spectral cost only",
             fixes=[Fix("cost", "spectral"), Fix("mass_weight", 0.0, "no mass term")])
     check_count("k", k)
+    if schedule not in SCHEDULES:
+        raise SimplificationError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}",
+                                  fixes=[Fix("schedule", "auto")])
+    if cost != "spectral":
+        schedule = "single"  # what runs: the other costs have one phase
     if not is_count(n_vertices, None):
         raise SimplificationError(f"n_vertices must be an integer, got {n_vertices!r}")
     if not (prereduce is None or prereduce == "auto" or is_count(prereduce)):
@@ -170,7 +183,7 @@ def simplify_mesh(
         return _simplify_prereduced(
             V, F, n_vertices, working, cost=cost, k=k, placement=placement,
             mass_weight=float(mass_weight), progress=progress, fine_spectrum=fine_spectrum,
-            t_start=t_start)
+            schedule=schedule, t_start=t_start)
 
     Vu, scale = normalize_area(V, F)
     L, mass = laplacian_operators(Vu, F)
@@ -181,7 +194,7 @@ def simplify_mesh(
 
     out, reached, t_red = _reduce(Vu, F, n_vertices, cost=cost, placement=placement,
                                   basis=evecs, k=k, mass_weight=float(mass_weight),
-                                  progress=progress, stacklevel=3)
+                                  schedule=schedule, progress=progress, stacklevel=3)
     cevals, cevecs, mass_c, t_ceig = _coarse_spectrum(out, k)
 
     P = out.restriction
@@ -201,6 +214,7 @@ def simplify_mesh(
         cost=cost,
         placement=placement,
         mass_weight=float(mass_weight),
+        schedule=schedule,
         k=k,
         n_collapses=out.n_collapses,
         n_rejections=out.n_rejections,
@@ -215,14 +229,22 @@ def simplify_mesh(
 
 
 def _reduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, cost: str, placement: str,
-            basis: np.ndarray, k: int, mass_weight: float, progress: bool, stacklevel: int):
-    """Run the collapse engine on a unit-area mesh down to ``n_vertices``; warn when it runs
-    out of valid collapses. Returns (engine output, reached, seconds)."""
+            basis: np.ndarray, k: int, mass_weight: float, schedule: str, progress: bool,
+            stacklevel: int):
+    """Run the collapse engine on a unit-area mesh down to ``n_vertices``, phase by phase of
+    ``collapse_schedule``; warn when it runs out of valid collapses. Returns (engine output,
+    reached, seconds)."""
     t0 = time.perf_counter()
+    phases = collapse_schedule(V.shape[0], n_vertices, k, cost=cost, schedule=schedule)
     engine = CollapseEngine(V, F, cost=cost, placement=placement,
                             basis=basis if cost == "spectral" else None,
                             mass_weight=MASS_WEIGHT_SCALE * k * mass_weight)
-    reached = engine.run(n_vertices, progress=progress, desc=f"simplify ({cost})")
+    reached = False
+    for phase in phases:
+        engine.set_phase(phase.cost, eager_radius=phase.eager_radius)
+        lazy = ", lazy" if phase.cost == "spectral" and phase.eager_radius == 1 else ""
+        reached = engine.run(phase.until, progress=progress,
+                             desc=f"simplify ({phase.cost}{lazy})")
     out = engine.output(reached)
     del engine  # its per-vertex state is large; free it before the coarse eigensolve
     seconds = time.perf_counter() - t0
@@ -261,7 +283,7 @@ def _working_size(prereduce, n: int, n_vertices: int) -> int | None:
 
 def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: int,
                          placement: str, mass_weight: float, progress: bool,
-                         fine_spectrum: bool, t_start: float) -> Simplification:
+                         fine_spectrum: bool, schedule: str, t_start: float) -> Simplification:
     """QEM pre-reduction to ``working`` vertices, then the requested cost on the working mesh.
 
     Everything is computed in the input's unit-area frame (the working and coarse meshes are
@@ -299,7 +321,7 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
 
     out, reached, timings["reduction"] = _reduce(
         Vw, Fw, n_vertices, cost=cost, placement=placement, basis=evecs_w, k=k,
-        mass_weight=mass_weight, progress=progress, stacklevel=4)
+        mass_weight=mass_weight, schedule=schedule, progress=progress, stacklevel=4)
     cevals, cevecs, mass_c, timings["coarse_eigensolve"] = _coarse_spectrum(out, k)
 
     # Composition: both factors are row-stochastic, so is the product.
@@ -325,7 +347,7 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
     return Simplification(
         vertices=out.vertices / scale, faces=out.faces, restriction=P, assignment=assignment,
         fine_eigenvalues=evals, coarse_eigenvalues=cevals, fmap=fmap, energy=energy,
-        cost=cost, placement=placement, mass_weight=mass_weight, k=k,
+        cost=cost, placement=placement, mass_weight=mass_weight, schedule=schedule, k=k,
         n_collapses=pre.n_collapses + out.n_collapses,
         n_rejections=pre.n_rejections + out.n_rejections,
         n_reevaluations=pre.n_reevaluations + out.n_reevaluations,

@@ -18,6 +18,7 @@ from scipy.sparse.csgraph import connected_components
 
 from simplify import _collapse, _evaluate, _heap, _qem, _spectral_cost
 from simplify import _kernel_state as kstate
+from simplify.schedule import SINGLE_RADIUS
 
 #: The collapse costs: name → kernel code. The one registry of cost names (the API, the
 #: command line and the pictures read it); a new cost gets its kernel branch and a name here.
@@ -85,14 +86,17 @@ class CollapseEngine:
             minimiser as an off-segment candidate).
         basis: (n, K) M-orthonormal eigenvectors F (required for the spectral cost).
         eager_radius: after a collapse, re-evaluate at once the edges at the merged vertex (1),
-            every edge with an endpoint in its closed 1-ring (2, default), or in its 2-ring (3:
-            exactly the edges whose cost changed). Other queued edges are re-evaluated lazily
-            when popped (revision stamps). On TOSCA cat0 (27,894 → 600, K = 100) radius 2 gave
+            every edge with an endpoint in its closed 1-ring (2), or in its 2-ring (3: exactly
+            the edges whose spectral cost changed). Other queued edges are re-evaluated lazily
+            when popped (revision stamps). None (default): 2 for the spectral cost, 1 for the
+            others, whose cost depends only on the edge's two endpoints, so that radius 1 is
+            already their exact greedy order. On TOSCA cat0 (27,894 → 600, K = 100) radius 2 gave
             ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 / 2.78 in 33 s, radius 1
             1026 / 3.19 in 7 s: exact greedy order is not better, the 1-ring is what matters.
             Radius 4 re-evaluates only the link edges (both ends in the merged vertex's closed
             1-ring): 1.4–2.2× faster than radius 2; with the default mass term, ‖C‖_L +3 % and
             ‖C‖_D −1 % on six TOSCA-5K shapes, but ‖C‖_D 2.65 vs 2.45 on full cat0.
+            :meth:`set_phase` changes the cost and radius between runs (a schedule's phases).
         mass_weight: μ ≥ 0 of the optional mass-preservation term μ Σ_v (M̃_v − ρ_v)² ‖PF_v‖⁴
             added to the spectral cost (ours; 0 is the paper's cost). ρ_v is the fine mass merged
             into v; the term is a local surrogate of ‖C‖_D² (see ``_spectral_cost._mass_term``).
@@ -100,7 +104,7 @@ class CollapseEngine:
 
     def __init__(self, V: np.ndarray, F: np.ndarray, *, cost: str = "spectral",
                  placement: str = "optimal", basis: np.ndarray | None = None,
-                 eager_radius: int = 2, mass_weight: float = 0.0) -> None:
+                 eager_radius: int | None = None, mass_weight: float = 0.0) -> None:
         F = np.ascontiguousarray(F, dtype=np.int64).copy()
         n = V.shape[0]
         # Row n of X, PF and PZ is the kernels' scratch row for a candidate collapse.
@@ -117,15 +121,16 @@ class CollapseEngine:
         else:
             PF = np.zeros((n + 1, 1))
         K = PF.shape[1]
-        edges, _ = unique_edges(F)
+        if eager_radius is None:
+            eager_radius = SINGLE_RADIUS[cost]
+        edges, face_count = unique_edges(F)
         n_edges = edges.shape[0]
         vf_count = np.bincount(F.ravel(), minlength=n)
         capf = int(max(16, 2 * vf_count.max()))
         vf, vfc = _incidence(F, n, capf)
         ve, vec = _incidence(edges, n, capf + 2)
         boundary = np.zeros(n, dtype=bool)
-        _, fc = unique_edges(F)
-        boundary[edges[fc == 1].ravel()] = True
+        boundary[edges[face_count == 1].ravel()] = True
         adj = sp.coo_matrix((np.ones(n_edges), (edges[:, 0], edges[:, 1])), shape=(n, n))
         n_comp, comp = connected_components(adj, directed=False)
         comp = comp.astype(np.int64)
@@ -150,13 +155,49 @@ class CollapseEngine:
         )
         self.state.counters[kstate.C_ALIVE] = n
         self.cost = cost
+        self.placement = placement
+        self.active_cost = cost
         self._scratch = kstate.make_scratch(n, capf, K)
         if spectral:
             _spectral_cost.init_spectral(self.state)
             self.state.rho[:] = self.state.mass
-        if cost == "qem" or placement == "quadric":
+        self._quadrics = cost == "qem" or placement == "quadric"
+        if self._quadrics:
             _qem.init_quadrics(self.state)
         self._queued = False
+
+    def set_phase(self, cost: str, *, eager_radius: int) -> None:
+        """Collapse with ``cost`` and ``eager_radius`` from now on (one phase of a schedule).
+
+        An engine built for the spectral cost keeps merging PF and PZ through phases of another
+        cost; switching back recomputes every live vertex's L̃PF row, mass and E_v from the
+        current mesh (``_spectral_cost.refresh_spectral``), so ΔE stays exact. Switching to QEM
+        adds the quadrics of the current faces (once). The queue, if built, is re-evaluated
+        with the new cost. The spectral cost needs an engine built with its basis.
+        """
+        if cost not in COSTS:
+            raise ValueError(f"unknown cost {cost!r}")
+        if cost == "spectral" and self.cost != "spectral":
+            raise ValueError("the spectral cost needs an engine built for it, with its basis")
+        if eager_radius not in (1, 2, 3, 4):
+            raise ValueError(f"eager_radius must be 1, 2, 3 or 4, got {eager_radius!r}")
+        S = self.state
+        changed = cost != self.active_cost
+        if cost == "qem" and not self._quadrics:
+            _qem.init_quadrics(S)
+            self._quadrics = True
+        if cost == "spectral" and changed:
+            _spectral_cost.refresh_spectral(S)
+        # The quadric placement is the spectral cost's option; QEM's own optimum stands in.
+        placement = self.placement if cost == "spectral" else (
+            "midpoint" if self.placement == "midpoint" else "optimal")
+        S.params[0] = COSTS[cost]
+        S.params[1] = PLACEMENTS[placement]
+        S.params[3] = eager_radius
+        self.active_cost = cost
+        if changed and self._queued:
+            _evaluate.evaluate_all(S, self._scratch)
+            _heap.heap_build_from(S.heap, S.hpos, S.e_cost, S.counters[kstate.C_HEAP])
 
     # -- queue ---------------------------------------------------------------------------
     def _build_queue(self) -> None:

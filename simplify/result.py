@@ -28,6 +28,7 @@ class Simplification:
         cost: the collapse cost used ("spectral", "qem" or "edge_length").
         placement: "optimal", "midpoint" or "quadric".
         mass_weight: weight w of the mass-preservation term (0: the paper's cost).
+        schedule: the collapse schedule, "auto" or "single" (:mod:`simplify.schedule`).
         k: number of fine eigenpairs K.
         n_collapses: number of collapses performed (= n − m).
         n_rejections: candidate collapses popped from the queue and rejected as invalid.
@@ -64,6 +65,7 @@ class Simplification:
     timings: dict[str, float] = field(default_factory=dict)
     placement: str = "optimal"
     mass_weight: float = 0.0
+    schedule: str = "single"
     fine_eigenvectors: np.ndarray | None = None
     coarse_eigenvectors: np.ndarray | None = None
     scale: float = 1.0

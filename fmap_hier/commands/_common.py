@@ -21,6 +21,7 @@ from simplify.errors import (
     describe_fixes,
 )
 from simplify.repair import NONMANIFOLD_EDGE_MODES, RepairOptions
+from simplify.schedule import SCHEDULES
 
 __all__ = ["COSTS", "PROG", "HelpFormatter", "OptionSpelling", "add_cache_arguments",
            "add_repair_arguments", "add_shape_pair_arguments", "check_output",
@@ -116,6 +117,11 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
                    help="Laplace-Beltrami eigenpairs per shape (default: %(default)s)")
     p.add_argument("--cost", choices=COSTS, default=shape.cost,
                    help="the simplifier's collapse cost for the proxies (default: %(default)s)")
+    p.add_argument("--schedule", choices=SCHEDULES, default=shape.schedule,
+                   help="the simplifier's collapse schedule: 'auto' collapses with QEM while a "
+                        "mesh has more than 80 K vertices, then with the spectral cost; "
+                        "'single' uses the spectral cost throughout (slower) (default: "
+                        "%(default)s)")
     p.add_argument("--refine", choices=REFINEMENTS, default=pair.refine,
                    help="refinement of the proxy map (default: bcicp with proxies, zoomout "
                         "with --coarse 0)")
@@ -225,7 +231,7 @@ def add_repair_arguments(p: argparse.ArgumentParser, *, before: str | None,
 #: The per-shape and per-pair options of ``match``, ``demo`` and ``run``: command-line
 #: attribute → option field (the same names). Options a command does not declare keep their
 #: defaults.
-SHAPE_ARGUMENTS = ("k", "coarse", "cost")
+SHAPE_ARGUMENTS = ("k", "coarse", "cost", "schedule")
 PAIR_ARGUMENTS = ("refine", "fine_refine", "lift", "k_lift", "regularization", "zoomout_samples",
                   "zoomout_final_iterations", "init", "symmetry", "pair_kind")
 

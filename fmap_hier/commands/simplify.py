@@ -27,6 +27,7 @@ from simplify import mesh_io
 from simplify.errors import MeshError, SimplificationError, SimplificationWarning, StorageError
 from simplify.report import spectral_report
 from simplify.result import Simplification
+from simplify.schedule import SCHEDULES
 
 PLACEMENTS = ("optimal", "midpoint", "quadric")
 
@@ -84,6 +85,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(0 = exactly the paper's cost; default 1 for the spectral cost, which "
                         "measured lower ||C||_L and ||C||_D than the paper's cost, see the "
                         "README; not used by the other costs)")
+    p.add_argument("--schedule", choices=SCHEDULES, default="auto",
+                   help="spectral cost only: 'auto' collapses with QEM while the mesh has more "
+                        "than 80 K vertices, then with the spectral cost (lazily re-evaluated "
+                        "down to 30 K), carrying the input's eigenvectors throughout; 'single' "
+                        "uses the spectral cost for every collapse, as the paper does (slower; "
+                        "see the README) (default: %(default)s)")
     p.add_argument("--prereduce", type=_prereduce_arg, default="auto", metavar="W",
                    help="for big meshes, first reduce with the QEM cost to W vertices, then "
                         "simplify that working mesh; P and C are composed back to the input. "
@@ -165,7 +172,7 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         warnings.simplefilter("always", SimplificationWarning)
         result = simplify.simplify_mesh(V, F, n_target, cost=args.cost, k=args.k,
                                placement=args.placement, mass_weight=args.mass_weight,
-                               progress=not args.quiet,
+                               schedule=args.schedule, progress=not args.quiet,
                                **({} if getattr(args, "prereduce", "auto") == "auto"
                                   else {"prereduce": args.prereduce}))
     for w in caught:  # the engine's own warnings, as one clean line each
@@ -201,7 +208,8 @@ def _print_summary(out: TextIO, args: argparse.Namespace, result: Simplification
         f"coarse mesh:  {result.n_coarse} vertices, {int(result.faces.shape[0])} faces "
         f"(target {n_target})",
         f"settings:     cost={result.cost}, placement={result.placement}, "
-        f"mass_weight={result.mass_weight:g}, K={rep.k_fine}, coarse K={rep.k_coarse}",
+        f"mass_weight={result.mass_weight:g}, schedule={result.schedule}, K={rep.k_fine}, "
+        f"coarse K={rep.k_coarse}",
         *([f"pre-reduce:   QEM to {result.prereduced_vertices} vertices first; C against the "
            + ("input's eigenpairs" if result.spectrum_of == "input"
               else "pre-reduced mesh's eigenpairs (input too big for its own)")]

@@ -178,15 +178,15 @@ def test_arguments_are_passed_through(tmp_path: Path, stub_engine: dict[str, Any
     out = tmp_path / "o.h5"
     rc, stdout, stderr = run(
         ["simplify", str(mesh), "--ratio", "0.3", "--cost", "edge_length", "--k", "7",
-         "--placement", "midpoint", "--drop-unreferenced", "-o", str(out),
-         "--mesh-out", str(tmp_path / "c.ply")],
+         "--placement", "midpoint", "--schedule", "single", "--drop-unreferenced", "-o",
+         str(out), "--mesh-out", str(tmp_path / "c.ply")],
         capsys,
     )
     assert rc == 0, stderr
     assert stub_engine["read"] == (mesh, True)
     assert stub_engine["simplify"] == (3, {"cost": "edge_length", "k": 7,
                                            "placement": "midpoint", "mass_weight": None,
-                                           "progress": True})
+                                           "schedule": "single", "progress": True})
     assert stub_engine["written"] == [tmp_path / "c.ply"]
     assert load_simplification(out).n_coarse == 3
     assert read_attributes(out)["input_sha256"] == sha256_file(mesh)
@@ -205,7 +205,7 @@ def test_defaults_and_quiet(tmp_path: Path, stub_engine: dict[str, Any],
     assert stub_engine["read"] == (mesh, False)
     assert stub_engine["simplify"] == (5, {"cost": "spectral", "k": 100,
                                            "placement": "optimal", "mass_weight": None,
-                                           "progress": False})
+                                           "schedule": "auto", "progress": False})
 
 
 def test_unreached_target_is_reported(tmp_path: Path, stub_engine: dict[str, Any],
