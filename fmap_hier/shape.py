@@ -38,6 +38,7 @@ from fmap_hier.shape_data import (  # noqa: F401  (re-exported: their historic h
     NO_PROXY,
     PIPELINE_VERSION,
     REPAIR,
+    SHAPE_THREADS,
     SYMMETRY_K_INIT,
     PreparedShape,
     ShapeOptions,
@@ -54,6 +55,7 @@ from simplify.operators import normalize_area, vertex_masses
 from simplify.progress import stage
 from simplify.repair import RepairOptions, RepairReport, repair_mesh
 from simplify.result import Simplification
+from simplify.threads import blas_threads
 from simplify.validation import check_count, options_or_default, validate_mesh
 
 __all__ = ["REPAIR", "LoadedMesh", "PreparedShape", "ShapeOptions", "load_mesh", "mesh_hash",
@@ -166,7 +168,14 @@ def load_mesh(source: Any, *, name: str | None = None, drop_unreferenced: bool =
 
 def compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: str,
                   digest: str | None = None, progress: bool = False) -> PreparedShape:
-    """Run the per-shape stage on a validated mesh (no cache)."""
+    """Run the per-shape stage on a validated mesh (no cache), on :data:`SHAPE_THREADS` BLAS
+    threads."""
+    with blas_threads(SHAPE_THREADS):
+        return _compute_shape(V, F, options, name=name, digest=digest, progress=progress)
+
+
+def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name: str,
+                   digest: str | None, progress: bool) -> PreparedShape:
     digest = digest or mesh_hash(V, F)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()

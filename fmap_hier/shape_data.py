@@ -24,8 +24,8 @@ from simplify.schedule import SCHEDULES
 from simplify.validation import check_count, is_count
 
 __all__ = ["FINE_INIT_K", "FINE_INIT_THREADS", "FINE_SAMPLES_COUNT", "FINE_SAMPLES_DIM",
-           "FINE_SAMPLES_SEED", "NO_PROXY", "PIPELINE_VERSION", "REPAIR", "SYMMETRY_K_INIT",
-           "PreparedShape", "ShapeOptions"]
+           "FINE_SAMPLES_SEED", "NO_PROXY", "PIPELINE_VERSION", "REPAIR", "SHAPE_THREADS",
+           "SYMMETRY_K_INIT", "PreparedShape", "ShapeOptions"]
 
 #: Bumped whenever a change of the code changes what a cached shape holds or means: old cache
 #: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
@@ -52,6 +52,11 @@ FINE_SAMPLES_SEED = 0  # matching.zoomout's default seed, the one the pair stage
 #: reductions round differently, and the two paths would not give the same bits.
 FINE_INIT_K = 20
 FINE_INIT_THREADS = 1
+#: BLAS threads of the whole per-shape stage (``compute_shape``): shapes are prepared in
+#: parallel processes instead (``prepare_shapes``, ``fmap-hier run``). Without the limit, two
+#: workers on a 2-core machine spent 12–14 s each in the 2,500 matrix-vector products of the
+#: fine ZoomOut samples of a 28K cat (0.37 s on one thread), and the shape stage took 22 s.
+SHAPE_THREADS = 1
 #: Size of the reversing map that :func:`matching.symmetry.self_symmetry` fits (the initial
 #: map's default size; fewer when the shape has fewer eigenpairs).
 SYMMETRY_K_INIT = 20

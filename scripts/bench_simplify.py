@@ -38,10 +38,13 @@ from simplify import read_mesh, simplify_mesh, spectral_report
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_MESHES = (REPO.parent / "shared" / "data" / "tosca_fullres" / "cat0.off",)
 WARMUP_MESH = example_mesh_path()
-#: Benchmarked variants: the default spectral cost (with the mass-preservation term), the
-#: paper's cost exactly (mass_weight = 0), and the same engine's baselines.
+#: Benchmarked variants: the default spectral cost (with the mass-preservation term and the
+#: QEM-first schedule of simplify.schedule), the same cost at every collapse
+#: (schedule="single"), the paper's cost exactly (mass_weight = 0), and the same engine's
+#: baselines.
 VARIANTS = {
     "spectral": {"cost": "spectral"},
+    "spectral-single": {"cost": "spectral", "schedule": "single"},
     "spectral-paper": {"cost": "spectral", "mass_weight": 0.0},
     "qem": {"cost": "qem"},
     "edge_length": {"cost": "edge_length"},

@@ -100,7 +100,7 @@ def simplify_mesh(
             500,000 input vertices. Ignored without pre-reduction.
         schedule: ``"auto"`` (default, ours; spectral cost only): QEM collapses while the mesh
             has more than 80·K vertices, then the spectral cost with lazy re-evaluation down to
-            30·K, then the spectral cost as the paper runs it; one engine carries the fine
+            50·K, then the spectral cost as the paper runs it; one engine carries the fine
             basis through all three, so P and C are those of the input. ``"single"``: the
             requested cost from the first collapse to the last. See :mod:`simplify.schedule`
             and the README's measurements.

@@ -8,8 +8,9 @@ decided by noise. The ``"auto"`` schedule (ours) therefore runs three phases on 
 which carries the fine basis (PF, PZ) through all of them, so the spectral phases see the true
 restriction of the input's eigenfunctions (no working-mesh eigensolve):
 
-1. **QEM** (Garland–Heckbert, radius 1, which is exact greedy order for a cost that depends only
-   on the edge's endpoints) while the mesh has more than ``QEM_VERTICES_PER_EIGENVECTOR · K``
+1. **QEM** (Garland–Heckbert, radius 1: a QEM cost depends only on the edge's two endpoints, so
+   this is nearly radius 2's greedy order — the demo's QEM remesh, 11,713 → 2,500, keeps
+   2,487 of the same vertices) while the mesh has more than ``QEM_VERTICES_PER_EIGENVECTOR · K``
    vertices;
 2. the **spectral cost with lazy re-evaluation** (radius 1: stale candidates are re-evaluated
    when popped) while it has more than ``LAZY_VERTICES_PER_EIGENVECTOR · K``;
@@ -17,10 +18,12 @@ restriction of the input's eigenfunctions (no working-mesh eigensolve):
 
 Each boundary is also kept at least ``TARGET_MARGIN`` × the target, so that the spectral cost
 always decides the last collapses. Measured (2026-12-24, K = 100 → 600 vertices, one BLAS
-thread; docs/benchmarks.md "Collapse schedule"): on the 28K TOSCA cats, armadillo (43K),
-camelhead, rocker-arm and cat10 (10–11K) the reduction is 2.5–6× faster and ‖C‖_L, ‖C‖_D are
-equal or lower than the spectral cost alone; QEM down to 30·K instead cost up to +15 % ‖C‖_L on
-the full-resolution meshes, so the QEM phase stops at 80·K.
+thread; docs/benchmarks.md "Collapse schedule"): on the 28K TOSCA cats, armadillo (43K) and
+cat10 (10K) the reduction is 1.7–4.6× faster and ‖C‖_L, ‖C‖_D are equal or lower than with
+the spectral cost alone. QEM down to 30·K instead cost up to +17 % ‖C‖_L on the
+full-resolution meshes (+38 % on fertility), so the QEM phase stops at 80·K; the lazy phase
+down to 30·K cost the 34 TOSCA-5K test pairs +4 % matching error (+6 % up to symmetry), so
+it stops at 50·K, which leaves meshes of up to 5,000 vertices (at K = 100) exactly as before.
 ``"single"`` runs the requested cost from the first collapse to the last (radius 2 for the
 spectral cost, 1 for the others), as the paper does.
 """
@@ -36,7 +39,7 @@ SCHEDULES = ("auto", "single")
 #: Phase 1 (QEM) runs while the mesh has more than this many vertices per eigenvector.
 QEM_VERTICES_PER_EIGENVECTOR = 80
 #: Phase 2 (lazy spectral) runs while the mesh has more than this many vertices per eigenvector.
-LAZY_VERTICES_PER_EIGENVECTOR = 30
+LAZY_VERTICES_PER_EIGENVECTOR = 50
 #: Both phase boundaries stay at least this factor above the target.
 TARGET_MARGIN = 2
 #: Eager re-evaluation radius of each cost when it runs alone (see ``CollapseEngine``).

@@ -88,7 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--schedule", choices=SCHEDULES, default="auto",
                    help="spectral cost only: 'auto' collapses with QEM while the mesh has more "
                         "than 80 K vertices, then with the spectral cost (lazily re-evaluated "
-                        "down to 30 K), carrying the input's eigenvectors throughout; 'single' "
+                        "down to 50 K), carrying the input's eigenvectors throughout; 'single' "
                         "uses the spectral cost for every collapse, as the paper does (slower; "
                         "see the README) (default: %(default)s)")
     p.add_argument("--prereduce", type=_prereduce_arg, default="auto", metavar="W",
