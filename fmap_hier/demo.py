@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from simplify.api import simplify_mesh
+from simplify.engine import CollapseEngine
 from simplify.mesh_io import read_mesh
+from simplify.operators import normalize_area
 
 __all__ = ["DemoPair", "bend", "demo_pair", "example_mesh_path"]
 
@@ -76,8 +77,15 @@ def demo_pair(*, n_target: int = 2500, angle: float = 0.9, seed: int = 0) -> Dem
 
     V1, F1 = read_mesh(example_mesh_path())
     Vs, Fs = igl.upsample(V1, F1)
-    remeshed = simplify_mesh(Vs, Fs, n_target, cost="qem", k=4)
-    V2, F2 = remeshed.vertices, remeshed.faces
+    # The target's triangulation is pinned to QEM at eager radius 2, the order in which the
+    # demo's results were measured: QEM alone now re-evaluates at radius 1, which moves 13 of
+    # the 2,500 vertices and, with some non-default options, the matching error (0.0146 →
+    # 0.025 at --k 60 --coarse 300 --init proxy).
+    Vu, scale = normalize_area(Vs, Fs)
+    engine = CollapseEngine(Vu, Fs, cost="qem", eager_radius=2)
+    engine.run(n_target)
+    V2, F2, _ = engine.current_mesh()
+    V2 = V2 / scale
     gt = cKDTree(V1).query(V2)[1].astype(np.int64)
     V2 = bend(V2, angle=angle)
     order = np.random.default_rng(seed).permutation(V2.shape[0])

@@ -9,6 +9,8 @@ each, ``../shared/data/tosca_fullres``), in one process:
   20 → K (our sampled variant). This is the baseline; every ratio is against its time,
   measured in the same run. Then the same with both fine spectra cached (the per-pair cost
   of direct matching);
+* the same from scratch without the orientation search (``symmetry=off``; its shape stage
+  still computes the fine self-symmetries), and with cached shapes;
 * **hierarchy (scratch)**: ``fmap_hier.match`` with an empty cache — both shapes' eigenpairs
   and spectral simplification included;
 * **hierarchy (cached)**: the same call again, both shapes read from the cache;
@@ -123,6 +125,10 @@ def main(argv=None) -> int:
         run("direct ZoomOut (fine, scratch)", coarse=0, cache_dir=cache)
         run("direct ZoomOut (fine, cached eigenpairs)", coarse=0, cache_dir=cache)
         run("direct ZoomOut (cached), symmetry=off", coarse=0, cache_dir=cache, symmetry=False)
+        # Plain ZoomOut from scratch (its shape stage still computes the fine self-symmetries
+        # that the search would use: the shape cache does not depend on pair options).
+        run("direct ZoomOut (fine, scratch), symmetry=off", coarse=0,
+            cache_dir=Path(tmp) / "cache_plain", symmetry=False)
         run("hierarchy spectral (scratch)", coarse=args.coarse, cache_dir=cache)
         run("hierarchy spectral (cached)", coarse=args.coarse, cache_dir=cache)
         if not args.no_single:

@@ -7,7 +7,8 @@ area): C = Φ̃ᵀ M̃ P Φ, with P each simplifier's own restriction (coarse ×
 eigenpairs and lumped mass of each one's coarse mesh, computed by our code. Columns: ‖C‖_L,
 ‖C‖_D, the mean relative eigenvalue error, the wall time, and ours / reference ratios.
 
-Ours runs twice: the paper's cost (``mass_weight=0``, the reference's cost) and the default.
+Ours runs twice: the paper's cost at every collapse (``mass_weight=0``, ``schedule="single"``:
+the reference's algorithm) and the default (mass term, QEM-first schedule).
 The reference is the binary ``spectral-collapsing`` of
 ``github.com/senliontec/spectral-mesh-simplification`` (MIT), built outside this repository
 for measurement only (``--reference``; rows without it when the binary is absent). It is run
@@ -151,7 +152,8 @@ def main() -> None:
                         Vc, Fc, P, seconds = ref
                         results["reference"] = (score(Vc, Fc, P, scale, fine_evals,
                                                       fine_evecs), seconds)
-                for label, kw in (("ours, paper's cost", {"mass_weight": 0.0}),
+                for label, kw in (("ours, paper's cost",
+                                   {"mass_weight": 0.0, "schedule": "single"}),
                                   ("ours, default", {})):
                     t0 = time.perf_counter()
                     s = simplify_mesh(V, F, n, k=args.k, **kw)

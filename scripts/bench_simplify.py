@@ -40,12 +40,12 @@ DEFAULT_MESHES = (REPO.parent / "shared" / "data" / "tosca_fullres" / "cat0.off"
 WARMUP_MESH = example_mesh_path()
 #: Benchmarked variants: the default spectral cost (with the mass-preservation term and the
 #: QEM-first schedule of simplify.schedule), the same cost at every collapse
-#: (schedule="single"), the paper's cost exactly (mass_weight = 0), and the same engine's
-#: baselines.
+#: (schedule="single"), the paper's cost and algorithm exactly (mass_weight = 0 at every
+#: collapse), and the same engine's baselines.
 VARIANTS = {
     "spectral": {"cost": "spectral"},
     "spectral-single": {"cost": "spectral", "schedule": "single"},
-    "spectral-paper": {"cost": "spectral", "mass_weight": 0.0},
+    "spectral-paper": {"cost": "spectral", "mass_weight": 0.0, "schedule": "single"},
     "qem": {"cost": "qem"},
     "edge_length": {"cost": "edge_length"},
 }

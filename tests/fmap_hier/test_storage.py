@@ -48,6 +48,7 @@ def make_result(*, with_eigenvectors: bool = True) -> Simplification:
         fine_eigenvectors=rng.standard_normal((n, kf)),
         coarse_eigenvectors=rng.standard_normal((m, kc)) if with_eigenvectors else None,
         scale=0.37,
+        schedule="auto",
     )
 
 
@@ -63,7 +64,7 @@ def assert_same(a: Simplification, b: Simplification) -> None:
     np.testing.assert_array_equal(a.restriction.indices, b.restriction.indices)
     np.testing.assert_array_equal(a.restriction.indptr, b.restriction.indptr)
     for name in ("energy", "cost", "k", "n_collapses", "n_rejections", "n_reevaluations",
-                 "reached_target", "timings", "scale", "n_fine", "n_coarse"):
+                 "reached_target", "timings", "scale", "n_fine", "n_coarse", "schedule"):
         assert getattr(a, name) == getattr(b, name), name
     if a.coarse_eigenvectors is None:
         assert b.coarse_eigenvectors is None
