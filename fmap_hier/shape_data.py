@@ -20,7 +20,7 @@ from matching.zoomout import farthest_point_sampling
 from simplify.errors import Fix, SimplificationError
 from simplify.repair import RepairOptions, RepairReport
 from simplify.result import Simplification
-from simplify.schedule import SCHEDULES
+from simplify.schedule import check_schedule
 from simplify.validation import check_count, is_count
 
 __all__ = ["FINE_INIT_K", "FINE_INIT_THREADS", "FINE_SAMPLES_COUNT", "FINE_SAMPLES_DIM",
@@ -108,9 +108,7 @@ class ShapeOptions:
                 f"a proxy of {self.coarse} vertices cannot hold k = {self.k} eigenvectors",
                 fixes=[Fix("coarse", 3 * self.k, "or more: a proxy that holds them"),
                        NO_PROXY])
-        if self.schedule not in SCHEDULES:
-            raise SimplificationError(f"unknown schedule {self.schedule!r}; choose one of "
-                                      f"{SCHEDULES}", fixes=[Fix("schedule", "auto")])
+        check_schedule(self.schedule)
         if self.descriptor not in KINDS:
             raise MatchingError(f"unknown descriptor {self.descriptor!r}; choose one of {KINDS}")
         object.__setattr__(self, "repair", RepairOptions.coerce(self.repair))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 
@@ -10,6 +11,11 @@ def read_pairs(path: Path) -> list[list[str]]:
     blank lines and ``#`` comments skipped."""
     return [line.split() for line in Path(path).read_text().splitlines()
             if line.strip() and not line.startswith("#")]
+
+
+def shape_class(name: str) -> str:
+    """A shape's class: its name without the trailing digits ("cat10" → "cat")."""
+    return re.sub(r"\d+$", "", name)
 
 
 def table(rows: list[list[str]], header: list[str], markdown: bool) -> str:

@@ -26,22 +26,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import time
 from pathlib import Path
 
 import numpy as np
-from _report import read_pairs, table
+from _report import read_pairs, shape_class, table
 from threadpoolctl import threadpool_limits
+
+from fmap_hier.dataset import FLIP_RATIO
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
-FLIP_RATIO = 2.0
-
-
-def shape_class(name: str) -> str:
-    return re.sub(r"\d+$", "", name)
-
 
 
 def summarise_runs(folders: list[Path], markdown: bool) -> None:

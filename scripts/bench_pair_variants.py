@@ -19,18 +19,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
-from _report import read_pairs, table
+from _report import read_pairs, shape_class, table
 from threadpoolctl import threadpool_limits
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
-FLIP_RATIO = 2.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     pairs = (read_pairs(args.pairs) if args.pairs
              else read_pairs(args.data / "test_pairs.txt")[::4])
     variants = json.loads(args.variants)
+    from fmap_hier.dataset import FLIP_RATIO
     from fmap_hier.pipeline import PairOptions, evaluate_point_map, match_shapes
     from fmap_hier.shape import ShapeOptions, prepare_shape
 
@@ -71,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
                 corr = match_shapes(x, y, PairOptions(**opts))
                 seconds = time.perf_counter() - t0
                 ev = evaluate_point_map(corr.p2p, x.vertices, x.faces, gt, y.n_vertices)
-                rows[label].append((re.sub(r"\d+$", "", source), ev.mean_error,
+                rows[label].append((shape_class(source), ev.mean_error,
                                     ev.mean_symmetric_error, seconds))
                 print(f"  {source} -> {target} {label}: {ev.mean_error:.4f} "
                       f"(symmetric {ev.mean_symmetric_error:.4f}), {seconds:.2f} s", flush=True)

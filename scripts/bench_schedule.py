@@ -30,7 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from fmap_hier.demo import example_mesh_path
 from simplify import read_mesh, spectral_report
-from simplify.api import DEFAULT_MASS_WEIGHT, MASS_WEIGHT_SCALE
+from simplify.api import DEFAULT_MASS_WEIGHT, MASS_WEIGHT_SCALE, _coarse_spectrum
 from simplify.eigen import laplacian_eigenpairs
 from simplify.engine import CollapseEngine
 from simplify.operators import laplacian_operators, normalize_area
@@ -54,7 +54,7 @@ def parse_schedule(spec: str, n: int, target: int, k: int) -> tuple[CollapsePhas
 
 
 def reduce(V, F, basis, phases, k: int):
-    """(seconds, ‖C‖_L, ‖C‖_D) of one reduction with the given phases."""
+    """Seconds of one reduction with the given phases, and its output (``EngineOutput``)."""
     t0 = time.perf_counter()
     engine = CollapseEngine(V, F, cost="spectral", basis=basis,
                             mass_weight=MASS_WEIGHT_SCALE * k * DEFAULT_MASS_WEIGHT)
@@ -62,10 +62,7 @@ def reduce(V, F, basis, phases, k: int):
         engine.set_phase(phase.cost, eager_radius=phase.eager_radius)
         engine.run(phase.until)
     out = engine.output(True)
-    seconds = time.perf_counter() - t0
-    Lc, mc = laplacian_operators(out.vertices, out.faces)
-    evals_c, evecs_c = laplacian_eigenpairs(Lc, mc, min(k, out.vertices.shape[0]))
-    return seconds, out.vertices.shape[0], evals_c, evecs_c, mc, out.restriction
+    return time.perf_counter() - t0, out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,8 +94,9 @@ def main(argv: list[str] | None = None) -> int:
             base = None
             for spec in args.schedules:
                 phases = parse_schedule(spec, V.shape[0], args.vertices, args.k)
-                seconds, m, ev_c, evecs_c, mc, P = reduce(V, F, evecs, phases, args.k)
-                C = evecs_c.T @ (mc[:, None] * (P @ evecs))
+                seconds, out = reduce(V, F, evecs, phases, args.k)
+                ev_c, evecs_c, mc, _ = _coarse_spectrum(out, args.k)
+                C = evecs_c.T @ (mc[:, None] * (out.restriction @ evecs))
                 rep = spectral_report(C, evals, ev_c)
                 cur = (seconds, rep.laplacian_norm, rep.orthogonality_norm)
                 base = base or cur

@@ -161,27 +161,21 @@ def collapse(S, W, e, alpha, x):
     for i in range(vec[a]):
         g = ve[a, i]
         _refresh(S, W, g, t)
-        if radius == 1:
-            # A rejected edge (inf) is never popped while valid ones remain: re-evaluate the
-            # rejected edges of the 1-ring, which this collapse may have made valid. (Finite
-            # stale keys are re-evaluated when popped.)
-            v = _other(e_uv, g, a)
-            for j in range(vec[v]):
-                g2 = ve[v, j]
-                if not np.isfinite(S.e_cost[g2]):
-                    _refresh(S, W, g2, t)
-        elif radius >= 2:
-            v = _other(e_uv, g, a)
-            for j in range(vec[v]):
-                g2 = ve[v, j]
-                # Radius 4: only the link edges (both ends stamped just now).
-                if radius == 4 and S.rev[_other(e_uv, g2, v)] != t:
-                    continue
-                _refresh(S, W, g2, t)
-                if radius == 3:
-                    w = _other(e_uv, g2, v)
-                    for l in range(vec[w]):
-                        _refresh(S, W, ve[w, l], t)
+        v = _other(e_uv, g, a)
+        for j in range(vec[v]):
+            g2 = ve[v, j]
+            # Radius 1: only the 1-ring's rejected edges (inf), which this collapse may have
+            # made valid: they are never popped while valid ones remain (finite stale keys are
+            # re-evaluated when popped). Radius 4: only the link edges (both ends stamped now).
+            if radius == 1 and np.isfinite(S.e_cost[g2]):
+                continue
+            if radius == 4 and S.rev[_other(e_uv, g2, v)] != t:
+                continue
+            _refresh(S, W, g2, t)
+            if radius == 3:
+                w = _other(e_uv, g2, v)
+                for l in range(vec[w]):
+                    _refresh(S, W, ve[w, l], t)
 
 
 @njit(cache=True)

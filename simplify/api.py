@@ -15,7 +15,7 @@ from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
 from simplify.progress import stage
 from simplify.result import Simplification
-from simplify.schedule import SCHEDULES, collapse_schedule
+from simplify.schedule import check_schedule, collapse_schedule
 from simplify.validation import check_count, connected_components, is_count, validate_mesh
 
 #: μ = MASS_WEIGHT_SCALE · K · w: with M-orthonormal bases at unit area E grows like K³ and the
@@ -133,9 +133,7 @@ def simplify_mesh(
             f"a mass-preservation weight ({mass_weight:g}) applies to the spectral cost only",
             fixes=[Fix("cost", "spectral"), Fix("mass_weight", 0.0, "no mass term")])
     check_count("k", k)
-    if schedule not in SCHEDULES:
-        raise SimplificationError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}",
-                                  fixes=[Fix("schedule", "auto")])
+    check_schedule(schedule)
     if cost != "spectral":
         schedule = "single"  # what runs: the other costs have one phase
     if not is_count(n_vertices, None):

@@ -90,9 +90,10 @@ class CollapseEngine:
             the edges whose spectral cost changed). Other queued edges are re-evaluated lazily
             when popped (revision stamps). None (default): 2 for the spectral cost, 1 for the
             others, whose cost depends only on the edge's two endpoints, so that radius 1 is
-            already their exact greedy order. On TOSCA cat0 (27,894 → 600, K = 100) radius 2 gave
-            ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 / 2.78 in 33 s, radius 1
-            1026 / 3.19 in 7 s: exact greedy order is not better, the 1-ring is what matters.
+            nearly their radius-2 order (see ``simplify.schedule``). On TOSCA cat0 (27,894 →
+            600, K = 100) radius 2 gave ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 /
+            2.78 in 33 s, radius 1 1026 / 3.19 in 7 s: exact greedy order is not better, the
+            1-ring is what matters.
             Radius 4 re-evaluates only the link edges (both ends in the merged vertex's closed
             1-ring): 1.4–2.2× faster than radius 2; with the default mass term, ‖C‖_L +3 % and
             ‖C‖_D −1 % on six TOSCA-5K shapes, but ‖C‖_D 2.65 vs 2.45 on full cat0.

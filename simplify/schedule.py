@@ -18,12 +18,13 @@ restriction of the input's eigenfunctions (no working-mesh eigensolve):
 
 Each boundary is also kept at least ``TARGET_MARGIN`` × the target, so that the spectral cost
 always decides the last collapses. Measured (2026-12-24, K = 100 → 600 vertices, one BLAS
-thread; docs/benchmarks.md "Collapse schedule"): on the 28K TOSCA cats, armadillo (43K) and
-cat10 (10K) the reduction is 1.7–4.6× faster and ‖C‖_L, ‖C‖_D are equal or lower than with
-the spectral cost alone. QEM down to 30·K instead cost up to +17 % ‖C‖_L on the
-full-resolution meshes (+38 % on fertility), so the QEM phase stops at 80·K; the lazy phase
-down to 30·K cost the 34 TOSCA-5K test pairs +4 % matching error (+6 % up to symmetry), so
-it stops at 50·K, which leaves meshes of up to 5,000 vertices (at K = 100) exactly as before.
+thread; docs/benchmarks.md "Fast shape stage (issue 18)"): on the 28K TOSCA cats, armadillo
+(43K), camelhead, rocker-arm and cat10 (10–11K) the reduction is 1.5–4.8× faster and ‖C‖_L,
+‖C‖_D are equal or lower than with the spectral cost alone. QEM down to 30·K instead cost up
+to +17 % ‖C‖_L on the full-resolution meshes (+38 % on fertility), so the QEM phase stops at
+80·K; the lazy phase down to 30·K cost the 34 TOSCA-5K test pairs +4 % matching error (+6 %
+up to symmetry), so it stops at 50·K, which leaves meshes of up to 5,000 vertices (at
+K = 100) exactly as before.
 ``"single"`` runs the requested cost from the first collapse to the last (radius 2 for the
 spectral cost, 1 for the others), as the paper does.
 """
@@ -32,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from simplify.errors import SimplificationError
+from simplify.errors import Fix, SimplificationError
 
 #: The schedules :func:`collapse_schedule` knows.
 SCHEDULES = ("auto", "single")
@@ -44,6 +45,15 @@ LAZY_VERTICES_PER_EIGENVECTOR = 50
 TARGET_MARGIN = 2
 #: Eager re-evaluation radius of each cost when it runs alone (see ``CollapseEngine``).
 SINGLE_RADIUS = {"spectral": 2, "qem": 1, "edge_length": 1}
+
+
+def check_schedule(schedule: str) -> str:
+    """``schedule`` if it is one of :data:`SCHEDULES`, else SimplificationError (the one check
+    of the option: ``simplify_mesh``, ``ShapeOptions`` and :func:`collapse_schedule`)."""
+    if schedule not in SCHEDULES:
+        raise SimplificationError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}",
+                                  fixes=[Fix("schedule", "auto")])
+    return schedule
 
 
 @dataclass(frozen=True)
@@ -75,8 +85,7 @@ def collapse_schedule(n: int, target: int, k: int, *, cost: str = "spectral",
         A non-empty tuple of phases with strictly decreasing ``until``, the last one at
         ``target`` with the requested cost; phases that would not collapse anything are left out.
     """
-    if schedule not in SCHEDULES:
-        raise SimplificationError(f"unknown schedule {schedule!r}; choose one of {SCHEDULES}")
+    check_schedule(schedule)
     last = CollapsePhase(cost, SINGLE_RADIUS[cost], target)
     if schedule == "single" or cost != "spectral":
         return (last,)

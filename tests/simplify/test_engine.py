@@ -4,25 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from engines import global_energy, spectral_engine
 from meshes import icosphere, octahedron, tetrahedron, wavy_grid
 
 from simplify.eigen import laplacian_eigenpairs
 from simplify.energy import spectral_energy
 from simplify.engine import CollapseEngine
 from simplify.operators import laplacian_operators, normalize_area
-
-
-def _spectral_engine(V, F, k=12):
-    Vu, _ = normalize_area(V, F)
-    L, m = laplacian_operators(Vu, F)
-    _, phi = laplacian_eigenpairs(L, m, k)
-    return CollapseEngine(Vu, F, cost="spectral", basis=phi), phi
-
-
-def _global_energy(engine):
-    S = engine.state
-    V, F, alive = engine.current_mesh()
-    return spectral_energy(V, F, S.PF[alive], S.PZ[alive])[0]
 
 
 def _random_candidate(engine, rng):
@@ -37,22 +25,22 @@ def _random_candidate(engine, rng):
 
 
 def test_energy_is_zero_before_any_collapse():
-    engine, _ = _spectral_engine(*icosphere(2))
+    engine, _ = spectral_engine(*icosphere(2))
     assert engine.energy == 0.0
-    assert _global_energy(engine) < 1e-18
+    assert global_energy(engine) < 1e-18
 
 
 def test_local_delta_equals_global_energy_difference():
-    engine, _ = _spectral_engine(*icosphere(3), k=20)
+    engine, _ = spectral_engine(*icosphere(3), k=20)
     rng = np.random.default_rng(1)
     checked = 0
     for _ in range(200):
         a, b, alpha, delta = _random_candidate(engine, rng)
         if not np.isfinite(delta):
             continue
-        before = _global_energy(engine)
+        before = global_energy(engine)
         engine.collapse_edge(a, b, alpha)
-        after = _global_energy(engine)
+        after = global_energy(engine)
         assert delta == pytest.approx(after - before, rel=1e-8, abs=1e-9 * max(1.0, after))
         # The engine's tracked E stays equal to the globally assembled one.
         assert engine.energy == pytest.approx(after, rel=1e-9, abs=1e-12)
@@ -63,7 +51,7 @@ def test_local_delta_equals_global_energy_difference():
 
 
 def test_restriction_rows_sum_to_one_and_match_incremental_pf():
-    engine, phi = _spectral_engine(*icosphere(3))
+    engine, phi = spectral_engine(*icosphere(3))
     assert engine.run(150)
     out = engine.output(True)
     P = out.restriction

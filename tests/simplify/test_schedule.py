@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from engines import global_energy, spectral_engine
 from meshes import SPOT, icosphere
 
 from simplify import read_mesh, simplify_mesh
-from simplify.eigen import laplacian_eigenpairs
-from simplify.energy import spectral_energy
 from simplify.engine import CollapseEngine
 from simplify.errors import SimplificationError
-from simplify.operators import laplacian_operators, normalize_area
+from simplify.operators import laplacian_operators
 from simplify.schedule import (
     LAZY_VERTICES_PER_EIGENVECTOR,
     QEM_VERTICES_PER_EIGENVECTOR,
@@ -55,28 +54,17 @@ def test_single_schedule_and_other_costs_have_one_phase():
         simplify_mesh(*icosphere(2), 40, k=6, schedule="fast")
 
 
-def _spectral_engine(V, F, k):
-    Vu, _ = normalize_area(V, F)
-    L, m = laplacian_operators(Vu, F)
-    _, phi = laplacian_eigenpairs(L, m, k)
-    return CollapseEngine(Vu, F, cost="spectral", basis=phi, mass_weight=0.0), phi
-
-
-def _global_energy(engine):
-    S = engine.state
-    V, F, alive = engine.current_mesh()
-    return spectral_energy(V, F, S.PF[alive], S.PZ[alive])[0]
 
 
 def test_qem_phase_carries_the_basis_and_the_spectral_phase_sees_the_true_energy():
-    engine, phi = _spectral_engine(*icosphere(3), k=12)  # 642 vertices
+    engine, phi = spectral_engine(*icosphere(3), k=12)  # 642 vertices
     engine.set_phase("qem", eager_radius=1)
     assert engine.run(300)
     # Through QEM collapses PF is still P Φ for the P built so far.
     out = engine.output(True)
     np.testing.assert_allclose(out.restriction @ phi, out.restricted_basis, atol=1e-12)
     engine.set_phase("spectral", eager_radius=1)
-    e0 = _global_energy(engine)
+    e0 = global_energy(engine)
     assert e0 > 0.0  # QEM's collapses did not keep the spectrum exactly
     assert engine.energy == pytest.approx(e0, rel=1e-9)
     # Spectral collapses after the switch: local ΔE = global ΔE, tracked E = global E.
@@ -86,9 +74,9 @@ def test_qem_phase_carries_the_basis_and_the_spectral_phase_sees_the_true_energy
         a, b = (int(v) for v in S.e_uv[e])
         delta = engine.delta_energy(a, b, float(S.e_alpha[e]))
         assert np.isfinite(delta)
-        before = _global_energy(engine)
+        before = global_energy(engine)
         engine.collapse_edge(a, b, float(S.e_alpha[e]))
-        after = _global_energy(engine)
+        after = global_energy(engine)
         assert delta == pytest.approx(after - before, rel=1e-8, abs=1e-9 * max(1.0, after))
         assert engine.energy == pytest.approx(after, rel=1e-9, abs=1e-12)
     engine.set_phase("spectral", eager_radius=2)
