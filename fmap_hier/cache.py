@@ -14,6 +14,8 @@ descriptors)::
                                              meshes larger than s with K ≥ their dimension;
                                              attributes ``dim``, ``seed``;
                                              PreparedShape.fine_samples)
+    /fine/zoomout_sample_masses (s,) float64 their Voronoi masses (with the samples;
+                                             PreparedShape.fine_sample_masses)
     /fine/init_terms/coefficients   (k, p)     float64  the fine init's per-shape terms
     /fine/init_terms/multiplicative (p, k, k)  float64  (PreparedShape.init_terms; only with
     /fine/init_terms/orientation    (p, k, k)  float64  a proxy; files without them stay valid)
@@ -67,7 +69,7 @@ from fmap_hier.storage import (
 from matching.fmap_solve import DescriptorTerms, check_terms
 from matching.spectrum import Spectrum
 from matching.symmetry import SelfSymmetry
-from matching.validation import check_indices, check_point_map
+from matching.validation import check_indices, check_point_map, check_weights
 from simplify.errors import Fix, StorageError
 
 FORMAT = "fmap-hier/shape"
@@ -153,6 +155,9 @@ def save_shape(folder: Path, shape) -> Path:
                                    data=np.asarray(shape.fine_samples, dtype=np.int64))
             ds.attrs["dim"] = np.int64(FINE_SAMPLES_DIM)
             ds.attrs["seed"] = np.int64(FINE_SAMPLES_SEED)
+            if shape.fine_sample_masses is not None:
+                fh.create_dataset("fine/zoomout_sample_masses",
+                                  data=np.asarray(shape.fine_sample_masses, dtype=np.float64))
         t = shape.init_terms
         if t is not None and t.multiplicative is not None and t.orientation is not None:
             fh.create_dataset("fine/init_terms/coefficients", data=t.coefficients)
@@ -247,7 +252,7 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
                                   fh["coarse/mass"][()])
             timings = {k[len(TIMING_PREFIX):]: float(v) for k, v in attrs.items()
                        if k.startswith(TIMING_PREFIX)}
-            samples = None
+            samples = sample_masses = None
             ds = fh.get("fine/zoomout_samples")
             if ds is not None and (int(ds.attrs.get("dim", -1)) == FINE_SAMPLES_DIM
                                    and int(ds.attrs.get("seed", -1)) == FINE_SAMPLES_SEED):
@@ -255,12 +260,17 @@ def load_shape(folder: Path, key: str, *, name: str | None = None):
                 # (a MatchingError is a ValueError: a bad array makes the file a miss)
                 samples = check_indices("fine/zoomout_samples", ds[()], fine.evecs.shape[0],
                                         unique=True)
+                if "fine/zoomout_sample_masses" in fh:
+                    sample_masses = check_weights("fine/zoomout_sample_masses",
+                                                  fh["fine/zoomout_sample_masses"][()],
+                                                  samples.size)
             return PreparedShape(
                 name=name or attr_text(attrs["name"]), vertices=fh["mesh/vertices"][()],
                 faces=fh["mesh/faces"][()], mesh_hash=attr_text(attrs["mesh_hash"]),
                 options=options, key=key, scale=float(attrs["scale"]), fine=fine,
                 simplification=simp, coarse=coarse, descriptors=fh["descriptors"][()],
                 timings=timings, from_cache=True, fine_samples=samples,
+                fine_sample_masses=sample_masses,
                 init_terms=_read_init_terms(fh, fine.evecs.shape[1]),
                 symmetry=_read_symmetry(fh, fh["descriptors"].shape[0]))
     except (OSError, KeyError, ValueError, TypeError, StorageError) as exc:

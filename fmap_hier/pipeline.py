@@ -44,6 +44,7 @@ from matching.errors import MatchingError, MirroredMapWarning
 from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.isometry import NONISOMETRIC_DISTORTION, SPECTRUM_SIZE, spectral_distortion
+from matching.knn import split_cells
 from matching.orientation_search import OrientationSearch
 from matching.symmetry import SUSPECT_SCORE, orientation_score
 from matching.validation import check_count, check_point_map
@@ -106,6 +107,14 @@ class PairOptions:
             its ``n_probe`` nearest proxy cells only
             (:func:`matching.knn.partitioned_nearest_neighbors`); 0 searches every source
             vertex. 16: nearly the exact map at a fraction of the time (docs/design.md).
+        subcell_size, n_subprobe: when the proxy cells hold more than 2 × ``subcell_size``
+            source vertices on average (meshes above ~150K vertices with 600-vertex proxies),
+            each cell is split into sub-cells of at most ``subcell_size`` vertices
+            (:func:`matching.knn.split_cells`, in 3D) and the fine point map scans only the
+            ``n_subprobe`` nearest sub-cells of the probed cells, so its cost stops growing
+            with the cell size; None: always one level. On TOSCA cat0 → cat3 √3-subdivided to
+            250,742 vertices: 3.1× faster, 98.4 % of the point map identical, the rest 0.04
+            edge lengths away on average (docs/benchmarks.md, "Large pairs").
         init: where the initial map is fitted with proxies: "fine" (then restricted to the
             proxies) or "proxy" (module docstring).
         orientation: orientation-preserving term in the initial map.
@@ -137,6 +146,8 @@ class PairOptions:
     zoomout_step: int = 2
     zoomout_final_iterations: int = 0
     n_probe: int = 16
+    subcell_size: int | None = 128
+    n_subprobe: int = 16
     init: str = "fine"
     orientation: bool = True
     symmetry: bool = True
@@ -167,6 +178,9 @@ class PairOptions:
             raise MatchingError(f"zoomout_samples must be a positive integer, None or 'proxy', "
                                 f"got {zs!r}")
         check_count("n_probe", self.n_probe, 0)
+        check_count("n_subprobe", self.n_subprobe)
+        if self.subcell_size is not None:
+            check_count("subcell_size", self.subcell_size, 2)
         check_count("zoomout_final_iterations", self.zoomout_final_iterations, 0)
         for name in ("k_init", "k_init_nonisometric", "k_lift", "threads", "zoomout_step"):
             check_count(name, getattr(self, name))
@@ -574,6 +588,7 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
     # The fine point map searches, for each target vertex, the source vertices of the
     # n_probe proxy cells nearest to it in the embedding (None: every source vertex).
     cells = x.simplification.assignment if options.n_probe else None
+    subcells = _subcells(x, options) if cells is not None else None
     with blas_threads(options.threads):
         t0 = time.perf_counter()
         coarse_fmap = p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
@@ -592,12 +607,18 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
         t0 = time.perf_counter()
         if options.fine_refine == "zoomout":
             samples = options.zoomout_samples
+            sample_masses = None
             if samples == "proxy":
                 samples = (x.proxy_representatives(), y.proxy_representatives())
             elif samples is not None:
-                samples = _fine_zoomout_samples(x, y, kl, samples)
+                count = samples
+                samples = _fine_zoomout_samples(x, y, kl, count)
+                if samples is not None:
+                    sample_masses = y.zoomout_sample_masses(kl, count)
             r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
                         subsample=samples, final_cells=cells, n_probe=options.n_probe,
+                        final_subcells=subcells, n_subprobe=options.n_subprobe,
+                        sample_masses=sample_masses,
                         final_iterations=options.zoomout_final_iterations)
             C, p2p = r.fmap_12, r.p2p_21
         elif options.fine_refine == "icp":
@@ -606,13 +627,25 @@ def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
         elif options.fine_refine == "bcicp":
             if p2p is None:
                 p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
-                                  n_probe=options.n_probe)
+                                  n_probe=options.n_probe, subcells1=subcells,
+                                  n_subprobe=options.n_subprobe)
             C, p2p = _fine_bcicp(x, y, p2p)
         elif p2p is None:
             p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
-                              n_probe=options.n_probe)
+                              n_probe=options.n_probe, subcells1=subcells,
+                              n_subprobe=options.n_subprobe)
         timings["fine_refine"] = time.perf_counter() - t0
     return C, p2p, coarse_fmap, np.asarray(p2p_coarse, dtype=np.int64)
+
+
+def _subcells(x: PreparedShape, options: PairOptions) -> np.ndarray | None:
+    """Sub-cells of the source's proxy cells for the fine point map (``PairOptions``), or
+    None when its cells are small enough to scan whole."""
+    cells = x.simplification.assignment
+    size = options.subcell_size
+    if size is None or cells.size <= 2 * size * (int(cells.max()) + 1):
+        return None
+    return split_cells(x.unit_vertices, cells, size)
 
 
 # ---------------------------------------------------------------------------------------------

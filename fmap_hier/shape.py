@@ -47,7 +47,7 @@ from matching.api import initial_map_terms
 from matching.descriptors import descriptors
 from matching.spectrum import Spectrum, mesh_spectrum
 from matching.symmetry import self_symmetry
-from matching.zoomout import farthest_point_sampling
+from matching.zoomout import farthest_point_sampling, voronoi_masses
 from simplify import mesh_io  # its readers looked up at call time: tests stand in for them
 from simplify.api import simplify_mesh
 from simplify.errors import MeshError, SimplificationError
@@ -209,6 +209,9 @@ def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name:
         coarse = Spectrum(full.coarse_eigenvalues, full.coarse_eigenvectors, cmass)
         simp = _without_fine_basis(full)
         timings["eigensolve"] = full.timings.get("eigensolve", 0.0)
+        for part in ("prereduce", "working_eigensolve"):  # meshes above 200K vertices
+            if part in full.timings:
+                timings[part] = full.timings[part]
         timings["simplify"] = full.timings.get("reduction", 0.0)
         timings["coarse_eigensolve"] = full.timings.get("coarse_eigensolve", 0.0)
         matched = coarse
@@ -224,11 +227,12 @@ def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name:
                                  k_init=min(SYMMETRY_K_INIT, matched.evals.size),
                                  threads=FINE_INIT_THREADS)
         timings["symmetry"] = time.perf_counter() - t0
-        samples = None
+        samples = sample_masses = None
         if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
             t0 = time.perf_counter()
             samples = farthest_point_sampling(fine.evecs[:, :FINE_SAMPLES_DIM], FINE_SAMPLES_COUNT,
                                               seed=FINE_SAMPLES_SEED)
+            sample_masses = voronoi_masses(fine.evecs[:, :FINE_SAMPLES_DIM], samples, fine.mass)
             timings["zoomout_samples"] = time.perf_counter() - t0
         terms = None
         if simp is not None and fine.evecs.shape[1] >= FINE_INIT_K:
@@ -242,6 +246,7 @@ def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name:
                          key=shape_key(digest, options), scale=scale, fine=fine,
                          simplification=simp, coarse=coarse, descriptors=descr,
                          timings=timings, from_cache=False, fine_samples=samples,
+                         fine_sample_masses=sample_masses,
                          init_terms=terms, symmetry=symmetry)
 
 

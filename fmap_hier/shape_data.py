@@ -31,7 +31,7 @@ __all__ = ["FINE_INIT_K", "FINE_INIT_THREADS", "FINE_SAMPLES_COUNT", "FINE_SAMPL
 #: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
 #: the descriptors, ``orientation_operators``, ``multiplicative_operators`` or the descriptor
 #: normalisation of ``matching`` must bump it.)
-PIPELINE_VERSION = 4
+PIPELINE_VERSION = 5
 
 #: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
 #: stage's defaults (``PairOptions``: a k_lift = k_init = 20 start, 2,500 samples, seed 0):
@@ -152,6 +152,11 @@ class PreparedShape:
             Φ[:, :FINE_SAMPLES_DIM] (seed 0), or None when the mesh is not larger than that
             (ZoomOut then runs at full resolution) or has fewer than FINE_SAMPLES_DIM
             eigenpairs; see :meth:`zoomout_samples`.
+        fine_sample_masses: (FINE_SAMPLES_COUNT,) the masses of the samples' Voronoi cells in
+            the same embedding (:func:`matching.zoomout.voronoi_masses`), the weights of
+            ZoomOut's sampled fit when this shape is the target (an n × s search: 3 s at 250K
+            vertices, now paid once per shape); None with ``fine_samples``; see
+            :meth:`zoomout_sample_masses`.
         init_terms: the fine init's :class:`matching.DescriptorTerms` at k = FINE_INIT_K with
             orientation operators (shapes with a proxy and ≥ FINE_INIT_K eigenpairs), or None;
             see :meth:`fine_init_terms`.
@@ -180,6 +185,7 @@ class PreparedShape:
     timings: dict[str, float] = field(default_factory=dict)
     from_cache: bool = False
     fine_samples: np.ndarray | None = None
+    fine_sample_masses: np.ndarray | None = None
     init_terms: DescriptorTerms | None = None
     symmetry: SelfSymmetry | None = None
     repair_report: RepairReport | None = None
@@ -197,6 +203,14 @@ class PreparedShape:
                 and count == self.fine_samples.size):
             return self.fine_samples
         return farthest_point_sampling(self.fine.evecs[:, :k0], count, seed=FINE_SAMPLES_SEED)
+
+    def zoomout_sample_masses(self, k0: int, count: int) -> np.ndarray | None:
+        """:attr:`fine_sample_masses` when (k0, count) are the precomputed samples' settings,
+        else None (``matching.zoomout`` then computes the masses of the samples it gets)."""
+        if (self.fine_sample_masses is not None and k0 == FINE_SAMPLES_DIM
+                and self.fine_samples is not None and count == self.fine_samples.size):
+            return self.fine_sample_masses
+        return None
 
     def fine_init_terms(self, k_init: int, orientation: bool, *,
                         threads: int | None = FINE_INIT_THREADS) -> DescriptorTerms | None:

@@ -22,8 +22,9 @@ Root attributes:
   ``n_reevaluations`` (int64), ``energy``, ``scale`` (float64), ``reached_target`` (bool);
 * ``package_version`` (str): version of the installed ``fmap-hier`` distribution;
 * ``prereduced_vertices`` (int64, 0 without QEM pre-reduction) and ``spectrum_of`` (str,
-  ``"input"`` or ``"prereduced"``: the mesh the fine eigenvalues and ``fmap`` refer to);
-  files without them read as 0 and ``"input"``;
+  ``"input"`` or ``"prereduced"``: the mesh the fine eigenvalues and ``fmap`` refer to) and
+  ``prereducer`` (str, ``"fast"`` or ``"engine"``, ``""`` without pre-reduction); files
+  without them read as 0, ``"input"`` and ``""``;
 * ``input_file`` (str, base name only) and ``input_sha256`` (str, hex digest): present only when
   given to :func:`save_simplification`;
 * timings: one float64 attribute ``timing_<stage>`` per entry of ``Simplification.timings``
@@ -89,7 +90,7 @@ REQUIRED_ATTRS: tuple[str, ...] = (
 _RESERVED_ATTRS = frozenset(
     {"format", "format_version", "n_reevaluations", "scale", "package_version", "input_file",
      "input_sha256", "placement", "mass_weight", "schedule", "prereduced_vertices",
-     "spectrum_of", *REQUIRED_ATTRS}
+     "spectrum_of", "prereducer", *REQUIRED_ATTRS}
 )
 
 
@@ -199,6 +200,7 @@ def _simplification_attrs(result: Simplification, *, input_path=None, input_sha2
         "package_version": _package_version(),
         "prereduced_vertices": np.int64(result.prereduced_vertices),
         "spectrum_of": str(result.spectrum_of),
+        "prereducer": str(result.prereducer),
     }
     if input_path is not None:
         root_attrs["input_file"] = Path(input_path).name
@@ -453,6 +455,7 @@ def _load(fh: h5py.File) -> Simplification:
         scale=float(attrs.get("scale", 1.0)),
         prereduced_vertices=int(attrs.get("prereduced_vertices", 0)),
         spectrum_of=str(attrs.get("spectrum_of", "input")),
+        prereducer=str(attrs.get("prereducer", "")),
     )
 
 

@@ -42,7 +42,8 @@ def p2p_to_fmap(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
 
 def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
                 adjoint: bool = False, cells1: np.ndarray | None = None,
-                n_probe: int = 16, precision: str = "double") -> np.ndarray:
+                n_probe: int = 16, subcells1: np.ndarray | None = None,
+                n_subprobe: int = 16, precision: str = "double") -> np.ndarray:
     """Point map p2p_21 (n2,) from a functional map C_12 (k2 × k1).
 
     Default (pyFM's): each vertex of shape 2, embedded as its row of Φ2, is matched to the
@@ -52,6 +53,8 @@ def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
     ``cells1``: (n1,) cell labels of shape 1's vertices (e.g. the proxy vertex each was merged
     into); each vertex of shape 2 is then compared with the rows of its ``n_probe`` nearest
     cells only (:func:`matching.knn.partitioned_nearest_neighbors`). Not with ``adjoint``.
+    ``subcells1``: (n1,) finer labels nested in ``cells1`` (:func:`matching.knn.split_cells`):
+    then only the ``n_subprobe`` nearest sub-cells of those cells are scanned.
 
     ``precision``: "double" or "single", the arithmetic of the search
     (:func:`matching.knn.nearest_neighbors`); "single" not with ``cells1``.
@@ -68,8 +71,11 @@ def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
             raise MatchingError("cells1 partitions the rows of Φ1 Cᵀ; it does not apply to the "
                                 "adjoint conversion")
         return nearest_neighbors(basis2 @ fmap_12, basis1, precision=precision)
+    if subcells1 is not None and cells1 is None:
+        raise MatchingError("subcells1 refines cells1; give both")
     if cells1 is not None:
         return partitioned_nearest_neighbors(basis2, basis1 @ fmap_12.T, cells1,
-                                             n_probe=n_probe)
+                                             n_probe=n_probe, subcells=subcells1,
+                                             n_subprobe=n_subprobe)
     return nearest_neighbors(basis2, basis1 @ fmap_12.T, precision=precision)
 

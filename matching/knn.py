@@ -139,7 +139,8 @@ def _scan_cells(query: np.ndarray, reference: np.ndarray, ref_sq: np.ndarray,
 
 
 def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cells: np.ndarray,
-                                  *, n_probe: int = 8) -> np.ndarray:
+                                  *, n_probe: int = 8, subcells: np.ndarray | None = None,
+                                  n_subprobe: int = 32) -> np.ndarray:
     """Approximate nearest reference row of every query row, searching a few cells only.
 
     An inverted-file search: the reference rows are grouped by ``cells`` (e.g. the proxy
@@ -150,10 +151,19 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     is the exact nearest neighbour whenever it lies in a probed cell; with ``n_probe ≥ m`` it
     is always exact.
 
+    With ``subcells`` (a finer partition nested in ``cells``, e.g. from :func:`split_cells`)
+    the search has two levels, so that its cost stops growing with the cell size: each query
+    is compared with the centroids of the sub-cells of its ``n_probe`` nearest cells, then
+    exactly with the rows of its ``n_subprobe`` nearest of those sub-cells. Cost
+    O(q·(m + n_probe·s + n_subprobe·t)·d) for sub-cells of t rows, s per cell. The result is
+    the exact nearest neighbour whenever it lies in a probed sub-cell.
+
     Args:
         query: (q, d), reference: (r, d) points.
         cells: (r,) non-negative cell label of each reference row (labels need not be dense).
         n_probe: cells searched per query.
+        subcells: None, or (r,) non-negative sub-cell labels, each sub-cell inside one cell.
+        n_subprobe: sub-cells searched per query (with ``subcells``).
 
     Returns:
         (q,) int64 indices into ``reference``.
@@ -195,6 +205,143 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
             probes[start:stop] = np.argpartition(dist, n_probe - 1, axis=1)[:, :n_probe]
         else:
             probes[start:stop] = np.arange(m)[None, :]
+    if subcells is not None:
+        return _two_level_search(query, reference, dense, probes, subcells, n_subprobe)
     ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
     local = _scan_cells(query, sorted_ref, ref_sq, cell_start, probes)
     return order[local].astype(np.int64)
+
+
+def _two_level_search(query, reference, dense, probes, subcells, n_subprobe):
+    """The sub-cell levels of :func:`partitioned_nearest_neighbors` (cells ``dense``, dense
+    labels, and each query's probed cells ``probes`` (q, P) given)."""
+    subcells = np.asarray(subcells)
+    r = reference.shape[0]
+    if subcells.shape != (r,) or not np.issubdtype(subcells.dtype, np.integer):
+        raise MatchingError(f"subcells must be ({r},) integer labels, got {subcells.shape} "
+                            f"{subcells.dtype}")
+    if subcells.min() < 0:
+        raise MatchingError("subcells must be non-negative labels")
+    check_count("n_subprobe", n_subprobe)
+    m = int(dense.max()) + 1
+    _, sub = np.unique(subcells, return_inverse=True)
+    ms = int(sub.max()) + 1
+    parent = np.full(ms, -1, dtype=np.int64)
+    parent[sub] = dense
+    if (parent[sub] != dense).any():
+        raise MatchingError("subcells must be nested in cells: a sub-cell spans two cells")
+    # Number the sub-cells cell by cell, so the sub-cells of cell c are a contiguous range.
+    by_parent = np.argsort(parent, kind="stable")
+    renumber = np.empty(ms, dtype=np.int64)
+    renumber[by_parent] = np.arange(ms)
+    sub = renumber[sub]
+    parent = parent[by_parent]
+    sub_count = np.bincount(sub, minlength=ms)
+    centroids = np.zeros((ms, reference.shape[1]))
+    np.add.at(centroids, sub, reference)
+    centroids /= sub_count[:, None]
+    cen_sq = np.einsum("ij,ij->i", centroids, centroids)
+    first_sub = np.searchsorted(parent, np.arange(m + 1))  # sub-cells of c: first[c]..first[c+1]
+    width = int(np.diff(first_sub).max())
+    order = np.argsort(sub, kind="stable")
+    sorted_ref = np.ascontiguousarray(reference[order])
+    sub_start = np.zeros(ms + 1, dtype=np.int64)
+    np.cumsum(sub_count, out=sub_start[1:])
+    ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
+    q, P = probes.shape
+    n_sub = int(min(n_subprobe, P * width))
+    out = np.empty(q, dtype=np.int64)
+    # Queries in blocks whose (block × P·width) sub-cell distances stay within a few MB.
+    block = max(1, min(q, _BLOCK_BYTES // (8 * P * width)))
+    for start in range(0, q, block):
+        stop = min(start + block, q)
+        pb = probes[start:stop]
+        dist = np.full((stop - start, P, width), np.inf)
+        pair_row = np.repeat(np.arange(stop - start), P)
+        pair_slot = np.tile(np.arange(P), stop - start)
+        pair_cell = pb.ravel()
+        by_cell = np.argsort(pair_cell, kind="stable")
+        bounds = np.searchsorted(pair_cell[by_cell], np.arange(m + 1))
+        for c in range(m):
+            lo, hi = bounds[c], bounds[c + 1]
+            if lo == hi:
+                continue
+            idx = by_cell[lo:hi]
+            rows, slots = pair_row[idx], pair_slot[idx]
+            a, b = first_sub[c], first_sub[c + 1]
+            d = cen_sq[None, a:b] - 2.0 * (query[start + rows] @ centroids[a:b].T)
+            dist[rows, slots, : b - a] = d
+        flat = dist.reshape(stop - start, P * width)
+        pick = np.argpartition(flat, n_sub - 1, axis=1)[:, :n_sub] if n_sub < P * width \
+            else np.broadcast_to(np.arange(P * width), flat.shape)
+        picked = np.take_along_axis(flat, pick, axis=1)
+        slot, j = np.divmod(pick, width)
+        sub_probe = first_sub[np.take_along_axis(pb, slot, axis=1)] + j
+        # Padding (a cell with fewer than `width` sub-cells) never wins over a real sub-cell;
+        # where picked, it stands for the query's best sub-cell (a repeat changes nothing).
+        best = sub_probe[np.arange(stop - start), np.argmin(picked, axis=1)]
+        pad = ~np.isfinite(picked)
+        sub_probe[pad] = np.broadcast_to(best[:, None], sub_probe.shape)[pad]
+        sub_probe = _distinct_rows(sub_probe)
+        local = _scan_cells(query[start:stop], sorted_ref, ref_sq, sub_start, sub_probe)
+        out[start:stop] = order[local]
+    return out
+
+
+def _distinct_rows(probes: np.ndarray) -> np.ndarray:
+    """Each row sorted with its repeated entries set to -1 (which :func:`_scan_cells` skips):
+    a query must probe a cell at most once."""
+    s = np.sort(probes, axis=1)
+    rep = np.zeros_like(s, dtype=bool)
+    rep[:, 1:] = s[:, 1:] == s[:, :-1]
+    s[rep] = -1
+    return s
+
+
+def split_cells(points: np.ndarray, cells: np.ndarray, max_size: int) -> np.ndarray:
+    """Sub-cells of at most ``max_size`` rows nested in ``cells``: each cell is cut in two
+    through its centroid, across the principal direction of its ``points`` (a few power
+    iterations of its covariance), until every part is small enough (or cannot be cut: all
+    its points equal).
+
+    Args:
+        points: (r, d) coordinates of the rows (e.g. vertex positions, d = 3).
+        cells: (r,) non-negative cell labels.
+        max_size: the largest sub-cell, ≥ 1.
+
+    Returns:
+        (r,) int64 dense sub-cell labels; rows of one sub-cell share a cell.
+    """
+    import scipy.sparse as sp
+
+    points = np.asarray(points, dtype=np.float64)
+    max_size = check_count("max_size", max_size)
+    labels = np.unique(np.asarray(cells), return_inverse=True)[1].astype(np.int64)
+    settled = np.zeros(int(labels.max()) + 1 if labels.size else 0, dtype=bool)
+    while True:
+        counts = np.bincount(labels, minlength=settled.size)
+        split = (counts > max_size) & ~settled
+        if not split.any():
+            break
+        rows = np.flatnonzero(split[labels])
+        groups, g = np.unique(labels[rows], return_inverse=True)
+        G = sp.csr_matrix((np.ones(rows.size), (g, np.arange(rows.size))),
+                          shape=(groups.size, rows.size))
+        X = points[rows]
+        Y = X - (G @ X / counts[groups][:, None])[g]
+        # Start from each group's point farthest from its centroid.
+        norm = np.einsum("ij,ij->i", Y, Y)
+        far = np.lexsort((-norm, g))
+        v = Y[far[np.searchsorted(g[far], np.arange(groups.size))]]
+        for _ in range(4):
+            v = G @ (np.einsum("ij,ij->i", Y, v[g])[:, None] * Y)
+            v /= np.maximum(np.linalg.norm(v, axis=1), 1e-300)[:, None]
+        side = np.einsum("ij,ij->i", Y, v[g]) > 0.0
+        moved = np.bincount(g, weights=side, minlength=groups.size)
+        cut = (moved > 0) & (moved < np.bincount(g, minlength=groups.size))
+        settled[groups[~cut]] = True
+        new_id = settled.size + np.cumsum(cut) - 1  # one new label per cut group
+        go = side & cut[g]
+        labels[rows[go]] = new_id[g[go]]
+        settled = np.concatenate([settled, np.zeros(int(cut.sum()), dtype=bool)])
+    return np.unique(labels, return_inverse=True)[1].astype(np.int64)

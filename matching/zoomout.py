@@ -145,8 +145,10 @@ def farthest_point_sampling(X: np.ndarray, n: int, *, seed: int = 0) -> np.ndarr
     return samples
 
 
-def _voronoi_masses(embedding: np.ndarray, samples: np.ndarray, mass: np.ndarray) -> np.ndarray:
-    """Mass of each sample's Voronoi cell (nearest sample in ``embedding``)."""
+def voronoi_masses(embedding: np.ndarray, samples: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    """(s,) mass of each sample's Voronoi cell: Σ mass[i] over the rows i of ``embedding``
+    (n, d) whose nearest sample (rows ``samples`` (s,), in double precision) it is; the
+    weights of ZoomOut's sampled fit (module docstring). ``mass`` (n,)."""
     cell = nearest_neighbors(embedding, embedding[samples])
     return np.bincount(cell, weights=mass, minlength=samples.size)
 
@@ -164,7 +166,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
             final_iterations: int = 0, search_precision: str = "single",
             adjoint: bool = False, seed: int = 0,
-            final_cells: np.ndarray | None = None, n_probe: int = 16) -> RefineResult:
+            final_cells: np.ndarray | None = None, n_probe: int = 16,
+            final_subcells: np.ndarray | None = None, n_subprobe: int = 16,
+            sample_masses: np.ndarray | None = None) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
 
     Args:
@@ -206,6 +210,11 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             99.98 % identical at n_probe = 16 (99.4 % at 8), 7.3× (9.9×) faster than the full
             search. Not with ``adjoint``.
         n_probe: cells searched per vertex with ``final_cells``.
+        sample_masses: with explicit samples, (s2,) the Voronoi masses of shape 2's samples
+            (:func:`voronoi_masses` in ``positions[1]``, else Φ2[:, :k0]) when precomputed:
+            they depend on shape 2 alone (None: computed here, an (n2 × s2) search).
+        final_subcells, n_subprobe: sub-cells nested in ``final_cells`` and how many of them
+            are scanned per vertex (``fmap_to_p2p(..., subcells1=)``); None: whole cells.
 
     Returns:
         :class:`RefineResult`: the (k_final × k_final) map, the full-resolution point map it
@@ -241,6 +250,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         cells2 = pos2
 
     if subsample is None:
+        if sample_masses is not None:
+            raise MatchingError("sample_masses go with explicit samples (s1, s2)")
         basis1, basis2 = evecs1, evecs2
         sub1 = None
     else:
@@ -249,7 +260,11 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
                 raise MatchingError("subsample must be an int or a pair (s1, s2) of index arrays")
             sub1 = check_indices("subsample[0]", subsample[0], evecs1.shape[0], unique=True)
             sub2 = check_indices("subsample[1]", subsample[1], evecs2.shape[0], unique=True)
+            if sample_masses is not None:
+                sample_masses = check_weights("sample_masses", sample_masses, sub2.size)
         else:
+            if sample_masses is not None:
+                raise MatchingError("sample_masses go with explicit samples (s1, s2)")
             s = check_count("subsample", subsample, 1)
             if s > min(evecs1.shape[0], evecs2.shape[0]):
                 raise MatchingError(f"{s} samples exceed the vertex count "
@@ -264,7 +279,9 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         # √(cell mass) row scaling turns the weighted least squares into a plain one, solved by
         # one QR of the sample basis: the QR of its leading k columns is the leading block of
         # Q and R, so every step's fit is a product and a triangular solve.
-        root_w = np.sqrt(_voronoi_masses(cells2, sub2, mass2))[:, None]
+        if sample_masses is None:
+            sample_masses = voronoi_masses(cells2, sub2, mass2)
+        root_w = np.sqrt(sample_masses)[:, None]
         Q, R = np.linalg.qr(root_w * basis2)
         Qw = Q * root_w  # ((√w Φ2s)[:, :k] C = √w Φ1[p2p]) ⟺ R_k C = (Q_k √w)ᵀ Φ1[p2p]
         diag = np.abs(np.diag(R))
@@ -293,11 +310,12 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         k = k_next
     for _ in range(final_iterations):
         p2p = fmap_to_p2p(C, evecs1[:, :k_final], evecs2[:, :k_final], adjoint=adjoint,
-                          cells1=final_cells, n_probe=n_probe,
+                          cells1=final_cells, n_probe=n_probe, subcells1=final_subcells,
+                          n_subprobe=n_subprobe,
                           precision="double" if final_cells is not None else search_precision)
         C = p2p_to_fmap(p2p, evecs1[:, :k_final], evecs2[:, :k_final], mass2)
         energies.append(orthogonality_defect(C))
     p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint, cells1=final_cells,
-                           n_probe=n_probe)
+                           n_probe=n_probe, subcells1=final_subcells, n_subprobe=n_subprobe)
     return RefineResult(fmap_12=C, p2p_21=p2p_full, energies=np.asarray(energies),
                         n_iterations=len(energies))

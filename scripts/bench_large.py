@@ -35,13 +35,14 @@ from simplify.mesh_io import read_mesh  # noqa: E402
 
 
 def match(folder: Path, source: str, target: str, cache: Path, extra: list[str],
-          timeout: float) -> dict:
-    """One ``fmap-hier match`` run; its ``--json`` summary plus the wall time seen here."""
-    out = cache.parent / f"{source}__{target}.h5"
+          timeout: float, out: Path, evaluate: bool = True) -> dict:
+    """One ``fmap-hier match`` run writing ``out``; its ``--json`` summary plus the wall time
+    seen here. ``evaluate``: pass the truth (``--gt``) so that the command measures the
+    error."""
+    gt = f"{folder / 'corres' / f'{source}.vts'},{folder / 'corres' / f'{target}.vts'}"
     cmd = [sys.executable, "-m", "fmap_hier", "match", str(folder / f"{source}.off"),
            str(folder / f"{target}.off"), "-o", str(out), "--cache-dir", str(cache),
-           "--gt", f"{folder / 'corres' / f'{source}.vts'},{folder / 'corres' / f'{target}.vts'}",
-           "--json", *extra]
+           *(["--gt", gt] if evaluate else []), "--json", *extra]
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -55,6 +56,14 @@ def match(folder: Path, source: str, target: str, cache: Path, extra: list[str],
     return summary
 
 
+def _same_point_map(a: Path, b: Path) -> bool:
+    import h5py
+    import numpy as np
+
+    with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
+        return bool(np.array_equal(fa["p2p"][()], fb["p2p"][()]))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -64,6 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
     p.add_argument("--work", type=Path, help="folder for caches and outputs (default: a "
                                              "temporary one, deleted)")
+    p.add_argument("--evaluate-cached", action="store_true",
+                   help="measure the error of the cached run too (by default it is run "
+                        "without the truth and its point map compared with the scratch "
+                        "run's: the evaluation costs minutes above 200K vertices)")
     p.add_argument("--json", type=Path, help="write every run's summary to this file")
     p.add_argument("--markdown", action="store_true")
     args = p.parse_args(argv)
@@ -77,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                     for name in (source, target))
             runs = [("hierarchy, scratch", "h", []), ("hierarchy, cached", "h", []),
                     ("direct, scratch", "d", ["--coarse", "0"])]
+            scratch_error = None
             for label, kind, extra in runs:
                 if kind == "d" and n > args.direct_max:
                     rows.append([f"{n:,}", label, "not run", "-", "-", "-", "-", "-",
@@ -87,13 +101,32 @@ def main(argv: list[str] | None = None) -> int:
                     shutil.rmtree(cache)
                 cache.mkdir(parents=True, exist_ok=True)
                 print(f"{source} -> {target} ({n:,}): {label} ...", file=sys.stderr, flush=True)
-                rec = match(args.folder, source, target, cache, extra, args.timeout)
+                cached = label.endswith("cached")
+                out = cache.parent / f"{source}__{target}{'.cached' if cached else ''}.h5"
+                evaluate = not cached or args.evaluate_cached
+                rec = match(args.folder, source, target, cache, extra, args.timeout, out,
+                            evaluate)
+                note = ""
+                if not evaluate and "failed" not in rec:
+                    same = _same_point_map(out, cache.parent / f"{source}__{target}.h5")
+                    rec["same_map_as_scratch"] = same
+                    if same and scratch_error is not None:
+                        rec["mean_geodesic_error"] = scratch_error
+                        note = "error: the scratch run's (identical point map)"
+                    else:
+                        note = "not evaluated; its point map differs from the scratch run's"
                 records.append({"source": source, "target": target, "n": n, "run": label, **rec})
                 if "failed" in rec:
                     rows.append([f"{n:,}", label, "failed", "-", "-", "-", "-", "-",
                                  rec["failed"]])
                     continue
+                if "mean_geodesic_error" not in rec:
+                    rows.append([f"{n:,}", label, f"{rec['wall']:.1f}", "-", "-", "-", "-",
+                                 "-", note])
+                    continue
                 err = rec["mean_geodesic_error"]
+                if label == "hierarchy, scratch":
+                    scratch_error = err
                 if reference is None and kind == "h":
                     reference = err
                 mem = rec.get("peak_memory_mb", {})
@@ -105,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append([f"{n:,}", label, f"{rec['wall'] - evaluate:.1f}",
                              f"{evaluate:.1f}", f"{err:.4f}",
                              f"{err / reference:.2f}" if reference else "-", f"{peak:,.0f}",
-                             ", ".join(f"{k} {v:.1f}" for k, v in stages), ""])
+                             ", ".join(f"{k} {v:.1f}" for k, v in stages), note])
     finally:
         if args.work is None:
             shutil.rmtree(work, ignore_errors=True)

@@ -13,6 +13,7 @@ from simplify.energy import spectral_energy
 from simplify.engine import COSTS, MIN_COMPONENT_VERTICES, PLACEMENTS, CollapseEngine
 from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
+from simplify.prereduce import PREREDUCERS, qem_prereduce
 from simplify.progress import stage
 from simplify.result import Simplification
 from simplify.schedule import check_schedule, collapse_schedule
@@ -49,6 +50,7 @@ def simplify_mesh(
     prereduce: int | str | None = "auto",
     fine_spectrum: bool | str = "auto",
     schedule: str = "auto",
+    prereducer: str = "auto",
 ) -> Simplification:
     """Simplify a triangle mesh to ``n_vertices`` vertices by greedy edge collapse.
 
@@ -104,6 +106,11 @@ def simplify_mesh(
             basis through all three, so P and C are those of the input. ``"single"``: the
             requested cost from the first collapse to the last. See :mod:`simplify.schedule`
             and the README's measurements.
+        prereducer: the implementation of the QEM pre-reduction (:mod:`simplify.prereduce`):
+            ``"auto"`` (default): ``fast-simplification``, checked (a valid manifold, the
+            input's components, no sliver), with the collapse engine when the check fails (a
+            warning says why); ``"fast"`` (an error instead of the fallback) or ``"engine"``.
+            ``Simplification.prereducer`` records which ran. Ignored without pre-reduction.
 
     Returns:
         A :class:`~simplify.result.Simplification` (coarse mesh in the input's units;
@@ -141,6 +148,10 @@ def simplify_mesh(
     if not (prereduce is None or prereduce == "auto" or is_count(prereduce)):
         raise SimplificationError(
             f"prereduce must be 'auto', None or a positive vertex count, got {prereduce!r}")
+    if prereducer not in PREREDUCERS:
+        raise SimplificationError(
+            f"prereducer must be one of {', '.join(map(repr, PREREDUCERS))}, got "
+            f"{prereducer!r}")
     if not (fine_spectrum == "auto" or isinstance(fine_spectrum, bool)):
         raise SimplificationError(
             f"fine_spectrum must be True, False or 'auto', got {fine_spectrum!r}")
@@ -181,7 +192,7 @@ def simplify_mesh(
         return _simplify_prereduced(
             V, F, n_vertices, working, cost=cost, k=k, placement=placement,
             mass_weight=float(mass_weight), progress=progress, fine_spectrum=fine_spectrum,
-            schedule=schedule, t_start=t_start)
+            schedule=schedule, prereducer=prereducer, t_start=t_start)
 
     Vu, scale = normalize_area(V, F)
     L, mass = laplacian_operators(Vu, F)
@@ -281,7 +292,8 @@ def _working_size(prereduce, n: int, n_vertices: int) -> int | None:
 
 def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: int,
                          placement: str, mass_weight: float, progress: bool,
-                         fine_spectrum: bool, schedule: str, t_start: float) -> Simplification:
+                         fine_spectrum: bool, schedule: str, prereducer: str,
+                         t_start: float) -> Simplification:
     """QEM pre-reduction to ``working`` vertices, then the requested cost on the working mesh.
 
     Everything is computed in the input's unit-area frame (the working and coarse meshes are
@@ -290,21 +302,18 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
     engine state on the input (~1 KB per vertex) and the fine eigensolve (factor + Lanczos
     basis + the (n, K) eigenvectors).
     """
-    import gc
-
     timings: dict[str, float] = {}
     Vu, scale = normalize_area(V, F)
 
-    t0 = time.perf_counter()
-    qem = CollapseEngine(Vu, F, cost="qem", placement="optimal")
-    reached = qem.run(working, progress=progress, desc="pre-reduce (qem)")
-    pre = qem.output(reached)
-    del qem
-    gc.collect()
-    timings["prereduce"] = time.perf_counter() - t0
+    pre = qem_prereduce(Vu, F, working, method=prereducer, progress=progress)
+    timings["prereduce"] = pre.seconds
+    if pre.note:
+        warnings.warn(f"the fast QEM pre-reduction was not used ({pre.note}); the collapse "
+                      "engine ran instead", SimplificationWarning, stacklevel=3)
+    reached = pre.reached_target
     Vw, Fw = pre.vertices, pre.faces
     nw = Vw.shape[0]
-    if nw <= n_vertices:  # pragma: no cover - the engine stops at exactly `working` > target
+    if nw <= n_vertices:  # pragma: no cover - both stop at or near `working` ≥ 2 × target
         raise SimplificationError(f"the pre-reduction stopped at {nw} vertices, not above the "
                                   f"target of {n_vertices}")
     if not reached:
@@ -351,5 +360,5 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
         n_reevaluations=pre.n_reevaluations + out.n_reevaluations,
         reached_target=reached, timings=timings, fine_eigenvectors=evecs,
         coarse_eigenvectors=cevecs, scale=scale, prereduced_vertices=nw,
-        spectrum_of=spectrum_of,
+        spectrum_of=spectrum_of, prereducer=pre.method,
     )

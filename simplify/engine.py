@@ -18,6 +18,7 @@ from scipy.sparse.csgraph import connected_components
 
 from simplify import _collapse, _evaluate, _heap, _qem, _spectral_cost
 from simplify import _kernel_state as kstate
+from simplify.operators import mesh_edges
 from simplify.schedule import SINGLE_RADIUS
 
 #: The collapse costs: name → kernel code. The one registry of cost names (the API, the
@@ -44,18 +45,6 @@ def _incidence(items: np.ndarray, n: int, capacity: int) -> tuple[np.ndarray, np
     table = np.full((n, capacity), -1, dtype=np.int64)
     table[owner, slot] = row
     return table, counts
-
-
-def unique_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Undirected edges of a triangle mesh.
-
-    Returns ``(edges, face_count)``: (E, 2) int64 with edges[:, 0] < edges[:, 1], sorted, and
-    (E,) the number of faces on each edge (1 on the boundary, 2 inside a manifold mesh).
-    """
-    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    half = np.sort(half, axis=1)
-    edges, counts = np.unique(half, axis=0, return_counts=True)
-    return edges.astype(np.int64), counts.astype(np.int64)
 
 
 @dataclass
@@ -124,7 +113,7 @@ class CollapseEngine:
         K = PF.shape[1]
         if eager_radius is None:
             eager_radius = SINGLE_RADIUS[cost]
-        edges, face_count = unique_edges(F)
+        edges, face_count = mesh_edges(F, return_counts=True)
         n_edges = edges.shape[0]
         vf_count = np.bincount(F.ravel(), minlength=n)
         capf = int(max(16, 2 * vf_count.max()))

@@ -84,10 +84,25 @@ def vertex_masses(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
 
 
-def mesh_edges(F: np.ndarray) -> np.ndarray:
-    """(e, 2) the mesh's undirected edges, each once as (i, j) with i < j, rows sorted."""
-    F = np.asarray(F)
-    return np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+def mesh_edges(F: np.ndarray, *, return_counts: bool = False):
+    """(e, 2) int64 undirected edges of a triangle mesh, each once as (i, j) with i < j, rows
+    sorted; with ``return_counts`` also (e,) the number of faces on each edge (1 on the
+    boundary, 2 inside a manifold mesh).
+
+    The rows are found through one int64 key i·n + j per half edge (a 1-D ``np.unique``):
+    ``np.unique(..., axis=0)`` sorts rows as void records, 20× slower (7 s of the 9 s spent
+    setting up the collapse engine on an 892K-vertex mesh).
+    """
+    F = np.asarray(F, dtype=np.int64)
+    half = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    lo = half.min(axis=1)
+    hi = half.max(axis=1)
+    n = int(hi.max()) + 1 if hi.size else 1
+    keys, counts = np.unique(lo * n + hi, return_counts=True)
+    edges = np.stack([keys // n, keys % n], axis=1)
+    if return_counts:
+        return edges, counts.astype(np.int64)
+    return edges
 
 
 def edge_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:

@@ -46,6 +46,8 @@ class Simplification:
         spectrum_of: which mesh ``fine_eigenvalues``, ``fine_eigenvectors`` and ``fmap`` refer
             to: "input" (always without pre-reduction), or "prereduced" (the working mesh, when
             the fine eigensolve was skipped: ``fine_spectrum=False``).
+        prereducer: the implementation of the pre-reduction that ran, "fast"
+            (fast-simplification) or "engine" ("" without pre-reduction).
     """
 
     vertices: np.ndarray
@@ -71,6 +73,7 @@ class Simplification:
     scale: float = 1.0
     prereduced_vertices: int = 0
     spectrum_of: str = "input"
+    prereducer: str = ""
 
     @property
     def n_fine(self) -> int:

@@ -25,6 +25,7 @@ from fmap_hier.shape import load_mesh
 from fmap_hier.storage import save_simplification, sha256_file
 from simplify import mesh_io
 from simplify.errors import MeshError, SimplificationError, SimplificationWarning, StorageError
+from simplify.prereduce import PREREDUCERS
 from simplify.report import spectral_report
 from simplify.result import Simplification
 from simplify.schedule import SCHEDULES
@@ -96,6 +97,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "simplify that working mesh; P and C are composed back to the input. "
                         "'auto' does it above 200,000 vertices (W = max(50,000, 2 N)); 'none' "
                         "never (default: %(default)s)")
+    p.add_argument("--prereducer", choices=PREREDUCERS, default="auto",
+                   help="the pre-reduction's implementation: 'fast' (fast-simplification), "
+                        "'engine' (this package's collapse engine, slower), 'auto' the fast one "
+                        "with its output checked and the engine when the check fails "
+                        "(default: %(default)s)")
     p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
                    help="HDF5 result file to write (required); replaced atomically if it exists")
     p.add_argument("--mesh-out", metavar="COARSE_MESH",
@@ -174,7 +180,9 @@ def run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
                                placement=args.placement, mass_weight=args.mass_weight,
                                schedule=args.schedule, progress=not args.quiet,
                                **({} if getattr(args, "prereduce", "auto") == "auto"
-                                  else {"prereduce": args.prereduce}))
+                                  else {"prereduce": args.prereduce}),
+                               **({} if getattr(args, "prereducer", "auto") == "auto"
+                                  else {"prereducer": args.prereducer}))
     for w in caught:  # the engine's own warnings, as one clean line each
         if issubclass(w.category, SimplificationWarning):
             print(f"{PROG}: warning: {w.message}", file=err)
@@ -210,7 +218,8 @@ def _print_summary(out: TextIO, args: argparse.Namespace, result: Simplification
         f"settings:     cost={result.cost}, placement={result.placement}, "
         f"mass_weight={result.mass_weight:g}, schedule={result.schedule}, K={rep.k_fine}, "
         f"coarse K={rep.k_coarse}",
-        *([f"pre-reduce:   QEM to {result.prereduced_vertices} vertices first; C against the "
+        *([f"pre-reduce:   QEM ({getattr(result, 'prereducer', '')}) to "
+           f"{result.prereduced_vertices} vertices first; C against the "
            + ("input's eigenpairs" if result.spectrum_of == "input"
               else "pre-reduced mesh's eigenpairs (input too big for its own)")]
           if getattr(result, "prereduced_vertices", 0) else []),

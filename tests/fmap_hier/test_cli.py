@@ -178,7 +178,8 @@ def test_arguments_are_passed_through(tmp_path: Path, stub_engine: dict[str, Any
     out = tmp_path / "o.h5"
     rc, stdout, stderr = run(
         ["simplify", str(mesh), "--ratio", "0.3", "--cost", "edge_length", "--k", "7",
-         "--placement", "midpoint", "--schedule", "single", "--drop-unreferenced", "-o",
+         "--placement", "midpoint", "--schedule", "single", "--prereducer", "engine",
+         "--drop-unreferenced", "-o",
          str(out), "--mesh-out", str(tmp_path / "c.ply")],
         capsys,
     )
@@ -186,7 +187,8 @@ def test_arguments_are_passed_through(tmp_path: Path, stub_engine: dict[str, Any
     assert stub_engine["read"] == (mesh, True)
     assert stub_engine["simplify"] == (3, {"cost": "edge_length", "k": 7,
                                            "placement": "midpoint", "mass_weight": None,
-                                           "schedule": "single", "progress": True})
+                                           "schedule": "single", "progress": True,
+                                           "prereducer": "engine"})
     assert stub_engine["written"] == [tmp_path / "c.ply"]
     assert load_simplification(out).n_coarse == 3
     assert read_attributes(out)["input_sha256"] == sha256_file(mesh)

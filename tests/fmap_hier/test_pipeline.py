@@ -26,6 +26,7 @@ VARIANT_BOUNDS = {
     "regularization": 0.021,  # measured 0.0138
     "init": 0.021,  # measured 0.0138
     "zoomout_final_iterations": 0.021,  # measured 0.0138
+    "subcell_size": 0.021,  # measured 0.0138 (sub-cells of ≤ 2 of the 600 ~5-vertex cells)
 }
 #: The demo pair matched as a non-isometric one (wide-band init, fine-level BCICP polish):
 #: 1.5× its measured 0.0139 (2026-12-18; ZoomOut's default path 0.0138).
@@ -89,7 +90,7 @@ def test_evaluate_point_map_is_the_evaluation_of_match(demo_result, demo):
 @pytest.mark.parametrize("options", [
     {"zoomout_samples": "proxy"}, {"lift": "p2p"}, {"fine_refine": "icp"},
     {"fine_refine": "none", "n_probe": 0}, {"regularization": 1e-3}, {"init": "proxy"},
-    {"zoomout_final_iterations": 2},
+    {"zoomout_final_iterations": 2}, {"subcell_size": 2},
 ])
 def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
     _, cache = demo_result
@@ -102,6 +103,23 @@ def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
     assert corr.mean_geodesic_error < bound, corr.mean_geodesic_error
     for key, value in options.items():
         assert corr.parameters["pair"][key] == value
+
+
+def test_subcells_only_split_large_proxy_cells(demo_result, demo):
+    from fmap_hier.pipeline import _subcells
+
+    _, cache = demo_result
+    x = prepare_shape((demo.V1, demo.F1), cache_dir=cache)
+    cells = x.simplification.assignment  # 2,930 vertices in 600 cells
+    assert _subcells(x, PairOptions()) is None  # cells of ~5 ≤ 2 × 128: one level
+    assert _subcells(x, PairOptions(subcell_size=None)) is None
+    sub = _subcells(x, PairOptions(subcell_size=2))
+    assert np.bincount(sub).max() <= 2
+    parent = np.zeros(sub.max() + 1, dtype=np.int64)
+    parent[sub] = cells
+    np.testing.assert_array_equal(parent[sub], cells)  # nested in the proxy cells
+    with pytest.raises(MatchingError, match="subcell_size"):
+        PairOptions(subcell_size=1)
 
 
 def test_fine_init_is_the_fine_map_restricted_to_the_proxies(demo_result, demo, monkeypatch):
@@ -315,11 +333,20 @@ def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coar
     # a shape without samples draws them itself (PreparedShape lives in fmap_hier.shape_data)
     monkeypatch.setattr(importlib.import_module("fmap_hier.shape_data"),
                         "farthest_point_sampling", counting)
-    fresh = match_shapes(dataclasses.replace(x, fine_samples=None),
-                         dataclasses.replace(y, fine_samples=None), pair)
+    fresh = match_shapes(dataclasses.replace(x, fine_samples=None, fine_sample_masses=None),
+                         dataclasses.replace(y, fine_samples=None, fine_sample_masses=None),
+                         pair)
     assert len(calls) == 2  # drawn on the fly for both shapes
     np.testing.assert_array_equal(cached.p2p, fresh.p2p)
     np.testing.assert_array_equal(cached.fmap, fresh.fmap)
+    # the shape's sample masses are the Voronoi masses ZoomOut computes, used only for the
+    # precomputed samples' settings
+    from matching.zoomout import voronoi_masses
+
+    np.testing.assert_array_equal(
+        y.fine_sample_masses, voronoi_masses(y.fine.evecs[:, :20], y.fine_samples, y.fine.mass))
+    assert y.zoomout_sample_masses(20, 1000) is y.fine_sample_masses
+    assert y.zoomout_sample_masses(20, 900) is None and y.zoomout_sample_masses(15, 1000) is None
     # other sample counts are drawn on the fly, not read from the shape
     assert np.array_equal(x.zoomout_samples(20, 1000), x.fine_samples)
     assert x.zoomout_samples(20, 900).shape == (900,)
@@ -334,6 +361,10 @@ def test_precomputed_zoomout_samples_give_the_same_match(demo, monkeypatch, coar
                     subsample=(x.fine_samples, y.fine_samples))
     np.testing.assert_array_equal(own.fmap_12, given.fmap_12)
     np.testing.assert_array_equal(own.p2p_21, given.p2p_21)
+    weighted = zoomout(C0, phi_x, phi_y, m_y, k_final=30, step=2,
+                       subsample=(x.fine_samples, y.fine_samples),
+                       sample_masses=y.fine_sample_masses)
+    np.testing.assert_array_equal(own.fmap_12, weighted.fmap_12)
     if coarse == 0:
         # PairOptions' zoomout_final_iterations (0), not match_meshes's default (2)
         kw = {"k": 30, "spectrum1": x.fine, "spectrum2": y.fine, "zoomout_final_iterations": 0}

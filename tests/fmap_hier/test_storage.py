@@ -180,14 +180,16 @@ class Boom(RuntimeError):
 def test_round_trip_of_prereduction_fields(tmp_path: Path) -> None:
     from dataclasses import replace
 
-    res = replace(make_result(), prereduced_vertices=50_000, spectrum_of="prereduced")
+    res = replace(make_result(), prereduced_vertices=50_000, spectrum_of="prereduced",
+                  prereducer="fast")
     path = save_simplification(tmp_path / "p.h5", res)
     loaded = load_simplification(path)
-    assert (loaded.prereduced_vertices, loaded.spectrum_of) == (50_000, "prereduced")
+    assert ((loaded.prereduced_vertices, loaded.spectrum_of, loaded.prereducer)
+            == (50_000, "prereduced", "fast"))
     with h5py.File(path, "r+") as fh:  # files written before these fields existed
-        del fh.attrs["prereduced_vertices"], fh.attrs["spectrum_of"]
+        del fh.attrs["prereduced_vertices"], fh.attrs["spectrum_of"], fh.attrs["prereducer"]
     old = load_simplification(path)
-    assert (old.prereduced_vertices, old.spectrum_of) == (0, "input")
+    assert (old.prereduced_vertices, old.spectrum_of, old.prereducer) == (0, "input", "")
 
 
 def _explode(*args: object, **kwargs: object) -> None:

@@ -6,12 +6,22 @@ import numpy as np
 import pytest
 
 from matching.errors import MatchingError
-from matching.knn import nearest_neighbors, partitioned_nearest_neighbors
+from matching.knn import nearest_neighbors, partitioned_nearest_neighbors, split_cells
 
 
 def _brute(query, reference):
     d = ((query[:, None, :] - reference[None, :, :]) ** 2).sum(-1)
     return d.argmin(1)
+
+
+def _clusters(seed, n_clusters, per, dim, query_noise):
+    """(reference in tight clusters, cluster labels, 300 queries near reference points)."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(n_clusters, dim)) * 5
+    labels = np.repeat(np.arange(n_clusters), per)
+    R = centres[labels] + rng.normal(size=(labels.size, dim)) * 0.3
+    Q = R[rng.choice(labels.size, 300, replace=False)] + rng.normal(size=(300, dim)) * query_noise
+    return R, labels, Q
 
 
 def test_exact_search_matches_brute_force():
@@ -46,11 +56,7 @@ def test_partitioned_search_blocks_large_cells_without_changing_the_result(monke
 
 def test_partitioned_search_finds_neighbours_in_compact_cells():
     # reference points in 40 tight clusters; labels = cluster; queries near the points
-    rng = np.random.default_rng(2)
-    centres = rng.normal(size=(40, 10)) * 5
-    labels = np.repeat(np.arange(40), 25)
-    R = centres[labels] + rng.normal(size=(1000, 10)) * 0.3
-    Q = R[rng.choice(1000, 300, replace=False)] + rng.normal(size=(300, 10)) * 0.05
+    R, labels, Q = _clusters(2, 40, 25, 10, 0.05)
     exact = _brute(Q, R)
     # Approximate by design: at most one of the 300 queries may miss (measured: none,
     # 2026-12-18; the bound allows one near-tie resolved differently by another BLAS).
@@ -115,3 +121,68 @@ def test_single_precision_search_edge_cases_and_bad_precision():
     Q = R
     with pytest.raises(MatchingError, match="precision"):
         nearest_neighbors(Q, R, precision="half")
+
+
+def test_split_cells_nests_and_bounds_the_sizes():
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(3000, 3))
+    cells = rng.integers(0, 7, size=3000) * 2  # sparse labels
+    sub = split_cells(X, cells, 50)
+    counts = np.bincount(sub)
+    assert counts.max() <= 50 and counts.min() >= 1
+    assert np.array_equal(np.unique(sub), np.arange(sub.max() + 1))  # dense
+    for k in range(sub.max() + 1):  # nested: one cell per sub-cell
+        assert np.unique(cells[sub == k]).size == 1
+    # Cuts through the centroid across the principal direction: compact parts, far fewer
+    # than one per point and about 2·n / max_size at most.
+    assert sub.max() + 1 <= 2 * 3000 // 50 + 7
+    np.testing.assert_array_equal(split_cells(X, cells, 50), sub)  # deterministic
+    # Points that cannot be told apart stay together, whatever the size.
+    same = split_cells(np.zeros((100, 3)), np.zeros(100, dtype=int), 10)
+    assert np.unique(same).size == 1
+
+
+def test_two_level_search_is_exact_when_everything_is_probed():
+    rng = np.random.default_rng(5)
+    Q, R = rng.normal(size=(300, 6)), rng.normal(size=(800, 6))
+    cells = rng.integers(0, 5, size=800) * 3 + 1
+    sub = split_cells(R[:, :3], cells, 20)
+    got = partitioned_nearest_neighbors(Q, R, cells, n_probe=5, subcells=sub,
+                                        n_subprobe=10**6)
+    np.testing.assert_array_equal(got, _brute(Q, R))
+
+
+def test_two_level_search_blocks_without_changing_the_result(monkeypatch):
+    from matching import knn
+
+    rng = np.random.default_rng(6)
+    Q, R = rng.normal(size=(200, 5)), rng.normal(size=(600, 5))
+    cells = rng.integers(0, 6, size=600)
+    sub = split_cells(R, cells, 16)
+    whole = partitioned_nearest_neighbors(Q, R, cells, n_probe=3, subcells=sub, n_subprobe=5)
+    monkeypatch.setattr(knn, "_BLOCK_BYTES", 2048)
+    np.testing.assert_array_equal(
+        partitioned_nearest_neighbors(Q, R, cells, n_probe=3, subcells=sub, n_subprobe=5),
+        whole)
+
+
+def test_two_level_search_finds_neighbours_in_compact_cells():
+    # 20 tight clusters of 100 points, each its own cell, split into sub-cells of ≤ 25.
+    R, labels, Q = _clusters(7, 20, 100, 8, 0.02)
+    exact = _brute(Q, R)
+    sub = split_cells(R, labels, 25)
+    got = partitioned_nearest_neighbors(Q, R, labels, n_probe=2, subcells=sub, n_subprobe=4)
+    # Approximate by design; measured 2026-12-24: 300 of 300 found (the bound allows 3).
+    assert np.sum(got != exact) <= 3
+    assert np.sum(labels[got] != labels[exact]) == 0
+
+
+def test_two_level_search_rejects_bad_subcells():
+    R = np.random.default_rng(8).normal(size=(6, 2))
+    cells = np.array([0, 0, 0, 1, 1, 1])
+    with pytest.raises(MatchingError, match="nested"):
+        partitioned_nearest_neighbors(R[:1], R, cells, subcells=np.array([0, 0, 1, 1, 2, 2]))
+    with pytest.raises(MatchingError, match="subcells must be"):
+        partitioned_nearest_neighbors(R[:1], R, cells, subcells=np.zeros(5, dtype=int))
+    with pytest.raises(MatchingError, match="n_subprobe"):
+        partitioned_nearest_neighbors(R[:1], R, cells, subcells=cells, n_subprobe=0)

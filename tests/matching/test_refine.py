@@ -134,6 +134,39 @@ def test_zoomout_final_cells_search_agrees_with_the_full_search(pair):
     assert np.sum(few.p2p_21 != full.p2p_21) <= 1
     with pytest.raises(MatchingError, match="adjoint"):
         zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, adjoint=True, **kw)
+    # sub-cells of ≤ 8 vertices nested in the cells, every one scanned: the full search too
+    from matching.knn import split_cells
+
+    sub = split_cells(pair["V1"], cells, 8)
+    exact = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, n_probe=30,
+                    final_subcells=sub, n_subprobe=10**6, **kw)
+    np.testing.assert_array_equal(exact.p2p_21, full.p2p_21)
+    # and a few scanned: approximate (measured 2026-12-24: identical; up to 1 % may differ)
+    some = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], final_cells=cells, n_probe=4,
+                   final_subcells=sub, n_subprobe=8, **kw)
+    assert np.mean(some.p2p_21 != full.p2p_21) <= 0.01
+
+
+def test_zoomout_sample_masses_are_the_voronoi_masses(pair):
+    from matching.zoomout import voronoi_masses
+
+    C0 = noisy_init(pair, 4, 0.1, seed=4)
+    s1 = farthest_point_sampling(pair["P1"][:, :4], 200)
+    s2 = farthest_point_sampling(pair["P2"][:, :4], 200)
+    kw = {"k_final": 16, "subsample": (s1, s2)}
+    own = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], **kw)
+    w = voronoi_masses(pair["P2"][:, :4], s2, pair["m2"])
+    assert w.shape == (200,) and np.isclose(w.sum(), pair["m2"].sum())
+    given = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], sample_masses=w, **kw)
+    np.testing.assert_array_equal(own.fmap_12, given.fmap_12)
+    # other weights change the fit: they are used
+    other = zoomout(C0, pair["P1"], pair["P2"], pair["m2"], sample_masses=np.ones(200), **kw)
+    assert not np.array_equal(other.fmap_12, own.fmap_12)
+    with pytest.raises(MatchingError, match="sample_masses"):
+        zoomout(C0, pair["P1"], pair["P2"], pair["m2"], k_final=16, subsample=200,
+                sample_masses=w)
+    with pytest.raises(MatchingError, match="sample_masses"):
+        zoomout(C0, pair["P1"], pair["P2"], pair["m2"], sample_masses=w[:-1], **kw)
 
 
 def test_zoomout_explicit_samples_all_vertices_matches_full(pair):

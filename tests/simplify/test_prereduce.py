@@ -90,11 +90,15 @@ def test_auto_threshold(monkeypatch):
     V, F = wavy_grid(20)  # 400 vertices, with boundary
     monkeypatch.setattr(api, "AUTO_PREREDUCE_THRESHOLD", 300)
     monkeypatch.setattr(api, "AUTO_PREREDUCE_SIZE", 150)
-    r = simplify_mesh(V, F, 40, k=8)
-    assert r.prereduced_vertices == 150
-    r = simplify_mesh(V, F, 100, k=8)  # working size max(150, 2·100) = 200
+    r = simplify_mesh(V, F, 40, k=8, prereducer="engine")
+    assert r.prereduced_vertices == 150 and r.prereducer == "engine"
+    r = simplify_mesh(V, F, 100, k=8, prereducer="engine")  # max(150, 2·100) = 200
     assert r.prereduced_vertices == 200
     assert r.n_coarse == 100
+    # The default: fast-simplification, which aims at a face count (approximate here, with
+    # a boundary).
+    r = simplify_mesh(V, F, 40, k=8)
+    assert r.prereducer == "fast" and 0.9 * 150 <= r.prereduced_vertices < 400
 
 
 def test_components_survive_prereduction():
@@ -117,6 +121,7 @@ def test_components_survive_prereduction():
     ({"prereduce": "yes"}, "prereduce must be"),
     ({"prereduce": 200, "fine_spectrum": "no"}, "fine_spectrum must be"),
     ({"prereduce": 100, "k": 100}, "larger than k"),
+    ({"prereduce": 200, "prereducer": "qslim"}, "prereducer must be one of"),
 ])
 def test_bad_prereduce_options(sphere, kwargs, match):
     V, F = sphere

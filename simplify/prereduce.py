@@ -1,0 +1,204 @@
+"""QEM pre-reduction of big meshes to a working size, with its restriction and assignment.
+
+Two implementations of one step (``simplify_mesh(prereduce=...)`` picks the working size):
+
+* ``"fast"``: `fast-simplification <https://github.com/pyvista/fast-simplification>`_
+  (pyvista's decimation: Garland–Heckbert quadrics collapsed in threshold passes, compiled).
+  Its collapse records are replayed by the library into the assignment (each input vertex →
+  the working vertex it was merged into). The restriction is the mass-weighted mean over each
+  merged cluster, P[k, i] = M_ii / Σ_{j→k} M_jj: the M-orthogonal projection onto the
+  clusters' indicator functions, row-stochastic and exact for the collapses made (the
+  library does not report where each intermediate vertex was placed, which the engine's
+  merge rule would need). The output is checked (a valid oriented manifold with as many
+  components as the input, no triangle below the engine's quality floor or the input's
+  worst); when the check
+  fails the engine runs instead, and the result says why.
+* ``"engine"``: this package's collapse engine with the QEM cost (greedy, a link-condition
+  and flip check per collapse; P merged with each collapse's placement parameter, as in
+  METHOD §2).
+
+``"auto"`` (default) is ``"fast"``, falling back to ``"engine"`` when the check fails.
+On the bunny Loop-subdivided to 891,650 vertices, 50K working vertices: fast 7.0 s, engine 40.5 s;
+spectral quality of the final proxies in ``docs/benchmarks.md`` ("QEM pre-reduction").
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from simplify.engine import CollapseEngine
+from simplify.errors import Fix, MeshError, SimplificationError
+from simplify.operators import mesh_edges, vertex_masses
+from simplify.progress import stage
+from simplify.validation import connected_components, validate_mesh
+
+PREREDUCERS = ("auto", "fast", "engine")
+#: fast-simplification aims at a face count, so its vertex count is approximate (boundaries
+#: shrink at their own rate); below this fraction of the asked size the engine runs instead
+#: (the working size is ≥ 2 × the target, so the target stays below it).
+MIN_SIZE_RATIO = 0.9
+#: A working mesh may not contain a triangle of quality 4√3 A / Σℓ² below this (the collapse
+#: engine's own floor, ``_geometry_kernels.MIN_TRIANGLE_QUALITY``): below it the cotangent
+#: weights exceed ~10³.
+MIN_WORKING_QUALITY = 1e-3
+
+
+@dataclass(frozen=True)
+class Prereduction:
+    """A QEM pre-reduction (n input vertices → w working vertices), at the input's scale.
+
+    Attributes:
+        vertices: (w, 3) float64 working-mesh positions.
+        faces: (g, 3) int64 working-mesh triangles.
+        restriction: (w, n) CSR, non-negative, rows summing to 1.
+        assignment: (n,) int64, the working vertex each input vertex was merged into.
+        method: "fast" or "engine", the implementation that produced it.
+        note: why ``"auto"`` fell back to the engine ("" otherwise).
+        n_collapses, n_rejections, n_reevaluations: the engine's counters (collapses only
+            for "fast").
+        reached_target: False when the engine ran out of valid collapses.
+        seconds: wall time.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    restriction: sp.csr_matrix
+    assignment: np.ndarray
+    method: str
+    note: str
+    n_collapses: int
+    n_rejections: int
+    n_reevaluations: int
+    reached_target: bool
+    seconds: float
+
+
+def qem_prereduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, method: str = "auto",
+                  progress: bool = False) -> Prereduction:
+    """Reduce a validated manifold mesh (V (n, 3), F (f, 3)) to about ``n_vertices`` vertices
+    with the QEM cost. ``"engine"`` stops at exactly ``n_vertices`` (unless no valid collapse
+    is left); ``"fast"`` asks for the face count a mesh of that many vertices and the input's
+    Euler characteristic has (:func:`target_faces`): exact for closed meshes, approximate with
+    boundaries (at least MIN_SIZE_RATIO × ``n_vertices``, else the engine runs)."""
+    if method not in PREREDUCERS:
+        raise ValueError(f"prereducer must be one of {PREREDUCERS}, got {method!r}")
+    t0 = time.perf_counter()
+    note = ""
+    if method in ("auto", "fast"):
+        with stage(f"pre-reduce (fast-simplification, {V.shape[0]:,} → {n_vertices:,} "
+                   "vertices)", progress):
+            result, note = _fast(V, F, n_vertices)
+        if result is not None:
+            return _finish(result, "fast", "", t0)
+        if method == "fast":
+            raise SimplificationError(
+                f"the fast-simplification pre-reduction failed: {note}",
+                fixes=[Fix("prereducer", "engine", "the collapse engine")])
+    return _finish(_engine(V, F, n_vertices, progress), "engine", note, t0)
+
+
+def _finish(parts: dict, method: str, note: str, t0: float) -> Prereduction:
+    return Prereduction(method=method, note=note, seconds=time.perf_counter() - t0, **parts)
+
+
+def _engine(V, F, n_vertices: int, progress: bool) -> dict:
+    qem = CollapseEngine(V, F, cost="qem", placement="optimal")
+    reached = qem.run(n_vertices, progress=progress, desc="pre-reduce (qem)")
+    out = qem.output(reached)
+    del qem
+    gc.collect()  # the engine's state is ~1 KB per input vertex; free it before eigensolves
+    return dict(vertices=out.vertices, faces=out.faces, restriction=out.restriction,
+                assignment=out.assignment, n_collapses=out.n_collapses,
+                n_rejections=out.n_rejections, n_reevaluations=out.n_reevaluations,
+                reached_target=reached)
+
+
+def target_faces(F: np.ndarray, n: int, n_vertices: int) -> int:
+    """Faces of a mesh with ``n_vertices`` vertices and the Euler characteristic χ of the
+    input (n vertices, F (f, 3)): 3f = 2e − b and n − e + f = χ give f = 2(n_vertices − χ) − b,
+    with the b boundary edges of the input scaled like a length, b·sqrt(n_vertices / n)
+    (decimation shortens boundaries by about that)."""
+    edges, counts = mesh_edges(F, return_counts=True)
+    chi = n - edges.shape[0] + F.shape[0]
+    boundary = np.count_nonzero(counts == 1) * np.sqrt(n_vertices / n)
+    return max(int(round(2 * (n_vertices - chi) - boundary)), 4)
+
+
+def _fast(V, F, n_vertices: int) -> tuple[dict | None, str]:
+    """fast-simplification's reduction and its replayed assignment, or (None, why not)."""
+    try:
+        import fast_simplification
+    except ImportError:  # pragma: no cover - a core dependency; kept for broken installs
+        return None, "fast-simplification is not installed"
+    n = V.shape[0]
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    goal = target_faces(F, n, n_vertices)
+    if goal >= F.shape[0]:
+        return None, f"the target of {goal} faces is not below the input's {F.shape[0]}"
+    _, _, collapses = fast_simplification.simplify(V, F, target_count=goal,
+                                                   return_collapses=True)
+    Vw, Fw, assignment = fast_simplification.replay_simplification(V, F, collapses)
+    Fw = np.asarray(Fw, dtype=np.int64).reshape(-1, 3)
+    assignment = np.asarray(assignment, dtype=np.int64)
+    why = _check_working(V, F, Vw, Fw, assignment, n_vertices)
+    if why:
+        return None, why
+    P = cluster_mean_restriction(assignment, vertex_masses(V, F), Vw.shape[0])
+    return dict(vertices=np.asarray(Vw, dtype=np.float64), faces=Fw, restriction=P,
+                assignment=assignment, n_collapses=int(len(collapses)), n_rejections=0,
+                n_reevaluations=0, reached_target=True), ""
+
+
+def cluster_mean_restriction(assignment: np.ndarray, mass: np.ndarray,
+                             n_clusters: int) -> sp.csr_matrix:
+    """(w, n) CSR P[k, i] = M_ii / Σ_{j: a_j = k} M_jj for a_i = k: the mass-weighted mean over
+    each cluster of an assignment a (n,) with values in range(w) and masses M (n,) > 0; the
+    M-orthogonal projection onto the clusters' indicator functions (rows sum to 1)."""
+    n = assignment.shape[0]
+    cluster_mass = np.bincount(assignment, weights=mass, minlength=n_clusters)
+    P = sp.csr_matrix((mass / cluster_mass[assignment], (assignment, np.arange(n))),
+                      shape=(n_clusters, n))
+    P.sort_indices()
+    return P
+
+
+def _check_working(V, F, Vw, Fw, assignment, n_vertices: int) -> str:
+    """Why the library's working mesh cannot be used ("" if it can)."""
+    w = Vw.shape[0]
+    if not MIN_SIZE_RATIO * n_vertices <= w < V.shape[0]:
+        return (f"it stopped at {w} vertices, asked {n_vertices} (it aims at a face count; "
+                f"at least {MIN_SIZE_RATIO:g}× the asked size is accepted)")
+    if assignment.shape != (V.shape[0],) or assignment.min() < 0 or assignment.max() >= w:
+        return "its collapse replay does not assign every input vertex to a working vertex"
+    if np.bincount(assignment, minlength=w).min() == 0:
+        return "a working vertex has no input vertex merged into it"
+    try:
+        validate_mesh(Vw, Fw)
+    except MeshError as err:
+        return f"its output is not a valid manifold mesh ({err})"
+    n_in = np.unique(connected_components(F, V.shape[0])).size
+    n_out = np.unique(connected_components(Fw, w)).size
+    if n_out != n_in:
+        return f"its output has {n_out} connected components, the input {n_in}"
+    # The engine's rule: no new triangle below the floor, unless the input was already worse.
+    floor = min(MIN_WORKING_QUALITY, float(triangle_quality(V, F).min()))
+    low = int(np.count_nonzero(triangle_quality(Vw, Fw) < floor))
+    if low:
+        return f"its output has {low} triangles of quality below {floor:.3g}"
+    return ""
+
+
+def triangle_quality(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(f,) 4√3 A / (ℓ1² + ℓ2² + ℓ3²) per triangle: 1 for equilateral, 0 for degenerate."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)  # twice the area
+    l2 = ((b - a) ** 2).sum(1) + ((c - b) ** 2).sum(1) + ((a - c) ** 2).sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = np.where(l2 > 0, 2.0 * np.sqrt(3.0) * area2 / l2, 0.0)
+    return q
