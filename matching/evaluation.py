@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from matching.errors import MatchingError
-from matching.geodesics import geodesic_distances
+from matching.geodesics import geodesic_distance_blocks
 from matching.validation import check_count, check_indices, check_mesh, check_point_map
 from simplify.atomic import save_png
 from simplify.operators import mesh_edges, surface_area
@@ -131,9 +131,8 @@ def _distances_to_targets(V1: np.ndarray, F1: np.ndarray, predicted: np.ndarray,
     # Sort the query pairs by source row once, so each block handles a contiguous slice.
     order = np.argsort(flat_rows, kind="stable")
     sorted_rows = flat_rows[order]
-    for start in range(0, uniq.size, block):
-        stop = min(start + block, uniq.size)
-        D = geodesic_distances(V1, F1, uniq[start:stop], method=method)
+    for start, D in geodesic_distance_blocks(V1, F1, uniq, block=block, method=method):
+        stop = start + D.shape[0]
         lo, hi = np.searchsorted(sorted_rows, [start, stop])
         sel = order[lo:hi]
         out[sel] = D[flat_rows[sel] - start, cols[sel]]

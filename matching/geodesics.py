@@ -10,6 +10,8 @@ Two methods:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from matching.errors import MatchingError
@@ -32,29 +34,49 @@ def geodesic_distances(V: np.ndarray, F: np.ndarray, sources: np.ndarray, *,
     Returns:
         (s, n) float64 distances, in the units of V.
     """
+    sources = np.atleast_1d(sources)
+    out = np.empty((sources.size, np.asarray(V).shape[0]))
+    for start, D in geodesic_distance_blocks(V, F, sources, block=max(sources.size, 1),
+                                             method=method):
+        out[start:start + D.shape[0]] = D
+    return out
+
+
+def geodesic_distance_blocks(V: np.ndarray, F: np.ndarray, sources: np.ndarray, *,
+                             block: int, method: str = "heat"
+                             ) -> Iterator[tuple[int, np.ndarray]]:
+    """:func:`geodesic_distances` of ``sources`` (s,) in blocks of at most ``block`` sources:
+    yields (start, (b, n) distances of sources[start:start + b]), so that only one block is
+    alive at a time. The heat method's solver (its prefactorisation, ~10 s at 1M vertices) is
+    built once for all blocks."""
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
     n = V.shape[0]
     if method not in METHODS:
         raise MatchingError(f"unknown geodesic method {method!r}; choose one of {METHODS}")
     sources = check_indices("sources", np.atleast_1d(sources), n, allow_empty=True)
-    out = np.empty((sources.size, n))
     if method == "heat":
         import potpourri3d as pp3d
 
-        solver = pp3d.MeshHeatMethodDistanceSolver(V, F)
-        for i, s in enumerate(sources):
-            out[i] = solver.compute_distance(int(s))
+        solver = pp3d.MeshHeatMethodDistanceSolver(V, F) if sources.size else None
+
+        def one(s):
+            return solver.compute_distance(int(s))
     else:
         import igl
 
-        Fi = F.astype(np.int64)
         targets = np.arange(n, dtype=np.int64)
         empty = np.zeros(0, dtype=np.int64)
-        for i, s in enumerate(sources):
-            out[i] = igl.exact_geodesic(V, Fi, np.array([s], dtype=np.int64), empty,
-                                        targets, empty)
-    return out
+
+        def one(s):
+            return igl.exact_geodesic(V, F, np.array([s], dtype=np.int64), empty, targets,
+                                      empty)
+    for start in range(0, sources.size, block):
+        chunk = sources[start:start + block]
+        D = np.empty((chunk.size, n))
+        for i, s in enumerate(chunk):
+            D[i] = one(s)
+        yield start, D
 
 
 def geodesic_matrix(V: np.ndarray, F: np.ndarray, *, method: str = "heat",

@@ -109,6 +109,32 @@ def test_blocked_distances_match_single_block(flat, monkeypatch):
     monkeypatch.setattr(ev, "_DIST_BLOCK_BYTES", 3 * 8 * len(V1))
     np.testing.assert_array_equal(symmetric_geodesic_errors(V1, F1, p2p, g1, g1s, g2), whole)
     np.testing.assert_array_equal(geodesic_errors(V1, F1, p2p, g1, g2), direct)
+    # ... with one heat solver (one prefactorisation) for all the blocks
+    import potpourri3d as pp3d
+
+    built = []
+    real = pp3d.MeshHeatMethodDistanceSolver
+
+    def counting(*args, **kwargs):
+        built.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pp3d, "MeshHeatMethodDistanceSolver", counting)
+    np.testing.assert_array_equal(geodesic_errors(V1, F1, p2p, g1, g2), direct)
+    assert len(built) == 1
+
+
+def test_geodesic_distance_blocks_are_the_distances(flat):
+    from matching.geodesics import geodesic_distance_blocks, geodesic_distances
+
+    V, F = flat
+    sources = np.array([0, 5, 9, 5, 20])
+    for method in ("heat", "exact"):
+        whole = geodesic_distances(V, F, sources, method=method)
+        parts = list(geodesic_distance_blocks(V, F, sources, block=2, method=method))
+        assert [start for start, _ in parts] == [0, 2, 4]
+        np.testing.assert_array_equal(np.vstack([D for _, D in parts]), whole)
+    assert geodesic_distances(V, F, np.array([], dtype=np.int64)).shape == (0, len(V))
 
 
 def test_symmetric_error_is_min_of_direct_and_mirrored(flat):
