@@ -8,6 +8,8 @@ blocks that keep the (block × n_reference) distance matrix in a few MB.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+from numba import njit
 
 from matching.errors import MatchingError
 from matching.validation import check_count
@@ -196,25 +198,37 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     centroids /= counts[:, None]
     n_probe = int(min(n_probe, m))
     probes = np.empty((query.shape[0], n_probe), dtype=np.int64)  # distinct cells per row
+    ranking = query
+    if subcells is not None:
+        # The two-level search only ranks cells and sub-cells by their centroids (the final
+        # scan is in double precision): in float32, on points centred at the reference mean
+        # (small cancellation in ‖c‖² − 2 q·c), half the time of the largest GEMM.
+        centre = reference.mean(axis=0)
+        ranking = (query - centre).astype(np.float32)
+        centroids = (centroids - centre).astype(np.float32)
     cen_sq = np.einsum("ij,ij->i", centroids, centroids)
     block = max(1, min(query.shape[0], _BLOCK_BYTES // (8 * m)))
     for start in range(0, query.shape[0], block):
         stop = min(start + block, query.shape[0])
-        dist = cen_sq[None, :] - 2.0 * (query[start:stop] @ centroids.T)
-        if n_probe < m:
+        dist = cen_sq[None, :] - 2.0 * (ranking[start:stop] @ centroids.T)
+        if n_probe < m and subcells is not None:
+            probes[start:stop] = _smallest(dist, n_probe)
+        elif n_probe < m:
             probes[start:stop] = np.argpartition(dist, n_probe - 1, axis=1)[:, :n_probe]
         else:
             probes[start:stop] = np.arange(m)[None, :]
     if subcells is not None:
-        return _two_level_search(query, reference, dense, probes, subcells, n_subprobe)
+        return _two_level_search(query, ranking, centre, reference, dense, probes, subcells,
+                                 n_subprobe)
     ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
     local = _scan_cells(query, sorted_ref, ref_sq, cell_start, probes)
     return order[local].astype(np.int64)
 
 
-def _two_level_search(query, reference, dense, probes, subcells, n_subprobe):
+def _two_level_search(query, ranking, centre, reference, dense, probes, subcells, n_subprobe):
     """The sub-cell levels of :func:`partitioned_nearest_neighbors` (cells ``dense``, dense
-    labels, and each query's probed cells ``probes`` (q, P) given)."""
+    labels, and each query's probed cells ``probes`` (q, P) given; sub-cells are ranked with
+    ``ranking``, the float32 queries centred at ``centre``)."""
     subcells = np.asarray(subcells)
     r = reference.shape[0]
     if subcells.shape != (r,) or not np.issubdtype(subcells.dtype, np.integer):
@@ -237,9 +251,8 @@ def _two_level_search(query, reference, dense, probes, subcells, n_subprobe):
     sub = renumber[sub]
     parent = parent[by_parent]
     sub_count = np.bincount(sub, minlength=ms)
-    centroids = np.zeros((ms, reference.shape[1]))
-    np.add.at(centroids, sub, reference)
-    centroids /= sub_count[:, None]
+    members = sp.csr_matrix((np.ones(r), (sub, np.arange(r))), shape=(ms, r))
+    centroids = ((members @ reference) / sub_count[:, None] - centre).astype(np.float32)
     cen_sq = np.einsum("ij,ij->i", centroids, centroids)
     first_sub = np.searchsorted(parent, np.arange(m + 1))  # sub-cells of c: first[c]..first[c+1]
     width = int(np.diff(first_sub).max())
@@ -269,10 +282,10 @@ def _two_level_search(query, reference, dense, probes, subcells, n_subprobe):
             idx = by_cell[lo:hi]
             rows, slots = pair_row[idx], pair_slot[idx]
             a, b = first_sub[c], first_sub[c + 1]
-            d = cen_sq[None, a:b] - 2.0 * (query[start + rows] @ centroids[a:b].T)
+            d = cen_sq[None, a:b] - 2.0 * (ranking[start + rows] @ centroids[a:b].T)
             dist[rows, slots, : b - a] = d
         flat = dist.reshape(stop - start, P * width)
-        pick = np.argpartition(flat, n_sub - 1, axis=1)[:, :n_sub] if n_sub < P * width \
+        pick = _smallest(flat, n_sub) if n_sub < P * width \
             else np.broadcast_to(np.arange(P * width), flat.shape)
         picked = np.take_along_axis(flat, pick, axis=1)
         slot, j = np.divmod(pick, width)
@@ -285,6 +298,40 @@ def _two_level_search(query, reference, dense, probes, subcells, n_subprobe):
         sub_probe = _distinct_rows(sub_probe)
         local = _scan_cells(query[start:stop], sorted_ref, ref_sq, sub_start, sub_probe)
         out[start:stop] = order[local]
+    return out
+
+
+@njit(cache=True)
+def _smallest_rows(dist, k, out):
+    """out[i] = the columns of the k smallest entries of row i (ties: lowest column), by
+    insertion into a sorted k-list: ~k/4 comparisons per entry once the list is full, where
+    ``np.argpartition`` on (q, 600) rows took a quarter of the two-level search."""
+    n_cols = dist.shape[1]
+    best = np.empty(k)
+    for i in range(dist.shape[0]):
+        size = 0
+        for j in range(n_cols):
+            d = dist[i, j]
+            if size == k and not d < best[k - 1]:
+                continue
+            pos = size if size < k else k - 1
+            while pos > 0 and best[pos - 1] > d:
+                if pos < k:
+                    best[pos] = best[pos - 1]
+                    out[i, pos] = out[i, pos - 1]
+                pos -= 1
+            best[pos] = d
+            out[i, pos] = j
+            if size < k:
+                size += 1
+
+
+def _smallest(dist: np.ndarray, k: int) -> np.ndarray:
+    """(b, k) int64 columns of the k smallest entries of each row of ``dist`` (b, c), k ≤ c
+    (:func:`_smallest_rows`; NaN never occurs here: the distances are of finite points, and
+    padding is +inf)."""
+    out = np.empty((dist.shape[0], k), dtype=np.int64)
+    _smallest_rows(np.ascontiguousarray(dist), k, out)
     return out
 
 
@@ -312,8 +359,6 @@ def split_cells(points: np.ndarray, cells: np.ndarray, max_size: int) -> np.ndar
     Returns:
         (r,) int64 dense sub-cell labels; rows of one sub-cell share a cell.
     """
-    import scipy.sparse as sp
-
     points = np.asarray(points, dtype=np.float64)
     max_size = check_count("max_size", max_size)
     labels = np.unique(np.asarray(cells), return_inverse=True)[1].astype(np.int64)

@@ -186,3 +186,19 @@ def test_two_level_search_rejects_bad_subcells():
         partitioned_nearest_neighbors(R[:1], R, cells, subcells=np.zeros(5, dtype=int))
     with pytest.raises(MatchingError, match="n_subprobe"):
         partitioned_nearest_neighbors(R[:1], R, cells, subcells=cells, n_subprobe=0)
+
+
+def test_smallest_columns_per_row():
+    from matching.knn import _smallest
+
+    rng = np.random.default_rng(9)
+    for dtype in (np.float32, np.float64):
+        D = rng.normal(size=(200, 37)).astype(dtype)
+        D[0] = 1.0  # all tied: the lowest columns
+        D[1, 5:] = np.inf  # fewer finite entries than k: the padding fills the rest
+        got = _smallest(D, 7)
+        want = np.argsort(D, axis=1, kind="stable")[:, :7]
+        for row_got, row_want in zip(got, want, strict=True):
+            assert set(row_got) == set(row_want)
+        np.testing.assert_array_equal(np.sort(got[0]), np.arange(7))
+        assert set(range(5)) <= set(got[1])  # the 5 finite entries are among the 7
