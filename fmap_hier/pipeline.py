@@ -34,36 +34,46 @@ from typing import Any
 
 import numpy as np
 
-from fmap_hier.correspondence import Correspondence, Evaluation
+from fmap_hier.correspondence import Correspondence
+from fmap_hier.evaluation import (  # noqa: F401 - re-exported, the pipeline's public names
+    MAX_EVALUATED,
+    evaluate_correspondence,
+    evaluate_point_map,
+    ground_truth,
+)
 from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
+from fmap_hier.pair_options import (  # noqa: F401 - re-exported, the pipeline's public names
+    FINE_REFINES,
+    INITS,
+    LIFTS,
+    PAIR_KINDS,
+    PairOptions,
+)
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
-from matching.api import REFINEMENTS, MatchResult, fit_initial_map, match_meshes
+from matching.api import MatchResult, fit_initial_map, match_meshes
 from matching.bcicp_fine import bcicp_fine_refine
 from matching.conversions import fmap_to_p2p, p2p_to_fmap
 from matching.errors import MatchingError, MirroredMapWarning
-from matching.evaluation import MatchEvaluation, evaluate_map, read_vts
 from matching.icp import icp_refine
 from matching.isometry import NONISOMETRIC_DISTORTION, SPECTRUM_SIZE, spectral_distortion
 from matching.knn import split_cells
 from matching.orientation_search import OrientationSearch
 from matching.symmetry import SUSPECT_SCORE, orientation_score
-from matching.validation import check_count, check_point_map
+from matching.validation import check_point_map
 from matching.zoomout import zoomout
 from simplify.progress import stage
 from simplify.repair import RepairReport
 from simplify.threads import blas_threads
-from simplify.validation import is_count, options_or_default
+from simplify.validation import options_or_default
 
 __all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "match", "match_shapes",
            "pair_parameters"]
 
-PAIR_KINDS = ("auto", "near-isometric", "non-isometric")
 #: Descriptors of the initial map of a non-isometric pair: 5 wave-kernel signatures of 50
 #: energies (every 10th), bands twice as wide as the default 100-energy ones, as the original
 #: BCICP code uses: shapes of different build share their coarse vibration modes, not their
 #: fine ones (docs/benchmarks.md, "Non-isometric pairs").
 NONISOMETRIC_DESCRIPTORS = {"n_descr": 50, "subsample": 10}
-FINE_REFINES = ("zoomout", "icp", "bcicp", "none")
 #: Basis size of the fine-level BCICP polish (``fine_refine="bcicp"``), the original's k.
 FINE_BCICP_K = 50
 #: Meshes above this many vertices skip the fine-level BCICP polish (its nearest-neighbour
@@ -77,122 +87,6 @@ FINE_BCICP_MAX_VERTICES = 10_000
 #: meshes are far below; above it, and for non-isometric pairs, the search uses the source's
 #: symmetry only.
 SEARCH_EXTRAS_MAX_VERTICES = 10_000
-LIFTS = ("fmap", "p2p")
-INITS = ("fine", "proxy")
-
-
-@dataclass(frozen=True)
-class PairOptions:
-    """Options of the pair stage (module docstring).
-
-    Attributes:
-        refine: proxy refinement ("bcicp", "icp", "zoomout", "pmf", "none"); None = "bcicp"
-            with proxies, "zoomout" for direct matching.
-        k_init: size of the descriptor-based initial map.
-        k_proxy: eigenpairs used by the proxy matching (None: all the proxies have, ≤ K).
-        k_lift: size of the proxy map that is lifted (≤ the proxies' eigenpairs).
-        lift: "fmap" or "p2p".
-        regularization: α of the lift's Laplacian-commutativity term.
-        fine_refine: "zoomout", "icp", "bcicp" (:func:`matching.bcicp_fine.bcicp_fine_refine`
-            on the fine meshes from the lifted map's nearest neighbours, k =
-            :data:`FINE_BCICP_K`; for meshes up to :data:`FINE_BCICP_MAX_VERTICES`) or "none".
-        zoomout_samples, zoomout_step: farthest-point samples of the ZoomOut iterations (None:
-            all vertices; "proxy": one fine vertex per proxy vertex) and the size increase per
-            step; matching's defaults (measured: docs/benchmarks.md, "Matching vs pyFM").
-        zoomout_final_iterations: full-resolution iterations at the final size after the last
-            ZoomOut step, wherever ZoomOut runs (fine polish, direct matching,
-            ``refine="zoomout"``); 0: the pipeline's budget is the fine polish's time
-            (docs/design.md, "Hierarchical matching").
-        n_probe: the fine point map compares each target vertex with the source vertices of
-            its ``n_probe`` nearest proxy cells only
-            (:func:`matching.knn.partitioned_nearest_neighbors`); 0 searches every source
-            vertex. 16: nearly the exact map at a fraction of the time (docs/design.md).
-        subcell_size, n_subprobe: when the proxy cells hold more than 2 × ``subcell_size``
-            source vertices on average (meshes above ~150K vertices with 600-vertex proxies),
-            each cell is split into sub-cells of at most ``subcell_size`` vertices
-            (:func:`matching.knn.split_cells`, in 3D) and the fine point map scans only the
-            ``n_subprobe`` nearest sub-cells of the probed cells, so its cost stops growing
-            with the cell size; None: always one level. On TOSCA cat0 → cat3 √3-subdivided to
-            250,742 vertices: 3.1× faster, 98.4 % of the point map identical, the rest 0.04
-            edge lengths away on average (docs/benchmarks.md, "Large pairs").
-        init: where the initial map is fitted with proxies: "fine" (then restricted to the
-            proxies) or "proxy" (module docstring).
-        orientation: orientation-preserving term in the initial map.
-        symmetry: search the map's orientation with the shapes' self-symmetries
-            (:mod:`matching.orientation_search`; docs/design.md, "Mirror flips"), on the proxies
-            or, for direct matching, on the fine meshes; no effect without a source symmetry.
-        k_init_search: a second initial map size the orientation search also starts from
-            (near-isometric pairs; None: k_init's only): a fit's basin depends on its size.
-        pair_kind: "auto" tells near-isometric from non-isometric pairs by their spectra
-            (:func:`matching.isometry.spectral_distortion`), or force "near-isometric" /
-            "non-isometric". A non-isometric pair's initial map uses the wide-band descriptors
-            :data:`NONISOMETRIC_DESCRIPTORS` at size ``k_init_nonisometric``.
-        k_init_nonisometric: size of a non-isometric pair's initial map.
-        fine_refine_nonisometric: the fine polish of a non-isometric pair (``fine_refine``'s
-            values; "bcicp": ZoomOut's upsampling assumes eigenfunctions that correspond in
-            order; docs/design.md, "Non-isometric pairs"); with "bcicp" direct matching of such
-            a pair refines its initial map by the fine-level BCICP too.
-        threads: BLAS threads (threadpoolctl) for the pair stage.
-    """
-
-    refine: str | None = None
-    k_init: int = 20
-    k_proxy: int | None = None
-    k_lift: int = 20
-    lift: str = "fmap"
-    regularization: float = 0.0
-    fine_refine: str = "zoomout"
-    zoomout_samples: int | str | None = 2500
-    zoomout_step: int = 2
-    zoomout_final_iterations: int = 0
-    n_probe: int = 16
-    subcell_size: int | None = 128
-    n_subprobe: int = 16
-    init: str = "fine"
-    orientation: bool = True
-    symmetry: bool = True
-    k_init_search: int | None = 14
-    pair_kind: str = "auto"
-    k_init_nonisometric: int = 30
-    fine_refine_nonisometric: str = "bcicp"
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        if self.refine is not None and self.refine not in REFINEMENTS:
-            raise MatchingError(f"unknown refine {self.refine!r}; choose one of {REFINEMENTS}")
-        for name in ("fine_refine", "fine_refine_nonisometric"):
-            if getattr(self, name) not in FINE_REFINES:
-                raise MatchingError(f"unknown {name} {getattr(self, name)!r}; choose one of "
-                                    f"{FINE_REFINES}")
-        if self.init not in INITS:
-            raise MatchingError(f"unknown init {self.init!r}; choose one of {INITS}")
-        if self.pair_kind not in PAIR_KINDS:
-            raise MatchingError(f"unknown pair_kind {self.pair_kind!r}; choose one of "
-                                f"{PAIR_KINDS}")
-        if self.lift not in LIFTS:
-            raise MatchingError(f"unknown lift {self.lift!r}; choose one of {LIFTS}")
-        if self.k_proxy is not None and not is_count(self.k_proxy, 2):
-            raise MatchingError(f"k_proxy must be an integer ≥ 2 or None, got {self.k_proxy!r}")
-        zs = self.zoomout_samples
-        if not (zs is None or zs == "proxy" or is_count(zs)):
-            raise MatchingError(f"zoomout_samples must be a positive integer, None or 'proxy', "
-                                f"got {zs!r}")
-        check_count("n_probe", self.n_probe, 0)
-        check_count("n_subprobe", self.n_subprobe)
-        if self.subcell_size is not None:
-            check_count("subcell_size", self.subcell_size, 2)
-        check_count("zoomout_final_iterations", self.zoomout_final_iterations, 0)
-        for name in ("k_init", "k_init_nonisometric", "k_lift", "threads", "zoomout_step"):
-            check_count(name, getattr(self, name))
-        if self.k_init_search is not None:
-            check_count("k_init_search", self.k_init_search, 2)
-        if not (np.isfinite(self.regularization) and self.regularization >= 0):
-            raise MatchingError(f"regularization must be ≥ 0, got {self.regularization!r}")
-
-    def resolved_refine(self, direct: bool) -> str:
-        if self.refine is not None:
-            return self.refine
-        return "zoomout" if direct else "bcicp"
 
 
 def _check_pair(x: PreparedShape, y: PreparedShape) -> None:
@@ -646,88 +540,6 @@ def _subcells(x: PreparedShape, options: PairOptions) -> np.ndarray | None:
     if size is None or cells.size <= 2 * size * (int(cells.max()) + 1):
         return None
     return split_cells(x.unit_vertices, cells, size)
-
-
-# ---------------------------------------------------------------------------------------------
-# ground truth and evaluation
-# ---------------------------------------------------------------------------------------------
-
-#: Evaluate at most this many ground-truth pairs (a fixed, seeded subset beyond it): one heat
-#: solve per evaluated vertex, so a 28K-vertex identity truth would cost minutes.
-MAX_EVALUATED = 1000
-
-
-def ground_truth(gt: Any, n_source: int, n_target: int
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Normalise a ground-truth spec to index arrays ``(gt_source, gt_target, gt_source_sym)``.
-
-    ``gt`` is "identity" (vertex i ↔ vertex i; needs equal sizes), a pair of ``.vts`` paths
-    ``(source.vts, target.vts)`` (1-based; row j ↔ row j) optionally with a third path, the
-    source's mirrored truth (``.sym.vts``), or a tuple of 0-based index arrays of that shape.
-    """
-    if isinstance(gt, str) and gt == "identity":
-        if n_source != n_target:
-            raise MatchingError(f"identity ground truth needs shapes of equal size, got "
-                                f"{n_source} and {n_target} vertices")
-        idx = np.arange(n_source, dtype=np.int64)
-        return idx, idx.copy(), None
-    if isinstance(gt, (str, os.PathLike)):
-        raise MatchingError(f"ground truth must be 'identity' or a pair of .vts files, got "
-                            f"{str(gt)!r}")
-    try:
-        parts = list(gt)
-    except TypeError:
-        raise MatchingError(f"unrecognised ground truth {gt!r}") from None
-    if len(parts) not in (2, 3):
-        raise MatchingError(f"ground truth needs 2 or 3 parts (source, target[, source "
-                            f"mirrored]), got {len(parts)}")
-    arrays = [read_vts(p) if isinstance(p, (str, os.PathLike)) else np.asarray(p, dtype=np.int64)
-              for p in parts]
-    if arrays[0].shape != arrays[1].shape or (len(arrays) == 3
-                                              and arrays[2].shape != arrays[0].shape):
-        raise MatchingError(f"ground-truth parts differ in length: "
-                            f"{[a.shape[0] for a in arrays]}")
-    if arrays[0].size and (arrays[0].max() >= n_source or arrays[1].max() >= n_target):
-        raise MatchingError("ground-truth indices exceed the meshes' vertex counts "
-                            f"({n_source} source, {n_target} target)")
-    return arrays[0], arrays[1], arrays[2] if len(arrays) == 3 else None
-
-
-def evaluate_point_map(p2p: np.ndarray, V_source: np.ndarray, F_source: np.ndarray, gt: Any,
-                       n_target: int, *, method: str = "heat",
-                       max_evaluated: int = MAX_EVALUATED) -> MatchEvaluation:
-    """Evaluate a fine point map p2p (n_target,) (target vertex → source vertex) against
-    ``gt`` (see :func:`ground_truth`) on the source mesh, as :func:`evaluate_correspondence`
-    does: at most ``max_evaluated`` ground-truth pairs (a fixed subset, seed 0)."""
-    if np.shape(p2p) != (n_target,):
-        raise MatchingError(f"the point map must have shape ({n_target},) (one source vertex "
-                            f"per target vertex), got {np.shape(p2p)}")
-    g_x, g_y, g_sym = ground_truth(gt, np.shape(V_source)[0], n_target)
-    if g_x.size == 0:
-        raise MatchingError("the ground truth is empty")
-    if g_x.size > max_evaluated:
-        keep = np.sort(np.random.default_rng(0).choice(g_x.size, max_evaluated, replace=False))
-        g_x, g_y = g_x[keep], g_y[keep]
-        g_sym = None if g_sym is None else g_sym[keep]
-    return evaluate_map(V_source, F_source, p2p, g_x, g_y, gt_1_sym=g_sym, method=method)
-
-
-def evaluate_correspondence(corr: Correspondence, V_source: np.ndarray, F_source: np.ndarray,
-                            gt: Any, *, method: str = "heat",
-                            max_evaluated: int = MAX_EVALUATED) -> Correspondence:
-    """``corr`` with its :class:`Evaluation` against ``gt`` (see :func:`ground_truth`): mean
-    geodesic error on the source mesh (V_source, F_source; the map points into it), normalised
-    by sqrt(source area), direct and (with a mirrored truth) symmetric; at most
-    ``max_evaluated`` ground-truth pairs (a seeded random subset)."""
-    if np.shape(V_source)[0] != corr.n_source:
-        raise MatchingError(f"the source mesh has {np.shape(V_source)[0]} vertices, the "
-                            f"correspondence {corr.n_source}")
-    ev = evaluate_point_map(corr.p2p, V_source, F_source, gt, corr.n_target, method=method,
-                            max_evaluated=max_evaluated)
-    return replace(corr, evaluation=Evaluation(
-        mean_geodesic_error=ev.mean_error, errors=ev.errors,
-        mean_symmetric_geodesic_error=ev.mean_symmetric_error,
-        symmetric_errors=ev.symmetric_errors, method=method))
 
 
 # ---------------------------------------------------------------------------------------------

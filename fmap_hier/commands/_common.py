@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from fmap_hier.demo import example_mesh_path
-from fmap_hier.pipeline import FINE_REFINES, INITS, LIFTS, PAIR_KINDS, PairOptions
+from fmap_hier.pair_options import FINE_REFINES, INITS, LIFTS, PAIR_KINDS, PairOptions
 from fmap_hier.shape import ShapeOptions
 from fmap_hier.storage import write_text_atomic
 from matching.api import REFINEMENTS

@@ -34,7 +34,9 @@ from fmap_hier.dataset.files import _is_current
 from fmap_hier.dataset.pairs import pair_file_name
 from fmap_hier.dataset.results import _guarded, orientation_fields
 from fmap_hier.dataset.tasks import _ground_truth_spec, _pair_task, pair_task_spec
-from fmap_hier.pipeline import PairOptions, evaluate_correspondence, match_shapes
+from fmap_hier.evaluation import evaluate_correspondence
+from fmap_hier.pair_options import PairOptions
+from fmap_hier.pipeline import match_shapes
 from fmap_hier.shape import load_mesh, prepare_shape
 from fmap_hier.storage import attr_text, file_lock
 from simplify.atomic import temporary_name

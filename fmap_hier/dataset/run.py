@@ -43,8 +43,10 @@ from fmap_hier.dataset.tasks import (
     pair_task_spec,
 )
 from fmap_hier.errors import DatasetError
+from fmap_hier.evaluation import evaluate_correspondence
 from fmap_hier.memory import check_shape_memory
-from fmap_hier.pipeline import PairOptions, evaluate_correspondence, pair_parameters
+from fmap_hier.pair_options import PairOptions
+from fmap_hier.pipeline import pair_parameters
 from fmap_hier.shape import ShapeOptions, load_mesh, mesh_hash, shape_key
 from simplify.errors import FmapHierError, StorageError
 from simplify.resources import peak_memory_mb

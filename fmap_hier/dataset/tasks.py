@@ -11,7 +11,8 @@ from typing import Any
 
 from fmap_hier.dataset.files import _existing_row, _is_current
 from fmap_hier.dataset.results import _failure, _guarded, _warning_texts, orientation_fields
-from fmap_hier.pipeline import PairOptions, match_shapes
+from fmap_hier.pair_options import PairOptions
+from fmap_hier.pipeline import match_shapes
 from fmap_hier.shape import load_mesh, mesh_hash, prepare_shape
 from fmap_hier.storage import file_lock
 from simplify.repair import RepairOptions
