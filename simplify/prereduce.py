@@ -17,7 +17,9 @@ Two implementations of one step (``simplify_mesh(prereduce=...)`` picks the work
   and flip check per collapse; P merged with each collapse's placement parameter, as in
   METHOD §2).
 
-``"auto"`` (default) is ``"fast"``, falling back to ``"engine"`` when the check fails.
+``"auto"`` (default) is ``"fast"``, falling back to ``"engine"`` when the check fails: measured
+never on six smooth meshes, always on noisy ones (folded faces: the library skips the link
+condition; ``scripts/check_prereduce.py``).
 On the bunny Loop-subdivided to 891,650 vertices, 50K working vertices: fast 7.0 s, engine 40.5 s;
 spectral quality of the final proxies in ``docs/benchmarks.md`` ("QEM pre-reduction").
 """
@@ -180,8 +182,8 @@ def _check_working(V, F, Vw, Fw, assignment, n_vertices: int) -> str:
         return "a working vertex has no input vertex merged into it"
     try:
         validate_mesh(Vw, Fw)
-    except MeshError as err:
-        return f"its output is not a valid manifold mesh ({err})"
+    except MeshError as err:  # its first sentence: what is wrong, not how to fix the output
+        return f"its output is not a valid manifold mesh ({str(err).split(';')[0]})"
     n_in = np.unique(connected_components(F, V.shape[0])).size
     n_out = np.unique(connected_components(Fw, w)).size
     if n_out != n_in:
