@@ -38,7 +38,8 @@ class PairOptions:
         regularization: α of the lift's Laplacian-commutativity term.
         fine_refine: "zoomout", "icp", "bcicp" (:func:`matching.bcicp_fine.bcicp_fine_refine`
             on the fine meshes from the lifted map's nearest neighbours, k =
-            :data:`FINE_BCICP_K`; for meshes up to :data:`FINE_BCICP_MAX_VERTICES`) or "none".
+            :data:`fmap_hier.pipeline.FINE_BCICP_K`; for meshes up to
+            :data:`fmap_hier.pipeline.FINE_BCICP_MAX_VERTICES`) or "none".
         zoomout_samples, zoomout_step: farthest-point samples of the ZoomOut iterations (None:
             all vertices; "proxy": one fine vertex per proxy vertex) and the size increase per
             step; matching's defaults (measured: docs/benchmarks.md, "Matching vs pyFM").
@@ -69,7 +70,7 @@ class PairOptions:
         pair_kind: "auto" tells near-isometric from non-isometric pairs by their spectra
             (:func:`matching.isometry.spectral_distortion`), or force "near-isometric" /
             "non-isometric". A non-isometric pair's initial map uses the wide-band descriptors
-            :data:`NONISOMETRIC_DESCRIPTORS` at size ``k_init_nonisometric``.
+            :data:`fmap_hier.pipeline.NONISOMETRIC_DESCRIPTORS` at size ``k_init_nonisometric``.
         k_init_nonisometric: size of a non-isometric pair's initial map.
         fine_refine_nonisometric: the fine polish of a non-isometric pair (``fine_refine``'s
             values; "bcicp": ZoomOut's upsampling assumes eigenfunctions that correspond in

@@ -142,7 +142,7 @@ def _scan_cells(query: np.ndarray, reference: np.ndarray, ref_sq: np.ndarray,
 
 def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cells: np.ndarray,
                                   *, n_probe: int = 8, subcells: np.ndarray | None = None,
-                                  n_subprobe: int = 32) -> np.ndarray:
+                                  n_subprobe: int = 16) -> np.ndarray:
     """Approximate nearest reference row of every query row, searching a few cells only.
 
     An inverted-file search: the reference rows are grouped by ``cells`` (e.g. the proxy
@@ -184,15 +184,26 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     if cells.min() < 0:
         raise MatchingError("cells must be non-negative labels")
     check_count("n_probe", n_probe)
+    if subcells is not None:
+        subcells = np.asarray(subcells)
+        if subcells.shape != cells.shape or not np.issubdtype(subcells.dtype, np.integer):
+            raise MatchingError(f"subcells must be ({cells.size},) integer labels, got "
+                                f"{subcells.shape} {subcells.dtype}")
+        if subcells.min() < 0:
+            raise MatchingError("subcells must be non-negative labels")
+        check_count("n_subprobe", n_subprobe)
     if not (np.isfinite(query).all() and np.isfinite(reference).all()):
         raise MatchingError("partitioned_nearest_neighbors: the embeddings contain NaN or inf")
     labels, dense = np.unique(cells, return_inverse=True)
     m = labels.size
-    order = np.argsort(dense, kind="stable")
-    sorted_ref = np.ascontiguousarray(reference[order])
+    if subcells is not None:
+        sub = np.unique(subcells, return_inverse=True)[1]
+        parent = np.full(int(sub.max()) + 1, -1, dtype=np.int64)
+        parent[sub] = dense
+        if (parent[sub] != dense).any():
+            raise MatchingError("subcells must be nested in cells: a sub-cell spans two cells")
+        subcells = (sub, parent)
     counts = np.bincount(dense, minlength=m)
-    cell_start = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(counts, out=cell_start[1:])
     centroids = np.zeros((m, reference.shape[1]))
     np.add.at(centroids, dense, reference)
     centroids /= counts[:, None]
@@ -220,6 +231,10 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     if subcells is not None:
         return _two_level_search(query, ranking, centre, reference, dense, probes, subcells,
                                  n_subprobe)
+    order = np.argsort(dense, kind="stable")
+    sorted_ref = np.ascontiguousarray(reference[order])
+    cell_start = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(counts, out=cell_start[1:])
     ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
     local = _scan_cells(query, sorted_ref, ref_sq, cell_start, probes)
     return order[local].astype(np.int64)
@@ -228,22 +243,12 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
 def _two_level_search(query, ranking, centre, reference, dense, probes, subcells, n_subprobe):
     """The sub-cell levels of :func:`partitioned_nearest_neighbors` (cells ``dense``, dense
     labels, and each query's probed cells ``probes`` (q, P) given; sub-cells are ranked with
-    ``ranking``, the float32 queries centred at ``centre``)."""
-    subcells = np.asarray(subcells)
+    ``ranking``, the float32 queries centred at ``centre``; ``subcells`` = (dense sub-cell
+    labels (r,), the cell of each sub-cell), checked nested)."""
     r = reference.shape[0]
-    if subcells.shape != (r,) or not np.issubdtype(subcells.dtype, np.integer):
-        raise MatchingError(f"subcells must be ({r},) integer labels, got {subcells.shape} "
-                            f"{subcells.dtype}")
-    if subcells.min() < 0:
-        raise MatchingError("subcells must be non-negative labels")
-    check_count("n_subprobe", n_subprobe)
     m = int(dense.max()) + 1
-    _, sub = np.unique(subcells, return_inverse=True)
-    ms = int(sub.max()) + 1
-    parent = np.full(ms, -1, dtype=np.int64)
-    parent[sub] = dense
-    if (parent[sub] != dense).any():
-        raise MatchingError("subcells must be nested in cells: a sub-cell spans two cells")
+    sub, parent = subcells
+    ms = parent.size
     # Number the sub-cells cell by cell, so the sub-cells of cell c are a contiguous range.
     by_parent = np.argsort(parent, kind="stable")
     renumber = np.empty(ms, dtype=np.int64)

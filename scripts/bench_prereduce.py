@@ -22,6 +22,7 @@ against ``engine`` in the same process.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -62,7 +63,7 @@ def _run_variant(variant, V, F, args):
         return dataclasses.replace(pre, restriction=P)
 
     patch = (mock.patch.object(api, "qem_prereduce", engine_with_cluster_mean)
-             if variant == "engine-mean" else mock.patch.object(api, "qem_prereduce", real))
+             if variant == "engine-mean" else contextlib.nullcontext())
     method = "fast" if variant == "fast" else "engine"
     t0 = time.perf_counter()
     with patch:

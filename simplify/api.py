@@ -13,7 +13,7 @@ from simplify.energy import spectral_energy
 from simplify.engine import COSTS, MIN_COMPONENT_VERTICES, PLACEMENTS, CollapseEngine
 from simplify.errors import Fix, SimplificationError, SimplificationWarning
 from simplify.operators import laplacian_operators, normalize_area
-from simplify.prereduce import PREREDUCERS, qem_prereduce
+from simplify.prereduce import check_prereducer, qem_prereduce
 from simplify.progress import stage
 from simplify.result import Simplification
 from simplify.schedule import check_schedule, collapse_schedule
@@ -148,10 +148,7 @@ def simplify_mesh(
     if not (prereduce is None or prereduce == "auto" or is_count(prereduce)):
         raise SimplificationError(
             f"prereduce must be 'auto', None or a positive vertex count, got {prereduce!r}")
-    if prereducer not in PREREDUCERS:
-        raise SimplificationError(
-            f"prereducer must be one of {', '.join(map(repr, PREREDUCERS))}, got "
-            f"{prereducer!r}")
+    check_prereducer(prereducer)
     if not (fine_spectrum == "auto" or isinstance(fine_spectrum, bool)):
         raise SimplificationError(
             f"fine_spectrum must be True, False or 'auto', got {fine_spectrum!r}")

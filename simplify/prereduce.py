@@ -11,8 +11,7 @@ Two implementations of one step (``simplify_mesh(prereduce=...)`` picks the work
   library does not report where each intermediate vertex was placed, which the engine's
   merge rule would need). The output is checked (a valid oriented manifold with as many
   components as the input, no triangle below the engine's quality floor or the input's
-  worst); when the check
-  fails the engine runs instead, and the result says why.
+  worst); when the check fails the engine runs instead, and the result says why.
 * ``"engine"``: this package's collapse engine with the QEM cost (greedy, a link-condition
   and flip check per collapse; P merged with each collapse's placement parameter, as in
   METHOD §2).
@@ -33,9 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from simplify._geometry_kernels import MIN_TRIANGLE_QUALITY
 from simplify.engine import CollapseEngine
 from simplify.errors import Fix, MeshError, SimplificationError
-from simplify.operators import mesh_edges, vertex_masses
+from simplify.operators import face_areas, mesh_edges, vertex_masses
 from simplify.progress import stage
 from simplify.validation import connected_components, validate_mesh
 
@@ -44,10 +44,16 @@ PREREDUCERS = ("auto", "fast", "engine")
 #: shrink at their own rate); below this fraction of the asked size the engine runs instead
 #: (the working size is ≥ 2 × the target, so the target stays below it).
 MIN_SIZE_RATIO = 0.9
-#: A working mesh may not contain a triangle of quality 4√3 A / Σℓ² below this (the collapse
-#: engine's own floor, ``_geometry_kernels.MIN_TRIANGLE_QUALITY``): below it the cotangent
-#: weights exceed ~10³.
-MIN_WORKING_QUALITY = 1e-3
+
+
+def check_prereducer(prereducer: str) -> str:
+    """``prereducer`` if it is one of :data:`PREREDUCERS`, else SimplificationError (the one
+    check of the option: ``simplify_mesh`` and :func:`qem_prereduce`)."""
+    if prereducer not in PREREDUCERS:
+        raise SimplificationError(
+            f"prereducer must be one of {', '.join(map(repr, PREREDUCERS))}, got "
+            f"{prereducer!r}")
+    return prereducer
 
 
 @dataclass(frozen=True)
@@ -87,8 +93,7 @@ def qem_prereduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, method: str 
     is left); ``"fast"`` asks for the face count a mesh of that many vertices and the input's
     Euler characteristic has (:func:`target_faces`): exact for closed meshes, approximate with
     boundaries (at least MIN_SIZE_RATIO × ``n_vertices``, else the engine runs)."""
-    if method not in PREREDUCERS:
-        raise ValueError(f"prereducer must be one of {PREREDUCERS}, got {method!r}")
+    check_prereducer(method)
     t0 = time.perf_counter()
     note = ""
     if method in ("auto", "fast"):
@@ -189,7 +194,7 @@ def _check_working(V, F, Vw, Fw, assignment, n_vertices: int) -> str:
     if n_out != n_in:
         return f"its output has {n_out} connected components, the input {n_in}"
     # The engine's rule: no new triangle below the floor, unless the input was already worse.
-    floor = min(MIN_WORKING_QUALITY, float(triangle_quality(V, F).min()))
+    floor = min(MIN_TRIANGLE_QUALITY, float(triangle_quality(V, F).min()))
     low = int(np.count_nonzero(triangle_quality(Vw, Fw) < floor))
     if low:
         return f"its output has {low} triangles of quality below {floor:.3g}"
@@ -199,8 +204,6 @@ def _check_working(V, F, Vw, Fw, assignment, n_vertices: int) -> str:
 def triangle_quality(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(f,) 4√3 A / (ℓ1² + ℓ2² + ℓ3²) per triangle: 1 for equilateral, 0 for degenerate."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)  # twice the area
     l2 = ((b - a) ** 2).sum(1) + ((c - b) ** 2).sum(1) + ((a - c) ** 2).sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        q = np.where(l2 > 0, 2.0 * np.sqrt(3.0) * area2 / l2, 0.0)
-    return q
+        return np.where(l2 > 0, 4.0 * np.sqrt(3.0) * face_areas(V, F) / l2, 0.0)
