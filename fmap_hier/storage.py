@@ -23,8 +23,8 @@ Root attributes:
 * ``package_version`` (str): version of the installed ``fmap-hier`` distribution;
 * ``prereduced_vertices`` (int64, 0 without QEM pre-reduction) and ``spectrum_of`` (str,
   ``"input"`` or ``"prereduced"``: the mesh the fine eigenvalues and ``fmap`` refer to) and
-  ``prereducer`` (str, ``"fast"`` or ``"engine"``, ``""`` without pre-reduction); files
-  without them read as 0, ``"input"`` and ``""``;
+  ``prereducer`` (str, ``"fast"``, ``"replay"`` or ``"engine"``, ``""`` without
+  pre-reduction); files without them read as 0, ``"input"`` and ``""``;
 * ``input_file`` (str, base name only) and ``input_sha256`` (str, hex digest): present only when
   given to :func:`save_simplification`;
 * timings: one float64 attribute ``timing_<stage>`` per entry of ``Simplification.timings``

@@ -9,6 +9,8 @@ same fine eigenpairs (C = Φ̃ᵀ M̃ P Φ, P the composed restriction) and its 
 
 * ``engine``: the collapse engine with the QEM cost (P merged with each collapse's placement);
 * ``fast``: fast-simplification, P the mass-weighted cluster mean (the default, ``auto``);
+* ``replay``: fast-simplification's collapses committed by the engine where its checks
+  accept them, then its greedy queue (``auto``'s fallback when ``fast``'s check fails);
 * ``engine-mean``: the engine's collapses with the cluster-mean P (separates the P rule from
   the decimation).
 
@@ -33,7 +35,7 @@ from unittest import mock
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-VARIANTS = ("engine", "fast", "engine-mean")
+VARIANTS = ("engine", "fast", "replay", "engine-mean")
 
 
 def _meshes(args):
@@ -64,7 +66,7 @@ def _run_variant(variant, V, F, args):
 
     patch = (mock.patch.object(api, "qem_prereduce", engine_with_cluster_mean)
              if variant == "engine-mean" else contextlib.nullcontext())
-    method = "fast" if variant == "fast" else "engine"
+    method = variant if variant in ("fast", "replay") else "engine"
     t0 = time.perf_counter()
     with patch:
         r = simplify_mesh(V, F, args.target, k=args.k, prereduce=args.working,

@@ -1,8 +1,10 @@
 """Committing edge collapses and the greedy loop (numba), and the restriction weights of P.
 
-:func:`collapse` merges b into a (faces, edges, heap, merge tree, per-vertex quantities) and
-eagerly re-evaluates the edges around a; :func:`run` pops the queue until the target, a chunk
-size or no valid collapse is left (re-evaluating stale candidates); :func:`capacity_ok` tells
+:func:`commit` merges b into a (faces, edges, heap, merge tree, per-vertex quantities);
+:func:`collapse` commits and eagerly re-evaluates the edges around a; :func:`run` pops the
+queue until the target, a chunk size or no valid collapse is left (re-evaluating stale
+candidates); :func:`replay` commits another decimator's recorded collapses in their order,
+where the engine's checks accept them (no queue); :func:`capacity_ok` tells
 the driver (:mod:`simplify.engine`) when the adjacency lists must grow;
 :func:`restriction_weights` turns the merge tree into the weights of P. Notation:
 :mod:`simplify._kernel_state`.
@@ -13,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from simplify._evaluate import _count_rejection, evaluate_edge
+from simplify._evaluate import _count_rejection, _evaluate, evaluate_edge
 from simplify._heap import _heap_fix, _heap_remove, heap_build_from
 from simplify._kernel_state import (
     C_ALIVE,
@@ -59,7 +61,41 @@ def _refresh(S, W, g, t):
 
 @njit(cache=True)
 def collapse(S, W, e, alpha, x):
-    """Collapse edge e = (a, b) into a at position x with restriction weight α on b."""
+    """Collapse edge e = (a, b) into a at position x with restriction weight α on b, then
+    re-evaluate the queued edges around a (the engine's eager radius)."""
+    t = commit(S, e, alpha, x)
+    a = S.e_uv[e, 0]
+    e_uv = S.e_uv
+    ve = S.ve
+    vec = S.vec
+    # Eagerly re-evaluate the edges at the merged vertex (radius 1), or every edge with an
+    # endpoint in the closed 1-ring (2) or 2-ring (3: the exact greedy order) of a.
+    radius = S.params[3]
+    for i in range(vec[a]):
+        g = ve[a, i]
+        _refresh(S, W, g, t)
+        v = _other(e_uv, g, a)
+        for j in range(vec[v]):
+            g2 = ve[v, j]
+            # Radius 1: only the 1-ring's rejected edges (inf), which this collapse may have
+            # made valid: they are never popped while valid ones remain (finite stale keys are
+            # re-evaluated when popped). Radius 4: only the link edges (both ends stamped now).
+            if radius == 1 and np.isfinite(S.e_cost[g2]):
+                continue
+            if radius == 4 and S.rev[_other(e_uv, g2, v)] != t:
+                continue
+            _refresh(S, W, g2, t)
+            if radius == 3:
+                w = _other(e_uv, g2, v)
+                for l in range(vec[w]):
+                    _refresh(S, W, ve[w, l], t)
+
+
+@njit(cache=True)
+def commit(S, e, alpha, x):
+    """Merge b into a for edge e = (a, b) at position x with restriction weight α on b:
+    faces, edges, heap entries, merge tree, per-vertex quantities and revision stamps; no
+    re-evaluation. Returns the collapse's time stamp t (a's closed 1-ring is stamped t)."""
     e_uv = S.e_uv
     a = e_uv[e, 0]
     b = e_uv[e, 1]
@@ -155,27 +191,7 @@ def collapse(S, W, e, alpha, x):
         S.rev[v] = t
         if spectral:
             _recompute_vertex(v, S.X, F, vf, vfc, PF, PZ, S.LPF, S.mass, S.Ev)
-    # Eagerly re-evaluate the edges at the merged vertex (radius 1), or every edge with an
-    # endpoint in the closed 1-ring (2) or 2-ring (3: the exact greedy order) of a.
-    radius = S.params[3]
-    for i in range(vec[a]):
-        g = ve[a, i]
-        _refresh(S, W, g, t)
-        v = _other(e_uv, g, a)
-        for j in range(vec[v]):
-            g2 = ve[v, j]
-            # Radius 1: only the 1-ring's rejected edges (inf), which this collapse may have
-            # made valid: they are never popped while valid ones remain (finite stale keys are
-            # re-evaluated when popped). Radius 4: only the link edges (both ends stamped now).
-            if radius == 1 and np.isfinite(S.e_cost[g2]):
-                continue
-            if radius == 4 and S.rev[_other(e_uv, g2, v)] != t:
-                continue
-            _refresh(S, W, g2, t)
-            if radius == 3:
-                w = _other(e_uv, g2, v)
-                for l in range(vec[w]):
-                    _refresh(S, W, ve[w, l], t)
+    return t
 
 
 @njit(cache=True)
@@ -246,6 +262,53 @@ def run(S, W, target, max_steps):
             return STATUS_NEED_CAPACITY
         collapse(S, W, e, S.e_alpha[e], S.e_pos[e].copy())
         steps += 1
+
+
+@njit(cache=True)
+def _edge_between(e_uv, ve, vec, a, b):
+    for i in range(vec[a]):
+        g = ve[a, i]
+        if _other(e_uv, g, a) == b:
+            return g
+    return -1
+
+
+@njit(cache=True)
+def replay(S, W, collapses, start, target):
+    """Commit the recorded collapses collapses[i] = (a, b) ("b into a", input vertex ids) from
+    i = start on, in their order, each one only where this engine accepts it: both ends
+    alive and adjacent, the link, boundary and component rules, the placement valid
+    (:func:`simplify._evaluate._evaluate` with the engine's cost: placement and α as in
+    :func:`run`). Rejected records are skipped and counted. No queue is used or kept.
+
+    Returns (next record index, status): STATUS_TARGET_REACHED at ``target`` live vertices,
+    STATUS_NEED_CAPACITY when a's adjacency lists must grow first (call again from the
+    returned index), STATUS_CHUNK_DONE when every record was read.
+    """
+    counters = S.counters
+    e_uv = S.e_uv
+    v_alive = S.v_alive
+    n = v_alive.shape[0]
+    i = start
+    while i < collapses.shape[0]:
+        if counters[C_ALIVE] <= target:
+            return i, STATUS_TARGET_REACHED
+        a = collapses[i, 0]
+        b = collapses[i, 1]
+        if 0 <= a < n and 0 <= b < n and a != b and v_alive[a] and v_alive[b]:
+            g = _edge_between(e_uv, S.ve, S.vec, a, b)
+            if g >= 0:
+                if not capacity_ok(S, a, b):
+                    return i, STATUS_NEED_CAPACITY
+                cost, alpha, reason = _evaluate(S, W, a, b, S.e_pos[g])
+                if reason == 1:
+                    e_uv[g, 0] = a
+                    e_uv[g, 1] = b
+                    commit(S, g, alpha, S.e_pos[g].copy())
+                else:
+                    _count_rejection(counters, reason)
+        i += 1
+    return i, STATUS_CHUNK_DONE
 
 
 @njit(cache=True)

@@ -108,8 +108,9 @@ def simplify_mesh(
             and the README's measurements.
         prereducer: the implementation of the QEM pre-reduction (:mod:`simplify.prereduce`):
             ``"auto"`` (default): ``fast-simplification``, checked (a valid manifold, the
-            input's components, no sliver), with the collapse engine when the check fails (a
-            warning says why); ``"fast"`` (an error instead of the fallback) or ``"engine"``.
+            input's components, no sliver), and when the check fails its collapses replayed
+            by the collapse engine (a warning says why); ``"fast"`` (an error instead of the
+            fallback), ``"replay"`` or ``"engine"`` (the engine alone, slower).
             ``Simplification.prereducer`` records which ran. Ignored without pre-reduction.
 
     Returns:
@@ -305,8 +306,9 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
     pre = qem_prereduce(Vu, F, working, method=prereducer, progress=progress)
     timings["prereduce"] = pre.seconds
     if pre.note:
-        warnings.warn(f"the fast QEM pre-reduction was not used ({pre.note}); the collapse "
-                      "engine ran instead", SimplificationWarning, stacklevel=3)
+        warnings.warn(f"the fast QEM pre-reduction's output was not used ({pre.note}); its "
+                      "collapses were replayed by the collapse engine instead",
+                      SimplificationWarning, stacklevel=3)
     reached = pre.reached_target
     Vw, Fw = pre.vertices, pre.faces
     nw = Vw.shape[0]

@@ -193,8 +193,16 @@ class CollapseEngine:
     def _build_queue(self) -> None:
         S = self.state
         _evaluate.evaluate_all(S, self._scratch)
-        S.counters[kstate.C_HEAP] = S.e_uv.shape[0]
-        _heap.heap_build(S.heap, S.hpos, S.e_cost, S.e_uv.shape[0])
+        if S.e_alive.all():
+            S.counters[kstate.C_HEAP] = S.e_uv.shape[0]
+            _heap.heap_build(S.heap, S.hpos, S.e_cost, S.e_uv.shape[0])
+        else:  # after :meth:`replay`: the live edges only
+            live = np.flatnonzero(S.e_alive)
+            S.heap[: live.size] = live
+            S.hpos[:] = -1
+            S.hpos[live] = np.arange(live.size)
+            S.counters[kstate.C_HEAP] = live.size
+            _heap.heap_build_from(S.heap, S.hpos, S.e_cost, live.size)
         self._queued = True
 
     def _grow(self) -> None:
@@ -237,6 +245,50 @@ class CollapseEngine:
         finally:
             if bar is not None:
                 bar.close()
+
+    def replay(self, collapses: np.ndarray, target: int, *, progress: bool = False,
+               desc: str = "replaying") -> int:
+        """Commit another decimator's collapses in their order, each where this engine accepts
+        it (``_collapse.replay``: link, boundary and component rules, a valid placement with
+        this engine's cost, P's weights by its rule), until ``target`` vertices remain.
+
+        Args:
+            collapses: (c, 2) int input vertex ids, row (a, b): b was merged into a.
+            target: stop at this many live vertices.
+        Returns:
+            the number of records skipped (rejected, or no longer an edge). Only before the
+            queue is built (the first :meth:`run`); :meth:`run` continues from the result.
+        """
+        if self._queued:
+            raise ValueError("replay() must come before run(): the queue is already built")
+        collapses = np.ascontiguousarray(collapses, dtype=np.int64)
+        if collapses.ndim != 2 or collapses.shape[1] != 2:
+            raise ValueError(f"collapses must be (c, 2), got {collapses.shape}")
+        before_alive = self.n_alive
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=max(before_alive - target, 0), desc=desc, unit="collapse",
+                       leave=False)
+        start = 0
+        chunk = max(collapses.shape[0] // 200, 64)
+        try:
+            while True:
+                alive = self.n_alive
+                stop = min(start + chunk, collapses.shape[0])
+                start, status = _collapse.replay(self.state, self._scratch, collapses[:stop],
+                                                 start, target)
+                if bar is not None:
+                    bar.update(alive - self.n_alive)
+                if status == kstate.STATUS_NEED_CAPACITY:
+                    self._grow()
+                elif status == kstate.STATUS_TARGET_REACHED or start >= collapses.shape[0]:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return start - (before_alive - self.n_alive)
 
     # -- single operations (tests, diagnostics) ---------------------------------------------
     def find_edge(self, a: int, b: int) -> int:

@@ -1,6 +1,6 @@
 """QEM pre-reduction of big meshes to a working size, with its restriction and assignment.
 
-Two implementations of one step (``simplify_mesh(prereduce=...)`` picks the working size):
+Three implementations of one step (``simplify_mesh(prereduce=...)`` picks the working size):
 
 * ``"fast"``: `fast-simplification <https://github.com/pyvista/fast-simplification>`_
   (pyvista's decimation: Garland–Heckbert quadrics collapsed in threshold passes, compiled).
@@ -11,16 +11,21 @@ Two implementations of one step (``simplify_mesh(prereduce=...)`` picks the work
   library does not report where each intermediate vertex was placed, which the engine's
   merge rule would need). The output is checked (a valid oriented manifold with as many
   components as the input, no triangle below the engine's quality floor or the input's
-  worst); when the check fails the engine runs instead, and the result says why.
-* ``"engine"``: this package's collapse engine with the QEM cost (greedy, a link-condition
-  and flip check per collapse; P merged with each collapse's placement parameter, as in
-  METHOD §2).
+  worst).
+* ``"replay"``: the library's collapse records committed in their order by this package's
+  collapse engine with the QEM cost, each one only where the engine's checks accept it
+  (link condition, flips, quality floor; ``CollapseEngine.replay``), in passes until a pass
+  adds almost nothing; then the engine's greedy queue collapses the rest to the exact size.
+  Positions and P are the engine's (METHOD §2), so the output is valid by construction.
+* ``"engine"``: the collapse engine alone (greedy, a link-condition and flip check per
+  collapse; P merged with each collapse's placement parameter, as in METHOD §2).
 
-``"auto"`` (default) is ``"fast"``, falling back to ``"engine"`` when the check fails: measured
-never on six smooth meshes, always on noisy ones (folded faces: the library skips the link
-condition; ``scripts/check_prereduce.py``).
+``"auto"`` (default) is ``"fast"``, falling back to ``"replay"`` (with the records already
+computed) when its check fails: measured never on six smooth meshes, always on noisy ones
+(folded faces: the library skips the link condition; ``scripts/check_prereduce.py``).
 On the bunny Loop-subdivided to 891,650 vertices, 50K working vertices: fast 7.0 s, engine 40.5 s;
-spectral quality of the final proxies in ``docs/benchmarks.md`` ("QEM pre-reduction").
+on a noisy 691,858-vertex armadillo: replay ~17 s, engine 50–75 s; spectral quality of the
+final proxies in ``docs/benchmarks.md`` ("QEM pre-reduction").
 """
 
 from __future__ import annotations
@@ -39,11 +44,15 @@ from simplify.operators import face_areas, mesh_edges, vertex_masses
 from simplify.progress import stage
 from simplify.validation import connected_components, validate_mesh
 
-PREREDUCERS = ("auto", "fast", "engine")
+PREREDUCERS = ("auto", "fast", "replay", "engine")
 #: fast-simplification aims at a face count, so its vertex count is approximate (boundaries
-#: shrink at their own rate); below this fraction of the asked size the engine runs instead
+#: shrink at their own rate); below this fraction of the asked size "replay" runs instead
 #: (the working size is ≥ 2 × the target, so the target stays below it).
 MIN_SIZE_RATIO = 0.9
+#: ``"replay"`` reads the records again while a pass still commits this share of the
+#: collapses left to do (a rejected record makes later ones about its vertices fail too; a
+#: second pass recovers some, a third almost none: 18,000 then 1,200 on a noisy armadillo).
+REPLAY_MIN_GAIN = 0.05
 
 
 def check_prereducer(prereducer: str) -> str:
@@ -65,10 +74,11 @@ class Prereduction:
         faces: (g, 3) int64 working-mesh triangles.
         restriction: (w, n) CSR, non-negative, rows summing to 1.
         assignment: (n,) int64, the working vertex each input vertex was merged into.
-        method: "fast" or "engine", the implementation that produced it.
-        note: why ``"auto"`` fell back to the engine ("" otherwise).
+        method: "fast", "replay" or "engine", the implementation that produced it.
+        note: why ``"auto"`` fell back to ``"replay"`` ("" otherwise).
         n_collapses, n_rejections, n_reevaluations: the engine's counters (collapses only
             for "fast").
+        n_replayed: the library's records the engine committed ("replay"; 0 otherwise).
         reached_target: False when the engine ran out of valid collapses.
         seconds: wall time.
     """
@@ -84,6 +94,7 @@ class Prereduction:
     n_reevaluations: int
     reached_target: bool
     seconds: float
+    n_replayed: int = 0
 
 
 def qem_prereduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, method: str = "auto",
@@ -95,18 +106,19 @@ def qem_prereduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, method: str 
     boundaries (at least MIN_SIZE_RATIO × ``n_vertices``, else the engine runs)."""
     check_prereducer(method)
     t0 = time.perf_counter()
-    note = ""
-    if method in ("auto", "fast"):
-        with stage(f"pre-reduce (fast-simplification, {V.shape[0]:,} → {n_vertices:,} "
-                   "vertices)", progress):
-            result, note = _fast(V, F, n_vertices)
-        if result is not None:
-            return _finish(result, "fast", "", t0)
-        if method == "fast":
-            raise SimplificationError(
-                f"the fast-simplification pre-reduction failed: {note}",
-                fixes=[Fix("prereducer", "engine", "the collapse engine")])
-    return _finish(_engine(V, F, n_vertices, progress), "engine", note, t0)
+    if method == "engine":
+        return _finish(_engine(V, F, n_vertices, progress), "engine", "", t0)
+    with stage(f"pre-reduce (fast-simplification, {V.shape[0]:,} → {n_vertices:,} "
+               "vertices)", progress):
+        collapses, result, note = _fast(V, F, n_vertices, check=method != "replay")
+    if result is not None:
+        return _finish(result, "fast", "", t0)
+    if method == "fast":
+        raise SimplificationError(
+            f"the fast-simplification pre-reduction failed: {note}",
+            fixes=[Fix("prereducer", "replay", "its collapses replayed by the engine"),
+                   Fix("prereducer", "engine", "the collapse engine")])
+    return _finish(_replay(V, F, n_vertices, collapses, progress), "replay", note, t0)
 
 
 def _finish(parts: dict, method: str, note: str, t0: float) -> Prereduction:
@@ -115,7 +127,26 @@ def _finish(parts: dict, method: str, note: str, t0: float) -> Prereduction:
 
 def _engine(V, F, n_vertices: int, progress: bool) -> dict:
     qem = CollapseEngine(V, F, cost="qem", placement="optimal")
+    return _engine_result(qem, qem.run(n_vertices, progress=progress, desc="pre-reduce (qem)"))
+
+
+def _replay(V, F, n_vertices: int, collapses: np.ndarray | None, progress: bool) -> dict:
+    """The library's records committed by the engine where it accepts them (passes while
+    one commits REPLAY_MIN_GAIN of what is left), then its greedy queue to ``n_vertices``."""
+    qem = CollapseEngine(V, F, cost="qem", placement="optimal")
+    replayed = 0
+    if collapses is not None and len(collapses):
+        while qem.n_alive > n_vertices:
+            left = qem.n_alive - n_vertices
+            qem.replay(collapses, n_vertices, progress=progress, desc="pre-reduce (replay)")
+            replayed += left - (qem.n_alive - n_vertices)
+            if left - (qem.n_alive - n_vertices) < REPLAY_MIN_GAIN * left:
+                break
     reached = qem.run(n_vertices, progress=progress, desc="pre-reduce (qem)")
+    return dict(_engine_result(qem, reached), n_replayed=replayed)
+
+
+def _engine_result(qem: CollapseEngine, reached: bool) -> dict:
     out = qem.output(reached)
     del qem
     gc.collect()  # the engine's state is ~1 KB per input vertex; free it before eigensolves
@@ -136,30 +167,36 @@ def target_faces(F: np.ndarray, n: int, n_vertices: int) -> int:
     return max(int(round(2 * (n_vertices - chi) - boundary)), 4)
 
 
-def _fast(V, F, n_vertices: int) -> tuple[dict | None, str]:
-    """fast-simplification's reduction and its replayed assignment, or (None, why not)."""
+def _fast(V, F, n_vertices: int, *, check: bool = True
+          ) -> tuple[np.ndarray | None, dict | None, str]:
+    """fast-simplification's collapse records (c, 2) (None if the library cannot run) and,
+    when ``check``, its reduction with the replayed assignment if it passes the check:
+    (records, result or None, why not)."""
     try:
         import fast_simplification
     except ImportError:  # pragma: no cover - a core dependency; kept for broken installs
-        return None, "fast-simplification is not installed"
+        return None, None, "fast-simplification is not installed"
     n = V.shape[0]
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
     goal = target_faces(F, n, n_vertices)
     if goal >= F.shape[0]:
-        return None, f"the target of {goal} faces is not below the input's {F.shape[0]}"
+        return None, None, f"the target of {goal} faces is not below the input's {F.shape[0]}"
     _, _, collapses = fast_simplification.simplify(V, F, target_count=goal,
                                                    return_collapses=True)
+    collapses = np.asarray(collapses, dtype=np.int64).reshape(-1, 2)
+    if not check:
+        return collapses, None, ""
     Vw, Fw, assignment = fast_simplification.replay_simplification(V, F, collapses)
     Fw = np.asarray(Fw, dtype=np.int64).reshape(-1, 3)
     assignment = np.asarray(assignment, dtype=np.int64)
     why = _check_working(V, F, Vw, Fw, assignment, n_vertices)
     if why:
-        return None, why
+        return collapses, None, why
     P = cluster_mean_restriction(assignment, vertex_masses(V, F), Vw.shape[0])
-    return dict(vertices=np.asarray(Vw, dtype=np.float64), faces=Fw, restriction=P,
-                assignment=assignment, n_collapses=int(len(collapses)), n_rejections=0,
-                n_reevaluations=0, reached_target=True), ""
+    return collapses, dict(vertices=np.asarray(Vw, dtype=np.float64), faces=Fw, restriction=P,
+                           assignment=assignment, n_collapses=int(len(collapses)),
+                           n_rejections=0, n_reevaluations=0, reached_target=True), ""
 
 
 def cluster_mean_restriction(assignment: np.ndarray, mass: np.ndarray,

@@ -47,7 +47,8 @@ class Simplification:
             to: "input" (always without pre-reduction), or "prereduced" (the working mesh, when
             the fine eigensolve was skipped: ``fine_spectrum=False``).
         prereducer: the implementation of the pre-reduction that ran, "fast"
-            (fast-simplification) or "engine" ("" without pre-reduction).
+            (fast-simplification), "replay" (its collapses committed by the engine) or
+            "engine" ("" without pre-reduction).
     """
 
     vertices: np.ndarray

@@ -99,9 +99,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "never (default: %(default)s)")
     p.add_argument("--prereducer", choices=PREREDUCERS, default="auto",
                    help="the pre-reduction's implementation: 'fast' (fast-simplification), "
-                        "'engine' (this package's collapse engine, slower), 'auto' the fast one "
-                        "with its output checked and the engine when the check fails "
-                        "(default: %(default)s)")
+                        "'replay' (its collapses committed by this package's collapse engine "
+                        "where its checks accept them), 'engine' (the engine alone, slower), "
+                        "'auto' the fast one with its output checked and 'replay' when the "
+                        "check fails (default: %(default)s)")
     p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
                    help="HDF5 result file to write (required); replaced atomically if it exists")
     p.add_argument("--mesh-out", metavar="COARSE_MESH",

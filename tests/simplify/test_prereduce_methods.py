@@ -1,5 +1,5 @@
-"""simplify.prereduce: fast-simplification and the engine, the cluster-mean restriction, the
-check of the library's output and the fallback."""
+"""simplify.prereduce: fast-simplification, its collapses replayed by the engine, the engine,
+the cluster-mean restriction, the check of the library's output and the fallback."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from meshes import icosphere, two_spheres, wavy_grid
 
 from simplify import prereduce, simplify_mesh
 from simplify.errors import SimplificationError, SimplificationWarning
-from simplify.operators import vertex_masses
+from simplify.operators import mesh_edges, vertex_masses
 from simplify.prereduce import (
     cluster_mean_restriction,
     qem_prereduce,
@@ -22,7 +22,7 @@ MESHES = {"sphere": lambda: icosphere(3), "grid": lambda: wavy_grid(30),
           "two spheres": lambda: two_spheres(3)}
 
 
-@pytest.mark.parametrize("method", ["fast", "engine"])
+@pytest.mark.parametrize("method", ["fast", "replay", "engine"])
 @pytest.mark.parametrize("mesh", sorted(MESHES))
 def test_prereduction_is_a_valid_restriction(mesh, method):
     V, F = MESHES[mesh]()
@@ -32,6 +32,8 @@ def test_prereduction_is_a_valid_restriction(mesh, method):
     assert r.method == method and r.note == ""
     m = r.vertices.shape[0]
     assert 0.9 * w <= m < n
+    if method != "fast":
+        assert m == w  # the engine's queue finishes at the exact size
     validate_mesh(r.vertices, r.faces)  # a valid oriented manifold
     assert (np.unique(connected_components(r.faces, m)).size
             == np.unique(connected_components(F, n)).size)
@@ -112,17 +114,77 @@ def test_check_accepts_a_good_working_mesh_and_names_each_defect():
         V2, F2, Vw2, Fw2, a2, Vw2.shape[0])
 
 
-def test_auto_falls_back_to_the_engine_and_fast_raises(monkeypatch):
+def test_auto_falls_back_to_the_replay_and_fast_raises(monkeypatch):
     V, F = icosphere(3)
     monkeypatch.setattr(prereduce, "_check_working", lambda *args: "a made-up defect")
     r = qem_prereduce(V, F, 200)
-    assert r.method == "engine" and r.note == "a made-up defect"
+    assert r.method == "replay" and r.note == "a made-up defect" and r.n_replayed > 0
     assert r.vertices.shape[0] == 200
     with pytest.raises(SimplificationError, match="a made-up defect"):
         qem_prereduce(V, F, 200, method="fast")
     with pytest.warns(SimplificationWarning, match="a made-up defect"):
         s = simplify_mesh(V, F, 60, k=8, prereduce=200)
-    assert s.prereducer == "engine"
+    assert s.prereducer == "replay"
+
+
+def _noisy_sphere():
+    """An icosphere with Gaussian noise of one mean edge length: fast-simplification's output
+    at 640 vertices has duplicate faces (it skips the link condition)."""
+    V, F = icosphere(4)
+    E = mesh_edges(F)
+    h = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean()
+    return V + np.random.default_rng(0).normal(size=V.shape) * h, F
+
+
+def test_replay_repairs_the_libraries_folded_output():
+    V, F = _noisy_sphere()
+    n, w = V.shape[0], 640
+    collapses, result, why = prereduce._fast(V, F, w)
+    assert result is None and "duplicate faces" in why  # the library alone fails here
+    with pytest.warns(SimplificationWarning, match="duplicate faces"):
+        s = simplify_mesh(V, F, 100, k=8, prereduce=w)
+    assert s.prereducer == "replay"
+    r = qem_prereduce(V, F, w)
+    assert r.method == "replay" and "duplicate faces" in r.note
+    assert r.vertices.shape[0] == w and r.reached_target
+    validate_mesh(r.vertices, r.faces)
+    # Most of the collapses are the library's, the rest the engine's queue.
+    assert 0.8 * (n - w) < r.n_replayed < n - w == r.n_collapses
+    P = r.restriction.tocoo()
+    np.testing.assert_allclose(r.restriction.sum(axis=1).A.ravel(), 1.0, atol=1e-14)
+    np.testing.assert_array_equal(r.assignment[P.col], P.row)
+
+
+def test_replay_of_an_accepted_sequence_gives_the_libraries_clusters():
+    V, F = icosphere(4)  # smooth: the engine accepts every one of the library's records
+    fast = qem_prereduce(V, F, 640, method="fast")
+    replay = qem_prereduce(V, F, 640, method="replay")
+    assert replay.n_replayed == replay.n_collapses == V.shape[0] - 640
+    # Same merges in the same order: the same partition of the input vertices.
+    pairs = np.unique(np.stack([fast.assignment, replay.assignment]), axis=1)
+    assert pairs.shape[1] == 640
+
+
+def test_engine_replay_skips_records_it_cannot_commit():
+    from simplify.engine import CollapseEngine
+
+    V, F = icosphere(2)
+    n = V.shape[0]
+    E = mesh_edges(F)
+    far = np.flatnonzero(np.linalg.norm(V - V[0], axis=1) > 1.5)[0]
+    records = np.array([[0, 0], [-1, 3], [0, n + 5], [0, far],  # self, out of range, no edge
+                        *E[:40], *E[:40]])  # the repeats name dead vertices or non-edges
+    engine = CollapseEngine(V, F, cost="qem", placement="optimal")
+    skipped = engine.replay(records, 20)
+    assert skipped >= 4 and engine.n_alive == n - (len(records) - skipped)
+    assert engine.run(20) and engine.n_alive == 20
+    out = engine.output(True)
+    validate_mesh(out.vertices, out.faces)
+    np.testing.assert_allclose(out.restriction.sum(axis=1).A.ravel(), 1.0, atol=1e-14)
+    with pytest.raises(ValueError, match="before run"):
+        engine.replay(records, 10)
+    with pytest.raises(ValueError, match=r"\(c, 2\)"):
+        CollapseEngine(V, F, cost="qem").replay(records[:, :1], 10)
 
 
 def test_unknown_method():
