@@ -19,7 +19,7 @@ Root attributes: ``format``, ``format_version``, ``source_name``, ``target_name`
 ``timing_<stage>`` (seconds), ``source_repair`` / ``target_repair`` (JSON: what the repair of
 each input changed, only for repaired inputs), ``orientation`` (JSON: the map's orientation
 score, the ``suspect`` flag and the orientation search's candidates and choice;
-:func:`fmap_hier.pipeline.orientation_record`), ``collection`` (JSON, only for a map a dataset
+:func:`fmap_hier.pair_records.orientation_record`), ``collection`` (JSON, only for a map a dataset
 run's collection stage put in place of the pair's own: :mod:`fmap_hier.collection`), and
 with an evaluation ``mean_geodesic_error``, ``mean_symmetric_geodesic_error`` (when a mirrored
 truth was given), ``n_evaluated`` and ``geodesic_method``. Written atomically (temporary
@@ -85,10 +85,10 @@ class Correspondence:
             options are in ``parameters["shape"]["repair"]``.
         orientation: the map's orientation record (``score``, ``suspect``,
             ``source_symmetry``, ``target_symmetry``, ``search``;
-            :func:`fmap_hier.pipeline.orientation_record`),
+            :func:`fmap_hier.pair_records.orientation_record`),
             None for files written before it existed.
         isometry: how the pair was matched (``spectral_distortion``, ``kind``: "near-isometric"
-            or "non-isometric", ``forced``; :func:`fmap_hier.pipeline.isometry_record`), None
+            or "non-isometric", ``forced``; :func:`fmap_hier.pair_records.isometry_record`), None
             for files written before it existed.
     """
 

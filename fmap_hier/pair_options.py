@@ -38,8 +38,8 @@ class PairOptions:
         regularization: α of the lift's Laplacian-commutativity term.
         fine_refine: "zoomout", "icp", "bcicp" (:func:`matching.bcicp_fine.bcicp_fine_refine`
             on the fine meshes from the lifted map's nearest neighbours, k =
-            :data:`fmap_hier.pipeline.FINE_BCICP_K`; for meshes up to
-            :data:`fmap_hier.pipeline.FINE_BCICP_MAX_VERTICES`) or "none".
+            :data:`fmap_hier.polish.FINE_BCICP_K`; for meshes up to
+            :data:`fmap_hier.polish.FINE_BCICP_MAX_VERTICES`) or "none".
         zoomout_samples, zoomout_step: farthest-point samples of the ZoomOut iterations (None:
             all vertices; "proxy": one fine vertex per proxy vertex) and the size increase per
             step; matching's defaults (measured: docs/benchmarks.md, "Matching vs pyFM").
@@ -56,9 +56,8 @@ class PairOptions:
             each cell is split into sub-cells of at most ``subcell_size`` vertices
             (:func:`matching.knn.split_cells`, in 3D) and the fine point map scans only the
             ``n_subprobe`` nearest sub-cells of the probed cells, so its cost stops growing
-            with the cell size; None: always one level. On TOSCA cat0 → cat3 √3-subdivided to
-            250,742 vertices: 3.1× faster, 98.4 % of the point map identical, the rest 0.04
-            edge lengths away on average (docs/benchmarks.md, "Large pairs").
+            with the cell size (nearly the same map: docs/benchmarks.md, "Large pairs");
+            None: always one level.
         init: where the initial map is fitted with proxies: "fine" (then restricted to the
             proxies) or "proxy" (module docstring).
         orientation: orientation-preserving term in the initial map.

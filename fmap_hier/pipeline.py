@@ -8,10 +8,9 @@ Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
    (default) fits the k_init × k_init descriptor map with the orientation term on the *fine*
    meshes (:func:`matching.fit_initial_map`) and restricts it to the proxies,
    C⁰_{X̃,Ỹ} = C_{Y,Ỹ} C⁰_{X,Y} C_{X,X̃}⁺ (:func:`fmap_hier.lift.restrict_fmap`); ``"proxy"``
-   fits it on the proxies. On 600-vertex proxies of left/right-symmetric shapes the
-   orientation term is much less reliable than on the fine meshes: on the 134 TOSCA-5K test
-   pairs ``"proxy"`` gave a mean error of 0.0517 with 24 pairs counted as mirrored, ``"fine"``
-   0.0416 with 20 (direct ZoomOut 0.0502, 17; README).
+   fits it on the proxies (on 600-vertex proxies of left/right-symmetric shapes the
+   orientation term is much less reliable than on the fine meshes: docs/design.md, "Tried
+   and not adopted").
 2. **Lift** — ``lift="fmap"``: C_{X,Y} = argmin ‖C_{Y,Ỹ} C − C_{X̃,Ỹ} C_{X,X̃}‖²
    (:func:`fmap_hier.lift.lift_fmap`, optional Laplacian-commutativity regulariser);
    ``lift="p2p"``: the proxy point map carried through the assignments
@@ -28,8 +27,7 @@ from __future__ import annotations
 
 import os
 import time
-import warnings
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -41,7 +39,7 @@ from fmap_hier.evaluation import (  # noqa: F401 - re-exported, the pipeline's p
     evaluate_point_map,
     ground_truth,
 )
-from fmap_hier.lift import lift_fmap, lift_point_map, restrict_fmap
+from fmap_hier.lift import restrict_fmap
 from fmap_hier.pair_options import (  # noqa: F401 - re-exported, the pipeline's public names
     FINE_REFINES,
     INITS,
@@ -49,20 +47,18 @@ from fmap_hier.pair_options import (  # noqa: F401 - re-exported, the pipeline's
     PAIR_KINDS,
     PairOptions,
 )
+from fmap_hier.pair_records import (  # noqa: F401 - pair_parameters re-exported (public)
+    isometry_record,
+    orientation_record,
+    pair_parameters,
+    report_dict,
+)
+from fmap_hier.polish import fine_bcicp, fine_zoomout_samples, fits_fine_bcicp, lift_and_polish
 from fmap_hier.shape import PreparedShape, ShapeOptions, prepare_shapes
 from matching.api import MatchResult, fit_initial_map, match_meshes
-from matching.bcicp_fine import bcicp_fine_refine
-from matching.conversions import fmap_to_p2p, p2p_to_fmap
-from matching.errors import MatchingError, MirroredMapWarning
-from matching.icp import icp_refine
-from matching.isometry import NONISOMETRIC_DISTORTION, SPECTRUM_SIZE, spectral_distortion
-from matching.knn import split_cells
-from matching.orientation_search import OrientationSearch
-from matching.symmetry import SUSPECT_SCORE, orientation_score
+from matching.errors import MatchingError
 from matching.validation import check_point_map
-from matching.zoomout import zoomout
 from simplify.progress import stage
-from simplify.repair import RepairReport
 from simplify.threads import blas_threads
 from simplify.validation import options_or_default
 
@@ -74,12 +70,6 @@ __all__ = ["PairOptions", "evaluate_correspondence", "evaluate_point_map", "matc
 #: BCICP code uses: shapes of different build share their coarse vibration modes, not their
 #: fine ones (docs/benchmarks.md, "Non-isometric pairs").
 NONISOMETRIC_DESCRIPTORS = {"n_descr": 50, "subsample": 10}
-#: Basis size of the fine-level BCICP polish (``fine_refine="bcicp"``), the original's k.
-FINE_BCICP_K = 50
-#: Meshes above this many vertices skip the fine-level BCICP polish (its nearest-neighbour
-#: searches are n_X · n_Y · 2k; ~20 s per pair at 5,000 vertices): the lifted map's nearest
-#: neighbours instead ("none"), recorded in the pair's ``isometry`` record.
-FINE_BCICP_MAX_VERTICES = 10_000
 #: Largest matched mesh (vertices) on which the orientation search also uses the target's
 #: symmetry, the reverse direction and the second initial map size (k_init_search): every
 #: candidate ends in a full n2 × n1 point-map search, and on the fine meshes of direct
@@ -158,8 +148,8 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     corr = Correspondence(fmap=fmap, p2p=p2p, coarse_fmap=coarse_fmap, coarse_p2p=coarse_p2p,
                           source_name=x.name, target_name=y.name, source_hash=x.mesh_hash,
                           target_hash=y.mesh_hash, n_source=x.n_vertices, parameters=params,
-                          timings=timings, source_repair=_report_dict(x.repair_report),
-                          target_repair=_report_dict(y.repair_report), orientation=orientation,
+                          timings=timings, source_repair=report_dict(x.repair_report),
+                          target_repair=report_dict(y.repair_report), orientation=orientation,
                           isometry=plan.isometry)
     if gt is not None:
         t0 = time.perf_counter()
@@ -200,7 +190,7 @@ def _plan_pair(x: PreparedShape, y: PreparedShape, options: PairOptions, direct:
     # Direct matching of a non-isometric pair: the fine-level BCICP refines the (searched)
     # initial map itself, instead of ZoomOut (which drifts on such pairs).
     direct_bcicp = (direct and options.refine is None and isometry["kind"] == "non-isometric"
-                    and options.fine_refine_nonisometric == "bcicp" and _fits_fine_bcicp(x, y))
+                    and options.fine_refine_nonisometric == "bcicp" and fits_fine_bcicp(x, y))
     if direct_bcicp:
         refine = "none"
     k_match = K if direct else min(K, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1],
@@ -246,7 +236,7 @@ def _match_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan:
     if direct and refine == "zoomout" and match_samples is not None and init.k <= K:
         # (a bad k_init is left to match_meshes's check, before any sampling)
         with blas_threads(options.threads):
-            match_samples = _fine_zoomout_samples(x, y, init.k, match_samples)
+            match_samples = fine_zoomout_samples(x, y, init.k, match_samples)
     # the cached descriptors were computed from each shape's whole matched spectrum
     cached_descr = init.shape_descriptors and (
         k_match == x.matched_spectrum.evals.size == y.matched_spectrum.evals.size)
@@ -293,7 +283,7 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
     if plan.direct_bcicp:
         t0 = time.perf_counter()
         with blas_threads(options.threads), stage("fine BCICP", progress):
-            fmap, p2p = _fine_bcicp(x, y, res.p2p_21)
+            fmap, p2p = fine_bcicp(x, y, res.p2p_21)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
     elif plan.direct:
@@ -301,8 +291,8 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
     else:
         polish = _polish_options(x, y, options, isometry)
         with stage("lift and fine polish", progress):
-            fmap, p2p, coarse_fmap, coarse_p2p = _lift_and_polish(x, y, res.p2p_21, polish,
-                                                                  timings)
+            fmap, p2p, coarse_fmap, coarse_p2p = lift_and_polish(x, y, res.p2p_21, polish,
+                                                                 timings)
     return fmap, p2p, coarse_fmap, coarse_p2p
 
 
@@ -327,93 +317,22 @@ def _init_spec(x: PreparedShape, options: PairOptions, kind: str, k_match: int) 
     return _InitSpec(options.k_init, x.options.n_descr, x.options.descr_subsample, True)
 
 
-def isometry_record(x: PreparedShape, y: PreparedShape, options: PairOptions
-                    ) -> dict[str, Any]:
-    """What a :class:`Correspondence` records of the pair's isometry (JSON types):
-    ``spectral_distortion`` (:func:`matching.isometry.spectral_distortion` of the fine
-    spectra), ``kind`` ("near-isometric" or "non-isometric", the one the pair was matched as)
-    and ``forced`` (whether ``PairOptions.pair_kind`` set it rather than the spectral test);
-    with proxies, and for direct matching of a non-isometric pair, also ``fine_refine``, the
-    fine polish that ran (:func:`_polish_options`; direct: "bcicp" in place of ZoomOut)."""
-    delta = spectral_distortion(x.fine.evals, y.fine.evals,
-                                n=min(SPECTRUM_SIZE, x.fine.evals.size - 1,
-                                      y.fine.evals.size - 1))
-    if options.pair_kind == "auto":
-        kind = "near-isometric" if delta <= NONISOMETRIC_DISTORTION else "non-isometric"
-    else:
-        kind = options.pair_kind
-    return {"spectral_distortion": delta, "kind": kind, "forced": options.pair_kind != "auto"}
-
-
 def _polish_options(x: PreparedShape, y: PreparedShape, options: PairOptions,
                     isometry: dict[str, Any]) -> PairOptions:
     """The options the fine polish runs with: a non-isometric pair's own polish, and no
-    fine-level BCICP above FINE_BCICP_MAX_VERTICES (recorded as ``isometry["fine_refine"]``)."""
+    fine-level BCICP above :data:`fmap_hier.polish.FINE_BCICP_MAX_VERTICES` (recorded as
+    ``isometry["fine_refine"]``)."""
     polish = options.fine_refine if isometry["kind"] == "near-isometric" else \
         options.fine_refine_nonisometric
-    if polish == "bcicp" and not _fits_fine_bcicp(x, y):
+    if polish == "bcicp" and not fits_fine_bcicp(x, y):
         polish = "none"
     isometry["fine_refine"] = polish
     return options if polish == options.fine_refine else replace(options, fine_refine=polish)
 
 
-def _fits_fine_bcicp(x: PreparedShape, y: PreparedShape) -> bool:
-    """Whether both fine meshes are small enough for the fine-level BCICP."""
-    return max(x.n_vertices, y.n_vertices) <= FINE_BCICP_MAX_VERTICES
-
-
-def _fine_bcicp(x: PreparedShape, y: PreparedShape, p2p: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """The fine-level BCICP (:func:`matching.bcicp_fine.bcicp_fine_refine`, k =
-    FINE_BCICP_K) from the fine point map ``p2p`` (n_Y,): ``(C_XY (k, k), p2p (n_Y,))``."""
-    k = min(FINE_BCICP_K, x.fine.evecs.shape[1], y.fine.evecs.shape[1])
-    r = bcicp_fine_refine(x.unit_vertices, x.faces, x.fine.evecs, y.unit_vertices, y.faces,
-                          y.fine.evecs, p2p_21=p2p, k=k)
-    return (p2p_to_fmap(r.p2p_21, x.fine.evecs[:, :k], y.fine.evecs[:, :k], y.fine.mass),
-            r.p2p_21)
-
-
 def _symmetry(x: PreparedShape, options: PairOptions) -> np.ndarray | None:
     """A shape's self-symmetry for the orientation search, or None (off, or none)."""
     return x.symmetry.p2p if options.symmetry and x.symmetry is not None else None
-
-
-def orientation_record(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
-                       search: OrientationSearch | None) -> dict[str, Any]:
-    """What a :class:`Correspondence` records of the map's orientation (JSON types):
-    ``score`` (:func:`matching.symmetry.orientation_score` of the fine map), ``suspect``
-    (score < :data:`matching.symmetry.SUSPECT_SCORE`; warns :class:`MirroredMapWarning`),
-    ``source_symmetry``, ``target_symmetry`` (whether each shape has one) and ``search`` (the
-    orientation search's record, None when it did not run)."""
-    score = orientation_score(x.vertices, x.faces, y.vertices, y.faces, p2p).score
-    suspect = bool(score < SUSPECT_SCORE)  # (NaN: every image degenerate → not suspect)
-    if suspect:
-        warnings.warn(f"{x.name} → {y.name}: the map keeps the orientation on only "
-                      f"{score:.0%} of {y.name}'s surface; it is probably mirrored in part "
-                      "(left and right swapped)", MirroredMapWarning, stacklevel=3)
-    return {"score": float(score), "suspect": suspect,
-            "source_symmetry": x.symmetry is not None,
-            "target_symmetry": y.symmetry is not None,
-            "search": None if search is None else search.as_dict()}
-
-
-def _report_dict(report: RepairReport | None) -> dict[str, Any] | None:
-    """A repair report as a result file records it (JSON types), or None."""
-    return None if report is None else asdict(report)
-
-
-def pair_parameters(shape: ShapeOptions, pair: PairOptions) -> dict[str, Any]:
-    """The ``parameters`` a :class:`Correspondence` records for these options, as read back
-    from its file (JSON types): ``{"shape": ..., "pair": ..., "refine_used": ...}``. Dataset
-    runs compare it with a file's to decide whether a pair is already done."""
-    import json
-
-    pair_dict = asdict(pair)
-    if shape.coarse == 0:
-        pair_dict["init"] = None  # direct matching fits its own init: the option is unused
-    params = {"shape": shape.as_dict(), "pair": pair_dict,
-              "refine_used": pair.resolved_refine(shape.coarse == 0)}
-    return json.loads(json.dumps(params, sort_keys=True))
 
 
 def _fine_initial_map(x: PreparedShape, y: PreparedShape, options: PairOptions,
@@ -462,84 +381,6 @@ def _search_inits(x: PreparedShape, y: PreparedShape, options: PairOptions, init
         return ()
     timings["search_init"] = time.perf_counter() - t0
     return (C,)
-
-
-def _fine_zoomout_samples(x: PreparedShape, y: PreparedShape, k0: int, count: int
-                          ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The samples ``zoomout(subsample=count)`` would draw on the two fine meshes from a
-    k0 × k0 start, read from the shapes when precomputed; None (every vertex, as ZoomOut does
-    then) when a mesh is not larger than ``count``."""
-    if min(x.n_vertices, y.n_vertices) <= count:
-        return None
-    return x.zoomout_samples(k0, count), y.zoomout_samples(k0, count)
-
-
-def _lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
-                     options: PairOptions, timings: dict[str, float]):
-    K = x.options.k
-    kl = min(options.k_lift, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1], K)
-    phi_x, phi_y, m_y = x.fine.evecs, y.fine.evecs, y.fine.mass
-    # The fine point map searches, for each target vertex, the source vertices of the
-    # n_probe proxy cells nearest to it in the embedding (None: every source vertex).
-    cells = x.simplification.assignment if options.n_probe else None
-    subcells = _subcells(x, options) if cells is not None else None
-    with blas_threads(options.threads):
-        t0 = time.perf_counter()
-        coarse_fmap = p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
-                                  y.coarse.mass)
-        if options.lift == "fmap":
-            C = lift_fmap(coarse_fmap, x.simplification.fmap[:, :kl],
-                          y.simplification.fmap[:, :kl], regularization=options.regularization,
-                          evals_source=x.fine.evals, evals_target=y.fine.evals)
-            p2p = None
-        else:
-            p2p = lift_point_map(p2p_coarse, y.simplification.assignment,
-                                 x.proxy_representatives())
-            C = p2p_to_fmap(p2p, phi_x[:, :kl], phi_y[:, :kl], m_y)
-        timings["lift"] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        if options.fine_refine == "zoomout":
-            samples = options.zoomout_samples
-            sample_masses = None
-            if samples == "proxy":
-                samples = (x.proxy_representatives(), y.proxy_representatives())
-            elif samples is not None:
-                count = samples
-                samples = _fine_zoomout_samples(x, y, kl, count)
-                if samples is not None:
-                    sample_masses = y.zoomout_sample_masses(kl, count)
-            r = zoomout(C, phi_x, phi_y, m_y, k_final=K, step=options.zoomout_step,
-                        subsample=samples, final_cells=cells, n_probe=options.n_probe,
-                        final_subcells=subcells, n_subprobe=options.n_subprobe,
-                        sample_masses=sample_masses,
-                        final_iterations=options.zoomout_final_iterations)
-            C, p2p = r.fmap_12, r.p2p_21
-        elif options.fine_refine == "icp":
-            r = icp_refine(C, phi_x[:, :kl], phi_y[:, :kl])
-            C, p2p = r.fmap_12, r.p2p_21
-        elif options.fine_refine == "bcicp":
-            if p2p is None:
-                p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
-                                  n_probe=options.n_probe, subcells1=subcells,
-                                  n_subprobe=options.n_subprobe)
-            C, p2p = _fine_bcicp(x, y, p2p)
-        elif p2p is None:
-            p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
-                              n_probe=options.n_probe, subcells1=subcells,
-                              n_subprobe=options.n_subprobe)
-        timings["fine_refine"] = time.perf_counter() - t0
-    return C, p2p, coarse_fmap, np.asarray(p2p_coarse, dtype=np.int64)
-
-
-def _subcells(x: PreparedShape, options: PairOptions) -> np.ndarray | None:
-    """Sub-cells of the source's proxy cells for the fine point map (``PairOptions``), or
-    None when its cells are small enough to scan whole."""
-    cells = x.simplification.assignment
-    size = options.subcell_size
-    if size is None or cells.size <= 2 * size * (int(cells.max()) + 1):
-        return None
-    return split_cells(x.unit_vertices, cells, size)
 
 
 # ---------------------------------------------------------------------------------------------

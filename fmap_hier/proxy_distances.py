@@ -25,11 +25,9 @@ mesh's unit-area scale — the project's convention for every mesh, and what the
 defined for. Spectral placements on the collapsed edges cut convex regions inward, so spectral
 proxies lose ≈ 5–10 % of the area (QEM proxies ≈ 0.3 %); at the fine scale that deficit raises
 the low proxy eigenvalues by the same factor and biases diffusion and biharmonic distances and
-the HKS. Measured on TOSCA cat0 (27,894 → 600, K = K̃ = 100, 20 sources, assignment lift):
-spectral proxy area 0.930, relative L2 error 0.096 → 0.067 (diffusion), 0.053 → 0.046
-(biharmonic); the commute-time distance is scale-invariant and unchanged; QEM (area 1.003)
-changes by < 0.001. ``unit_area=False`` keeps the fine scale (the scale of the stored
-C_{X,X̃}).
+the HKS, which the rescaling removes (the commute-time distance is scale-invariant; measured
+in docs/benchmarks.md, "Scale of the proxy"). ``unit_area=False`` keeps the fine scale (the
+scale of the stored C_{X,X̃}).
 
 Query (``source_map``): the distances are measured from the coarse vertex ``assignment[x]``, or
 from the interpolated embedding point Σ_j T[x, j] ψ̃(j) (T = W or B, ψ̃ the proxy's spectral

@@ -29,6 +29,7 @@ import numpy as np
 from fmap_hier import cache as shape_cache
 from fmap_hier.errors import InsufficientMemoryError
 from fmap_hier.memory import check_shape_memory
+from fmap_hier.process_pool import LocalPool
 from fmap_hier.shape_data import (  # noqa: F401  (re-exported: their historic home)
     FINE_INIT_K,
     FINE_INIT_THREADS,
@@ -346,10 +347,50 @@ def _prepare_loaded(mesh: LoadedMesh, digest: str, options: ShapeOptions, *, cac
 PARALLEL_MIN_VERTICES = 10_000
 
 
-def _prepare_worker(mesh: LoadedMesh, digest: str, options: ShapeOptions, cache: bool,
-                    cache_dir: Any) -> PreparedShape:
-    return _prepare_loaded(mesh, digest, options, cache=cache, cache_dir=cache_dir,
-                           progress=False)
+def _prepare_task(spec: dict[str, Any]) -> dict[str, Any]:
+    """One shape in a worker process (:class:`fmap_hier.process_pool.LocalPool` task)."""
+    return {"shape": _prepare_loaded(spec["mesh"], spec["digest"], spec["options"],
+                                     cache=spec["cache"], cache_dir=spec["cache_dir"],
+                                     progress=False)}
+
+
+def _worker_lost(spec: dict[str, Any], reason: str) -> dict[str, Any]:
+    return {"lost": reason}
+
+
+def _prepare_in_workers(todo: list, out: list, seconds: list[float], options: ShapeOptions,
+                        jobs: int, cache: bool, cache_dir: Any, progress: bool) -> list:
+    """Prepare the ``todo`` shapes (index, mesh, digest, load seconds) in ``jobs`` spawned
+    workers, filling ``out`` and ``seconds``; returns the items left to prepare in this
+    process: those whose worker died (a worker that kills its process is found by running
+    the tasks of a broken pool alone once) or could not start (typically a script without an
+    ``if __name__ == "__main__":`` guard, which spawned workers cannot import; warned)."""
+    t0 = time.perf_counter()
+    specs = [{"mesh": mesh, "digest": digest, "options": options, "cache": cache,
+              "cache_dir": cache_dir} for _, mesh, digest, _ in todo]
+    pool = LocalPool(min(jobs, len(todo)), max_attempts=1)
+    lost = []
+    try:
+        # the workers show no bars of their own (two processes would garble them)
+        with stage(f"preparing {len(todo)} shapes in {min(jobs, len(todo))} workers",
+                   progress):
+            for j, result in pool.map_unordered(_prepare_task, specs, _worker_lost):
+                if "lost" in result:
+                    lost.append(todo[j])
+                else:
+                    out[todo[j][0]] = result["shape"]
+    finally:
+        pool.close()
+    done = [item for item in todo if out[item[0]] is not None]
+    share = (time.perf_counter() - t0) / max(len(done), 1)
+    for i, *_, t_load in done:
+        seconds[i] = t_load + share
+    if lost:
+        warnings.warn("worker processes could not start or died (guard the calling script "
+                      "with `if __name__ == \"__main__\":`, or prepare with one job); "
+                      f"preparing {len(lost)} shape(s) in this process", RuntimeWarning,
+                      stacklevel=3)
+    return sorted(lost, key=lambda item: item[0])
 
 
 def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
@@ -393,32 +434,8 @@ def prepare_shapes(sources: list[Any], *, names: list[str | None] | None = None,
                            concurrent=min(jobs, len(todo)) if parallel else 1,
                            error=InsufficientMemoryError)
     if parallel:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        from concurrent.futures.process import BrokenProcessPool
-
-        t0 = time.perf_counter()
-        ctx = multiprocessing.get_context("spawn")  # fork + numba/BLAS threads can deadlock
-        try:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-                futures = [(i, pool.submit(_prepare_worker, mesh, digest, options, cache,
-                                           cache_dir)) for i, mesh, digest, _ in todo]
-                # the workers show no bars of their own (two processes would garble them)
-                with stage(f"preparing {len(todo)} shapes in {min(jobs, len(todo))} workers",
-                           progress):
-                    for i, fut in futures:
-                        out[i] = fut.result()
-            share = (time.perf_counter() - t0) / len(todo)
-            for i, *_, t_load in todo:
-                seconds[i] = t_load + share
-            todo = []
-        except BrokenProcessPool:
-            # Typically a script without an ``if __name__ == "__main__":`` guard, which spawned
-            # workers cannot import; the shapes are then prepared here, one after the other.
-            warnings.warn("worker processes could not start (guard the calling script with "
-                          "`if __name__ == \"__main__\":`, or prepare with one job); "
-                          "preparing the shapes in this process", RuntimeWarning, stacklevel=2)
-            todo = [item for item in todo if out[item[0]] is None]
+        todo = _prepare_in_workers(todo, out, seconds, options, jobs, cache, cache_dir,
+                                   progress)
     for i, mesh, digest, t_load in todo:
         t0 = time.perf_counter()
         out[i] = _prepare_loaded(mesh, digest, options, cache=cache, cache_dir=cache_dir,

@@ -45,9 +45,8 @@ from matching.evaluation import bijectivity, coverage
 from matching.geodesics import MAX_DENSE_VERTICES, geodesic_matrix
 from matching.orientation import image_orientation
 from matching.validation import (
-    check_basis,
     check_count,
-    check_evals,
+    check_eigenpairs,
     check_fmap,
     check_mesh,
     check_point_map,
@@ -84,18 +83,6 @@ def _check_meshes(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray
                 f"{MAX_DENSE_VERTICES}) — refine on simplified proxies "
                 f"(simplify.simplify_mesh) and transfer the map to the full meshes")
     return V1, F1, V2, F2
-
-
-def _check_spectrum(name: str, n: int, evals: np.ndarray, evecs: np.ndarray,
-                    mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    evecs = check_basis(f"evecs{name}", evecs)
-    if evecs.shape[0] != n:
-        raise MatchingError(f"evecs{name} must be ({n}, K), got {evecs.shape}")
-    evals = check_evals(f"evals{name}", evals)
-    if evals.shape != (evecs.shape[1],):
-        raise MatchingError(f"evals{name} must have shape ({evecs.shape[1]},), got "
-                            f"{evals.shape}")
-    return evecs, check_weights(f"mass{name}", mass, n)
 
 
 def _check_geodesics(name: str, D: np.ndarray | None, n: int) -> np.ndarray | None:
@@ -214,8 +201,8 @@ def bcicp_refine(V1: np.ndarray, F1: np.ndarray, evals1: np.ndarray, evecs1: np.
     o = options_or_default(options, BCICPOptions, "options", error=MatchingError)
     V1, F1, V2, F2 = _check_meshes(V1, F1, V2, F2, "bcicp_refine")
     n1, n2 = V1.shape[0], V2.shape[0]
-    evecs1, mass1 = _check_spectrum("1", n1, evals1, evecs1, mass1)
-    evecs2, mass2 = _check_spectrum("2", n2, evals2, evecs2, mass2)
+    _, evecs1, mass1 = check_eigenpairs("1", evals1, evecs1, mass1, n=n1)
+    _, evecs2, mass2 = check_eigenpairs("2", evals2, evecs2, mass2, n=n2)
     n_iter = check_count("n_iter", o.n_iter, 0)
     opts = _repair_options(o.orientation, o.continuity_threshold, o.max_component_fraction,
                            o.coverage_radius, o.coverage_slack, o.coverage_rounds,

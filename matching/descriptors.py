@@ -35,7 +35,12 @@ from __future__ import annotations
 import numpy as np
 
 from matching.errors import MatchingError
-from matching.validation import check_basis, check_count, check_evals, check_indices, check_weights
+from matching.validation import (
+    check_count,
+    check_eigenpairs,
+    check_indices,
+    check_weights,
+)
 
 __all__ = [
     "KINDS",
@@ -60,18 +65,6 @@ _WKS_MARGIN = 2.0  # energies stay 2σ inside [log λ_min⁺, log λ_max]
 # ---------------------------------------------------------------------------------------------
 # validation
 # ---------------------------------------------------------------------------------------------
-
-
-def _check_spectrum(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    evals = check_evals("evals", evals)
-    evecs = check_basis("evecs", evecs)
-    if evecs.shape[1] != evals.size:
-        raise MatchingError(f"evals has {evals.size} values but evecs has {evecs.shape[1]} "
-                            f"columns; pass matching eigenpairs (e.g. evals[:k], evecs[:, :k])")
-    scale = np.abs(evals).max()
-    if (evals < -_ZERO_REL_TOL * max(scale, np.finfo(float).tiny)).any():
-        raise MatchingError(f"evals must be >= 0 (Laplacian eigenvalues), found {evals.min():g}")
-    return evals, evecs
 
 
 def _check_landmarks(landmarks: np.ndarray, n: int) -> np.ndarray:
@@ -209,7 +202,7 @@ def hks(evals: np.ndarray, evecs: np.ndarray, *, n_times: int = 100,
     Returns:
         (n, T) float64, non-increasing in t for every vertex; Σ_x m_x HKS(x, t) = Σ_i e^{−tλ_i}.
     """
-    evals, evecs = _check_spectrum(evals, evecs)
+    evals, evecs = check_eigenpairs("", evals, evecs, zero_tol=_ZERO_REL_TOL)
     return _signature(evecs, _heat_coefficients(evals, n_times, times))
 
 
@@ -231,7 +224,7 @@ def wks(evals: np.ndarray, evecs: np.ndarray, *, n_energies: int = 100,
         (n, E) float64 with Σ_x m_x WKS(x, e) = 1 for every energy (each column is normalised by
         its sum of weights).
     """
-    evals, evecs = _check_spectrum(evals, evecs)
+    evals, evecs = check_eigenpairs("", evals, evecs, zero_tol=_ZERO_REL_TOL)
     return _signature(evecs, _wave_coefficients(evals, n_energies, energies, sigma))
 
 
@@ -247,7 +240,7 @@ def hks_landmarks(evals: np.ndarray, evecs: np.ndarray, landmarks: np.ndarray, *
         (n, p·T) float64; column ``j * T + s`` is landmark ``landmarks[j]`` at time ``s``
         (so row ``landmarks[j]`` of block j is ``hks`` at that vertex).
     """
-    evals, evecs = _check_spectrum(evals, evecs)
+    evals, evecs = check_eigenpairs("", evals, evecs, zero_tol=_ZERO_REL_TOL)
     landmarks = _check_landmarks(landmarks, evecs.shape[0])
     return _landmark_kernel(evecs, _heat_coefficients(evals, n_times, times), landmarks)
 
@@ -264,7 +257,7 @@ def wks_landmarks(evals: np.ndarray, evecs: np.ndarray, landmarks: np.ndarray, *
     Returns:
         (n, p·E) float64, landmark-major columns as in :func:`hks_landmarks`.
     """
-    evals, evecs = _check_spectrum(evals, evecs)
+    evals, evecs = check_eigenpairs("", evals, evecs, zero_tol=_ZERO_REL_TOL)
     landmarks = _check_landmarks(landmarks, evecs.shape[0])
     return _landmark_kernel(evecs, _wave_coefficients(evals, n_energies, energies, sigma),
                             landmarks)
@@ -292,7 +285,7 @@ def descriptors(evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, *, kind:
     Returns:
         (n, d) float64 with d = ceil((1 + p) · n_descr / subsample).
     """
-    evals, evecs = _check_spectrum(evals, evecs)
+    evals, evecs = check_eigenpairs("", evals, evecs, zero_tol=_ZERO_REL_TOL)
     n = evecs.shape[0]
     if kind not in KINDS:
         raise MatchingError(f"unknown descriptor kind {kind!r}; choose one of {KINDS}")

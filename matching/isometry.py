@@ -13,13 +13,10 @@ polish the pipeline uses (:mod:`fmap_hier.pipeline`): descriptors and spectral u
 assume eigenfunctions correspond in order are right for near-isometric pairs and wrong for the
 others.
 
-Measured with ``n = 10`` on unit-area spectra (``docs/benchmarks.md``, "Non-isometric pairs"):
-the 134 TOSCA-5K intra-class pairs lie in 0.011–0.066, the demo's bent and re-triangulated Spot
-at 0.094, Sumner's cat-00 → lion-00 at 0.143 (which still matches far better as a
-near-isometric pair), the 35 TOSCA gorilla → man pairs in 0.296–0.354.
-:data:`NONISOMETRIC_DISTORTION` = 0.2 sits halfway (geometrically) between cat → lion and the
-least distorted gorilla → man pair: the non-isometric treatment is for pairs that clearly
-need it.
+:data:`NONISOMETRIC_DISTORTION` = 0.2 sits halfway (geometrically) between the most distorted
+pair measured that still matches better as near-isometric and the least distorted pair of
+different builds (docs/design.md, "Non-isometric pairs", with the values): the non-isometric
+treatment is for pairs that clearly need it.
 """
 
 from __future__ import annotations

@@ -33,11 +33,9 @@ from matching.conversions import p2p_to_fmap
 from matching.descriptors import hks
 from matching.errors import MatchingError
 from matching.validation import (
-    check_basis,
     check_count,
-    check_evals,
+    check_eigenpairs,
     check_point_map,
-    check_weights,
 )
 
 MAX_PMF_VERTICES = 3000
@@ -111,16 +109,6 @@ def hks_assignment(evals1: np.ndarray, evecs1: np.ndarray, evals2: np.ndarray,
     return cols.astype(np.int64)
 
 
-def _check_spectrum(name: str, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray,
-                    k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    evals = check_evals(f"evals{name}", evals, k)
-    if (evals < -1e-8 * max(1.0, abs(evals).max())).any():
-        raise MatchingError(f"evals{name} must be non-negative")
-    evecs = check_basis(f"evecs{name}", evecs, k)
-    mass = check_weights(f"mass{name}", mass, evecs.shape[0])
-    return np.maximum(evals, 0.0), evecs, mass
-
-
 def pmf(evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray, evals2: np.ndarray,
         evecs2: np.ndarray, mass2: np.ndarray, *, p2p_init_21: np.ndarray | None = None,
         n_iter: int = 6, t_schedule: np.ndarray | None = None,
@@ -157,8 +145,10 @@ def pmf(evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray, evals2: np.nd
                             f"{MAX_PMF_VERTICES} vertices are supported (use coarse proxies)")
     available = min(np.shape(evecs1)[1], np.shape(evecs2)[1])
     k = available if k is None else check_count("k", k, 1)
-    evals1, evecs1, mass1 = _check_spectrum("1", evals1, evecs1, mass1, k)
-    evals2, evecs2, mass2 = _check_spectrum("2", evals2, evecs2, mass2, k)
+    # Eigenvalues slightly below 0 (the null space's round-off) are clamped for the kernels.
+    evals1, evecs1, mass1 = check_eigenpairs("1", evals1, evecs1, mass1, k=k, zero_tol=1e-8)
+    evals2, evecs2, mass2 = check_eigenpairs("2", evals2, evecs2, mass2, k=k, zero_tol=1e-8)
+    evals1, evals2 = np.maximum(evals1, 0.0), np.maximum(evals2, 0.0)
 
     if t_schedule is None:
         times = default_time_schedule(evals1, evals2, check_count("n_iter", n_iter, 1))

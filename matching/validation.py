@@ -111,6 +111,33 @@ def check_evals(name: str, evals: np.ndarray, k: int | None = None) -> np.ndarra
     return evals
 
 
+def check_eigenpairs(name: str, evals: np.ndarray, evecs: np.ndarray,
+                     mass: np.ndarray | None = None, *, n: int | None = None,
+                     k: int | None = None, zero_tol: float | None = None
+                     ) -> tuple[np.ndarray, ...]:
+    """One mesh's eigenpairs as float64: ``(evals (K,), evecs (n, K))``, and its ``mass`` (n,)
+    third when given; the first ``k`` of each when ``k`` is set (:func:`check_evals`,
+    :func:`check_basis`, :func:`check_weights`), else MatchingError. ``name`` is the suffix of
+    the argument names in the messages ("1", "2" or ""); ``n`` the required number of rows;
+    with ``zero_tol`` an eigenvalue below −zero_tol · max(1, max |λ|) is an error (a Laplacian's
+    are ≥ 0; the null space's round-off is tolerated). The one eigenpair check of
+    :mod:`matching` (:func:`matching.spectrum.check_spectrum` checks a ``Spectrum``)."""
+    evals = check_evals(f"evals{name}", evals, k)
+    evecs = check_basis(f"evecs{name}", evecs, k)
+    if n is not None and evecs.shape[0] != n:
+        raise MatchingError(f"evecs{name} must be ({n}, K), got {evecs.shape}")
+    if evals.shape != (evecs.shape[1],):
+        raise MatchingError(f"evals{name} has {evals.size} values but evecs{name} has "
+                            f"{evecs.shape[1]} columns; pass matching eigenpairs (e.g. "
+                            f"evals[:k], evecs[:, :k])")
+    if zero_tol is not None and (evals < -zero_tol * max(1.0, np.abs(evals).max())).any():
+        raise MatchingError(f"evals{name} must be >= 0 (Laplacian eigenvalues), found "
+                            f"{evals.min():g}")
+    if mass is None:
+        return evals, evecs
+    return evals, evecs, check_weights(f"mass{name}", mass, evecs.shape[0])
+
+
 def check_weights(name: str, w: np.ndarray, n: int, *, allow_zero: bool = False) -> np.ndarray:
     """Finite positive (n,) per-vertex weights, e.g. lumped masses (non-negative with
     ``allow_zero``), as float64, else MatchingError."""

@@ -170,7 +170,8 @@ def oracle_rows(src: Path, tgt: Path, args: argparse.Namespace, cache: Path,
     """Append the --oracle rows (see the module docstring) for an identity-truth pair."""
     import numpy as np
 
-    from fmap_hier.pipeline import PairOptions, _fine_zoomout_samples, evaluate_point_map
+    from fmap_hier.pipeline import PairOptions, evaluate_point_map
+    from fmap_hier.polish import fine_zoomout_samples
     from fmap_hier.shape import prepare_shape
     from matching.conversions import fmap_to_p2p, p2p_to_fmap
     from matching.zoomout import zoomout
@@ -194,7 +195,7 @@ def oracle_rows(src: Path, tgt: Path, args: argparse.Namespace, cache: Path,
     add(f"oracle: true map on {K} eigenvectors, read back", p2p, time.perf_counter() - t0)
     count = opts.zoomout_samples
     for k0 in (opts.k_lift, 50):
-        samples = None if count is None else _fine_zoomout_samples(x, y, k0, count)
+        samples = None if count is None else fine_zoomout_samples(x, y, k0, count)
         C0 = p2p_to_fmap(truth, phx[:, :k0], phy[:, :k0], my)
         for final in (0, 3):
             t0 = time.perf_counter()

@@ -127,9 +127,9 @@ def stages(args: argparse.Namespace) -> None:
     from fmap_hier.pipeline import (
         NONISOMETRIC_DESCRIPTORS,
         PairOptions,
-        _lift_and_polish,
         evaluate_point_map,
     )
+    from fmap_hier.polish import lift_and_polish
     from fmap_hier.shape import prepare_shape
     from matching.api import fit_initial_map
     from matching.conversions import fmap_to_p2p, p2p_to_fmap
@@ -169,7 +169,7 @@ def stages(args: argparse.Namespace) -> None:
     proxy = x.simplification.assignment[best[y.proxy_representatives()]]
     score("  … on the proxies, lifted back as a point map",
           lift_point_map(proxy, y.simplification.assignment, x.proxy_representatives()))
-    _, p2p, _, _ = _lift_and_polish(x, y, proxy, PairOptions(fine_refine="none"), {})
+    _, p2p, _, _ = lift_and_polish(x, y, proxy, PairOptions(fine_refine="none"), {})
     score("  … on the proxies, lifted back as a 20×20 functional map", p2p)
     C20 = p2p_to_fmap(best, x.fine.evecs[:, :20], y.fine.evecs[:, :20], y.fine.mass)
     for k_final in (30, 50, 100):

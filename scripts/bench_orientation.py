@@ -67,9 +67,9 @@ def classify(args: argparse.Namespace) -> None:
         PairOptions,
         _fine_initial_map,
         _init_spec,
-        _lift_and_polish,
         evaluate_point_map,
     )
+    from fmap_hier.polish import lift_and_polish
     from fmap_hier.shape import prepare_shape
     from matching.api import match_meshes
     from matching.conversions import p2p_to_fmap
@@ -105,7 +105,7 @@ def classify(args: argparse.Namespace) -> None:
                                      x.options.k),
                                k_init=k, spectrum1=x.coarse, spectrum2=y.coarse,
                                fmap_init=start, zoomout_final_iterations=0)
-            _, p2p, _, _ = _lift_and_polish(x, y, res.p2p_21, options, {})
+            _, p2p, _, _ = lift_and_polish(x, y, res.p2p_21, options, {})
             ev = evaluate_point_map(p2p, x.vertices, x.faces, gt, y.n_vertices,
                                     max_evaluated=args.evaluated)
             score = orientation_score(x.vertices, x.faces, y.vertices, y.faces, p2p).score

@@ -75,17 +75,12 @@ class CollapseEngine:
             minimiser as an off-segment candidate).
         basis: (n, K) M-orthonormal eigenvectors F (required for the spectral cost).
         eager_radius: after a collapse, re-evaluate at once the edges at the merged vertex (1),
-            every edge with an endpoint in its closed 1-ring (2), or in its 2-ring (3: exactly
-            the edges whose spectral cost changed). Other queued edges are re-evaluated lazily
-            when popped (revision stamps). None (default): 2 for the spectral cost, 1 for the
-            others, whose cost depends only on the edge's two endpoints, so that radius 1 is
-            nearly their radius-2 order (see ``simplify.schedule``). On TOSCA cat0 (27,894 →
-            600, K = 100) radius 2 gave ‖C‖_L 799 / ‖C‖_D 2.61 in 10 s, radius 3 gave 818 /
-            2.78 in 33 s, radius 1 1026 / 3.19 in 7 s: exact greedy order is not better, the
-            1-ring is what matters.
-            Radius 4 re-evaluates only the link edges (both ends in the merged vertex's closed
-            1-ring): 1.4–2.2× faster than radius 2; with the default mass term, ‖C‖_L +3 % and
-            ‖C‖_D −1 % on six TOSCA-5K shapes, but ‖C‖_D 2.65 vs 2.45 on full cat0.
+            every edge with an endpoint in its closed 1-ring (2), in its 2-ring (3: exactly
+            the edges whose spectral cost changed), or only the link edges (4: both ends in
+            the merged vertex's closed 1-ring). Other queued edges are re-evaluated lazily
+            when popped (revision stamps). None (default): 2 for the spectral cost (the exact
+            order, 3, was not better and 3× slower; docs/benchmarks.md), 1 for the others,
+            whose cost depends only on the edge's two endpoints (``simplify.schedule``).
             :meth:`set_phase` changes the cost and radius between runs (a schedule's phases).
         mass_weight: μ ≥ 0 of the optional mass-preservation term μ Σ_v (M̃_v − ρ_v)² ‖PF_v‖⁴
             added to the spectral cost (ours; 0 is the paper's cost). ρ_v is the fine mass merged

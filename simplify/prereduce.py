@@ -21,11 +21,9 @@ Three implementations of one step (``simplify_mesh(prereduce=...)`` picks the wo
   collapse; P merged with each collapse's placement parameter, as in METHOD §2).
 
 ``"auto"`` (default) is ``"fast"``, falling back to ``"replay"`` (with the records already
-computed) when its check fails: measured never on six smooth meshes, always on noisy ones
-(folded faces: the library skips the link condition; ``scripts/check_prereduce.py``).
-On the bunny Loop-subdivided to 891,650 vertices, 50K working vertices: fast 7.0 s, engine 40.5 s;
-on a noisy 691,858-vertex armadillo: replay ~17 s, engine 50–75 s; spectral quality of the
-final proxies in ``docs/benchmarks.md`` ("QEM pre-reduction").
+computed) when its check fails, as on noisy surfaces (folded faces: the library skips the
+link condition). Speed and spectral quality of each: ``docs/benchmarks.md`` ("QEM
+pre-reduction").
 """
 
 from __future__ import annotations

@@ -9,22 +9,17 @@ which carries the fine basis (PF, PZ) through all of them, so the spectral phase
 restriction of the input's eigenfunctions (no working-mesh eigensolve):
 
 1. **QEM** (Garland–Heckbert, radius 1: a QEM cost depends only on the edge's two endpoints, so
-   this is nearly radius 2's greedy order — the demo's QEM remesh, 11,713 → 2,500, keeps
-   2,487 of the same vertices) while the mesh has more than ``QEM_VERTICES_PER_EIGENVECTOR · K``
-   vertices;
+   this is nearly radius 2's greedy order) while the mesh has more than
+   ``QEM_VERTICES_PER_EIGENVECTOR · K`` vertices;
 2. the **spectral cost with lazy re-evaluation** (radius 1: stale candidates are re-evaluated
    when popped) while it has more than ``LAZY_VERTICES_PER_EIGENVECTOR · K``;
 3. the **spectral cost**, radius 2, down to the target.
 
 Each boundary is also kept at least ``TARGET_MARGIN`` × the target, so that the spectral cost
-always decides the last collapses. Measured (2026-12-24, K = 100 → 600 vertices, one BLAS
-thread; docs/benchmarks.md "Fast shape stage (issue 18)"): on the 28K TOSCA cats, armadillo
-(43K), camelhead, rocker-arm and cat10 (10–11K) the reduction is 1.5–4.8× faster and ‖C‖_L,
-‖C‖_D are equal or lower than with the spectral cost alone. QEM down to 30·K instead cost up
-to +17 % ‖C‖_L on the full-resolution meshes (+38 % on fertility), so the QEM phase stops at
-80·K; the lazy phase down to 30·K cost the 34 TOSCA-5K test pairs +4 % matching error (+6 %
-up to symmetry), so it stops at 50·K, which leaves meshes of up to 5,000 vertices (at
-K = 100) exactly as before.
+always decides the last collapses. The boundaries 80·K and 50·K are the lowest that kept
+‖C‖_L, ‖C‖_D and the matching error of the spectral cost alone (lower ones cost both; the
+measurements: docs/benchmarks.md, "Fast shape stage (issue 18)"); meshes of up to 50·K
+vertices are reduced exactly as with ``"single"``.
 ``"single"`` runs the requested cost from the first collapse to the last (radius 2 for the
 spectral cost, 1 for the others), as the paper does.
 """

@@ -71,6 +71,9 @@ _HKS_DECAY = 4.0 * np.log(10.0)
 
 
 def _check_spectrum(evals, evecs) -> tuple[np.ndarray, np.ndarray]:
+    """(evals (K,), evecs (n, K)) as float64, finite, λ ≥ 0, else SpectralDistanceError; the
+    check :func:`matching.validation.check_eigenpairs` makes for matching's errors (simplify
+    cannot import matching: the layering)."""
     evals = np.asarray(evals, dtype=np.float64)
     evecs = np.asarray(evecs, dtype=np.float64)
     if evals.ndim != 1 or evals.size == 0:

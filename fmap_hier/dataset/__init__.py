@@ -48,6 +48,7 @@ Guarantees
       done normally.
 """
 
+from fmap_hier.dataset.evaluate import evaluate_results
 from fmap_hier.dataset.executors import MAX_ATTEMPTS
 from fmap_hier.dataset.files import remove_stale_temporaries
 from fmap_hier.dataset.pairs import MESH_EXTENSIONS, find_meshes, pair_file_name, read_pairs_file
@@ -59,7 +60,7 @@ from fmap_hier.dataset.results import (
     ShapeRow,
     orientation_fields,
 )
-from fmap_hier.dataset.run import GT_MODES, RunOptions, evaluate_results, run_dataset
+from fmap_hier.dataset.run import GT_MODES, RunOptions, run_dataset
 from fmap_hier.errors import DatasetError
 
 __all__ = [

@@ -89,6 +89,11 @@ def _pair_task(spec: dict[str, Any]) -> dict[str, Any]:
             "warnings": _warning_texts(caught)}
 
 
+#: Ground-truth modes of a dataset run (``--gt``): "identity" (vertex i ↔ i) or "vts" (TOSCA
+#: layout, :func:`_ground_truth_spec`).
+GT_MODES = ("identity", "vts")
+
+
 def _ground_truth_spec(gt: str | None, dataset: Path, source: str, target: str,
                        n_source: int, n_target: int) -> tuple[Any, str | None]:
     """(the ``gt`` argument of match_shapes, or None) and a reason it cannot be used, or ""."""

@@ -14,7 +14,8 @@ from meshes import bilateral_creature, chiral_blob, write_off
 from fmap_hier import cache as shape_cache
 from fmap_hier.cli import main
 from fmap_hier.correspondence import Correspondence
-from fmap_hier.pipeline import PairOptions, match_shapes, orientation_record
+from fmap_hier.pair_records import orientation_record
+from fmap_hier.pipeline import PairOptions, match_shapes
 from fmap_hier.shape import prepare_shape
 from matching.errors import MatchingError, MirroredMapWarning
 

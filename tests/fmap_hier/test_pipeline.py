@@ -106,14 +106,14 @@ def test_pair_stage_variants_stay_accurate(demo_result, demo, options):
 
 
 def test_subcells_only_split_large_proxy_cells(demo_result, demo):
-    from fmap_hier.pipeline import _subcells
+    from fmap_hier.polish import source_subcells
 
     _, cache = demo_result
     x = prepare_shape((demo.V1, demo.F1), cache_dir=cache)
     cells = x.simplification.assignment  # 2,930 vertices in 600 cells
-    assert _subcells(x, PairOptions()) is None  # cells of ~5 ≤ 2 × 128: one level
-    assert _subcells(x, PairOptions(subcell_size=None)) is None
-    sub = _subcells(x, PairOptions(subcell_size=2))
+    assert source_subcells(x, PairOptions()) is None  # cells of ~5 ≤ 2 × 128: one level
+    assert source_subcells(x, PairOptions(subcell_size=None)) is None
+    sub = source_subcells(x, PairOptions(subcell_size=2))
     assert np.bincount(sub).max() <= 2
     parent = np.zeros(sub.max() + 1, dtype=np.int64)
     parent[sub] = cells

@@ -30,3 +30,37 @@ def test_the_shape_stage_runs_on_its_own_thread_count(monkeypatch):
         after = _blas_threads()
     assert seen == [{SHAPE_THREADS}]
     assert before == after  # the caller's setting is restored
+
+
+_UNGUARDED_SCRIPT = """
+import sys, warnings
+sys.path[:0] = {paths!r}
+from meshes import icosphere
+from fmap_hier.shape import ShapeOptions, prepare_shapes
+V, F = icosphere(5)  # 10,242 vertices: above PARALLEL_MIN_VERTICES, so workers are tried
+meshes = [(V, F), (V * [1.0, 1.1, 0.9], F)]
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    shapes, _ = prepare_shapes(meshes, options=ShapeOptions(k=8, coarse=0), jobs=2,
+                               cache=False)
+print("shapes", len(shapes), [s.n_vertices for s in shapes])
+print("warned", any("could not start or died" in str(w.message) for w in caught))
+"""
+
+
+def test_prepare_shapes_without_a_main_guard_falls_back_to_this_process(tmp_path):
+    """A script without an ``if __name__ == "__main__":`` guard: the spawned workers cannot
+    import it, so the shapes are prepared in the calling process, with a warning."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve()
+    script = tmp_path / "unguarded.py"
+    script.write_text(_UNGUARDED_SCRIPT.format(
+        paths=[str(here.parents[1] / "helpers"), str(here.parents[2])]))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "shapes 2 [10242, 10242]" in done.stdout
+    assert "warned True" in done.stdout

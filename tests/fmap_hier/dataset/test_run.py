@@ -286,13 +286,13 @@ def test_stale_temporaries_of_dead_processes_are_removed(tmp_path) -> None:
 def test_a_killed_worker_process_is_replaced_and_its_task_retried(tmp_path) -> None:
     from dataset_maker import die_once_task
 
-    from fmap_hier.dataset.executors import _LocalPool
+    from fmap_hier.process_pool import LocalPool
 
     specs = [{"value": 0, "marker": str(tmp_path / "a")},
              {"value": 1, "marker": str(tmp_path / "b"), "always": True},
              {"value": 2, "marker": str(tmp_path / "c")}]
     (tmp_path / "c").write_text("")  # task 2 never dies (but may share a broken pool)
-    pool = _LocalPool(2, max_attempts=2)
+    pool = LocalPool(2, max_attempts=2)
     try:
         got = dict(pool.map_unordered(die_once_task, specs,
                                       lambda spec, reason: {"failed": reason}))
