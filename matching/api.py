@@ -189,35 +189,17 @@ def _initial_map(V1, F1, spectrum1, V2, F2, spectrum2, *, k_init, descriptor, n_
 
 
 def match_meshes(
-    V1: np.ndarray,
-    F1: np.ndarray,
-    V2: np.ndarray,
-    F2: np.ndarray,
-    *,
-    refine: str = "zoomout",
-    k: int = 100,
-    k_init: int = 20,
-    spectrum1: Spectrum | None = None,
-    spectrum2: Spectrum | None = None,
-    descriptor: str = "wks",
-    n_descr: int = 100,
-    subsample: int = 5,
-    orientation: bool = True,
-    zoomout_samples: int | tuple[np.ndarray, np.ndarray] | None = 2500,
-    zoomout_step: int = 2,
-    zoomout_final_iterations: int = 2,
-    zoomout_search_precision: str = "single",
-    descriptors1: np.ndarray | None = None,
-    descriptors2: np.ndarray | None = None,
-    fmap_init: np.ndarray | None = None,
-    fmap_init_21: np.ndarray | None = None,
-    p2p_init: np.ndarray | None = None,
-    symmetry1: np.ndarray | None = None,
-    symmetry2: np.ndarray | None = None,
-    search_inits: Sequence[np.ndarray] = (),
-    threads: int | None = 1,
-    progress: bool = False,
-) -> MatchResult:
+    V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray, *, refine: str = "zoomout",
+    k: int = 100, k_init: int = 20, spectrum1: Spectrum | None = None,
+    spectrum2: Spectrum | None = None, descriptor: str = "wks", n_descr: int = 100,
+    subsample: int = 5, orientation: bool = True,
+    zoomout_samples: int | tuple[np.ndarray, np.ndarray] | None = 2500, zoomout_step: int = 2,
+    zoomout_final_iterations: int = 2, zoomout_search_precision: str = "single",
+    descriptors1: np.ndarray | None = None, descriptors2: np.ndarray | None = None,
+    fmap_init: np.ndarray | None = None, fmap_init_21: np.ndarray | None = None,
+    p2p_init: np.ndarray | None = None, symmetry1: np.ndarray | None = None,
+    symmetry2: np.ndarray | None = None, search_inits: Sequence[np.ndarray] = (),
+    threads: int | None = 1, progress: bool = False) -> MatchResult:
     """Match shape 1 to shape 2 with functional maps.
 
     Pipeline: both meshes at unit area → K eigenpairs (the project's eigensolver, unless
@@ -231,9 +213,7 @@ def match_meshes(
         V1, F1: shape 1, (n1, 3) and (f1, 3). V2, F2: shape 2.
         refine: one of REFINEMENTS.
         k: eigenpairs used (ZoomOut's final size; BCICP/PMF's basis size).
-        k_init: size of the descriptor-based initial map. 20 by default: on 13 TOSCA-5K pairs
-            ZoomOut from a 20 × 20 init averaged 37.6 ×10⁻³ against 55.6 ×10⁻³ from 30 × 30
-            (larger inits fit descriptors worse and flip more often on the cat1 pairs).
+        k_init: size of the descriptor-based initial map (20: larger inits flip more often).
         spectrum1, spectrum2: precomputed unit-area :class:`Spectrum` of each shape (≥ k pairs).
         descriptor: "wks" or "hks". n_descr, subsample: descriptor count and column stride.
         orientation: use the orientation-preserving term (prevents left/right flips).
@@ -248,25 +228,16 @@ def match_meshes(
         zoomout_search_precision: "single" (default) or "double": arithmetic of ZoomOut's
             step searches (``matching.zoomout``'s ``search_precision``; the returned point
             map is always searched in double precision).
-        zoomout_step: ZoomOut's size increase per iteration (k_init → k).
-            The defaults (2,500 samples, step 2, single-precision step searches, 2 final
-            iterations) were chosen on TOSCA-5K against pyFM's full-resolution step-1 ZoomOut
-            from the same init: on all 134 test pairs 7.7× faster at +0.8 % mean error (50.04
-            against 49.65 ×10⁻³; without the final iterations 50.39 at 9.8×; 2,000 samples at
-            step 1 lost 2.5–5 % on smaller sets; step 1 with 3 final iterations 50.50 at
-            4.9×). ``zoomout_samples=None, zoomout_step=1, zoomout_final_iterations=0`` is
-            pyFM's algorithm, up to single-precision near-ties in the step searches
-            (``matching.zoomout`` module docstring; README, "Matching").
+        zoomout_step: ZoomOut's size increase per iteration (k_init → k). ``zoomout_samples=None,
+            zoomout_step=1, zoomout_final_iterations=0`` is pyFM's algorithm, up to
+            single-precision near-ties in the step searches.
         threads: BLAS threads for the whole call (threadpoolctl; ``None`` leaves the current
-            setting). One thread by default: the refinements are chains of mid-sized GEMMs,
-            and on a shared 2-core machine two OpenBLAS threads made a sampled ZoomOut 8×
-            slower (12.0 s against 1.5 s on a TOSCA-5K pair).
+            setting). One thread by default: more made these chains of mid-sized GEMMs slower.
         descriptors1, descriptors2: precomputed (n1, d) and (n2, d) descriptor matrices (e.g.
             from a cache); then ``descriptor``, ``n_descr`` and ``subsample`` are not used.
         fmap_init: a (k_init, k_init) initial C_12 to refine instead of the descriptor-based
-            one (no descriptors are computed; e.g. a map estimated on other meshes and
-            transported, as the hierarchical pipeline does; :func:`fit_initial_map` is the
-            default init on its own).
+            one (no descriptors are computed; e.g. a map transported from other meshes;
+            :func:`fit_initial_map` is the default init on its own).
         p2p_init: an (n2,) initial point map 2 → 1 to refine instead (not with ``fmap_init``):
             ``"bcicp"`` and ``"pmf"`` start from the point map itself, the other refinements
             from its (k_init × k_init) functional map (``fmap_init`` of the result);
@@ -292,23 +263,71 @@ def match_meshes(
     Returns:
         :class:`MatchResult`.
     """
-    with blas_threads(threads):  # checks threads (a positive integer or None)
-        return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
-                      spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
-                      subsample=subsample, orientation=orientation,
-                      zoomout_samples=zoomout_samples, zoomout_step=zoomout_step,
-                      zoomout_final_iterations=zoomout_final_iterations,
-                      zoomout_search_precision=zoomout_search_precision,
-                      given=(descriptors1, descriptors2), fmap_init=fmap_init,
-                      fmap_init_21=fmap_init_21, p2p_init=p2p_init, symmetry1=symmetry1,
-                      symmetry2=symmetry2, search_inits=search_inits, progress=progress)
+    return _match(V1, F1, V2, F2, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
+                  subsample, orientation, zoomout_samples, zoomout_step,
+                  zoomout_final_iterations, zoomout_search_precision,
+                  (descriptors1, descriptors2), fmap_init, fmap_init_21, p2p_init, symmetry1,
+                  symmetry2, search_inits, threads, progress)
 
 
-def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
+def _match(V1, F1, V2, F2, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
            zoomout_search_precision, given, fmap_init, fmap_init_21, p2p_init, symmetry1,
-           symmetry2, search_inits, progress) -> MatchResult:
-    t_start = time.perf_counter()
+           symmetry2, search_inits, threads, progress) -> MatchResult:
+    """:func:`match_meshes`, its arguments in its order (with ``given`` = (descriptors1,
+    descriptors2)), within the BLAS thread limit ``threads``."""
+    with blas_threads(threads):  # checks threads (a positive integer or None)
+        t_start = time.perf_counter()
+        _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision)
+        V1, F1 = validate_mesh(V1, F1)
+        V2, F2 = validate_mesh(V2, F2)
+        n1, n2 = V1.shape[0], V2.shape[0]
+        if k >= min(n1, n2):
+            raise MatchingError(f"k = {k} needs meshes with more than {k} vertices "
+                                f"(got {n1} and {n2})")
+        timings: dict[str, float] = {}
+
+        t0 = time.perf_counter()
+        V1, spectrum1 = _unit_spectrum(V1, F1, spectrum1, "spectrum1", k)
+        V2, spectrum2 = _unit_spectrum(V2, F2, spectrum2, "spectrum2", k)
+        timings["eigensolve"] = time.perf_counter() - t0
+        ev1, phi1, m1 = spectrum1.evals[:k], spectrum1.evecs[:, :k], spectrum1.mass
+        ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass
+
+        C0, C0_21, p2p_init = _start_maps(
+            V1, F1, Spectrum(ev1, phi1, m1), V2, F2, Spectrum(ev2, phi2, m2), timings,
+            k_init=k_init, descriptor=descriptor, n_descr=n_descr, subsample=subsample,
+            orientation=orientation, given=given, fmap_init=fmap_init, fmap_init_21=fmap_init_21,
+            p2p_init=p2p_init, reverse=symmetry1 is not None and symmetry2 is not None)
+
+        samples = zoomout_samples
+        if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
+            samples = None
+        zoomout_from, zoomout_back = _zoomouts(phi1, m1, phi2, m2, k=k, step=zoomout_step,
+                                               samples=samples,
+                                               final_iterations=zoomout_final_iterations,
+                                               search_precision=zoomout_search_precision)
+
+        search = None
+        if symmetry1 is not None:
+            t0 = time.perf_counter()
+            search = _orientation_search(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, C0_21,
+                                         symmetry1, symmetry2, search_inits, k, zoomout_from,
+                                         zoomout_back)
+            timings["orientation_search"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        C, p2p, p2p_12 = _refine(refine, V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, k=k,
+                                 k_init=k_init, C0=C0, p2p_init=p2p_init, search=search,
+                                 zoomout_from=zoomout_from, progress=progress)
+        timings["refine"] = time.perf_counter() - t0
+        timings["total"] = time.perf_counter() - t_start
+        return MatchResult(fmap_12=C, p2p_21=p2p, fmap_init=C0, refine=refine, timings=timings,
+                           p2p_12=p2p_12, orientation=search)
+
+
+def _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision):
+    """:func:`match_meshes`' checks of its options, before any work."""
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
     for name, value in (("k", k), ("k_init", k_init)):
@@ -319,33 +338,27 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
                                                  Fix("k_init", k, "a smaller initial map")])
     check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
     check_precision("zoomout_search_precision", zoomout_search_precision)
-    V1, F1 = validate_mesh(V1, F1)
-    V2, F2 = validate_mesh(V2, F2)
+
+
+def _unit_spectrum(V, F, spectrum, name, k) -> tuple[np.ndarray, Spectrum]:
+    """(V (n, 3) at unit area, its Spectrum of ≥ k pairs): ``spectrum`` checked, or computed
+    when None."""
+    if spectrum is None:
+        return mesh_spectrum(V, F, k)
+    return normalize_area(V, F)[0], check_spectrum(name, spectrum, V.shape[0], k)
+
+
+def _start_maps(V1, F1, spectrum1, V2, F2, spectrum2, timings, *, k_init, descriptor, n_descr,
+                subsample, orientation, given, fmap_init, fmap_init_21, p2p_init, reverse
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """:func:`match_meshes`' initial maps on the unit-area meshes and their k-pair spectra:
+    (C0 (k_init, k_init), the reverse direction's C0_21 (k_init, k_init) or None — fitted
+    when ``reverse`` (both symmetries), for the orientation search's reverse candidate —
+    and the checked ``p2p_init`` (n2,) or None); the stages' seconds go to ``timings``."""
     n1, n2 = V1.shape[0], V2.shape[0]
-    if k >= min(n1, n2):
-        raise MatchingError(f"k = {k} needs meshes with more than {k} vertices "
-                            f"(got {n1} and {n2})")
-    timings: dict[str, float] = {}
-
-    t0 = time.perf_counter()
-    if spectrum1 is None:
-        V1, spectrum1 = mesh_spectrum(V1, F1, k)
-    else:
-        V1 = normalize_area(V1, F1)[0]
-        spectrum1 = check_spectrum("spectrum1", spectrum1, n1, k)
-    if spectrum2 is None:
-        V2, spectrum2 = mesh_spectrum(V2, F2, k)
-    else:
-        V2 = normalize_area(V2, F2)[0]
-        spectrum2 = check_spectrum("spectrum2", spectrum2, n2, k)
-    timings["eigensolve"] = time.perf_counter() - t0
-    ev1, phi1, m1 = spectrum1.evals[:k], spectrum1.evecs[:, :k], spectrum1.mass
-    ev2, phi2, m2 = spectrum2.evals[:k], spectrum2.evecs[:, :k], spectrum2.mass
-
+    phi1, phi2, m2 = spectrum1.evecs, spectrum2.evecs, spectrum2.mass
     if fmap_init is not None and p2p_init is not None:
         raise MatchingError("pass fmap_init or p2p_init, not both")
-    # the reverse direction's initial map, for the orientation search's reverse candidate
-    both_symmetries = symmetry1 is not None and symmetry2 is not None
     C0_21 = None
     if fmap_init_21 is not None:
         if fmap_init is None:
@@ -358,50 +371,59 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         timings["descriptors"] = timings["init"] = 0.0
     elif fmap_init is None:
         C0, C0_21, t_init = _initial_map(
-            V1, F1, Spectrum(ev1, phi1, m1), V2, F2, Spectrum(ev2, phi2, m2), k_init=k_init,
-            descriptor=descriptor, n_descr=n_descr, subsample=subsample,
-            orientation=orientation, given=given, reverse=both_symmetries)
+            V1, F1, spectrum1, V2, F2, spectrum2, k_init=k_init, descriptor=descriptor,
+            n_descr=n_descr, subsample=subsample, orientation=orientation, given=given,
+            reverse=reverse)
         timings.update(t_init)
     else:
         C0 = check_fmap(fmap_init, name="fmap_init", shape=(k_init, k_init))
         timings["descriptors"] = timings["init"] = 0.0
+    return C0, C0_21, p2p_init
 
-    samples = zoomout_samples
-    if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
-        samples = None
 
+def _zoomouts(phi1, m1, phi2, m2, *, k, step, samples, final_iterations, search_precision):
+    """:func:`match_meshes`' ZoomOut of a (k_init, k_init) C_12 and of a reverse map C_21, the
+    same way: two :data:`matching.orientation_search.Refinement` functions, start map →
+    (refined map (k, k), point map)."""
     def zoomout_from(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        res = zoomout(C, phi1, phi2, m2, k_final=k, step=zoomout_step, subsample=samples,
-                      final_iterations=zoomout_final_iterations,
-                      search_precision=zoomout_search_precision)
+        res = zoomout(C, phi1, phi2, m2, k_final=k, step=step, subsample=samples,
+                      final_iterations=final_iterations, search_precision=search_precision)
         return res.fmap_12, res.p2p_21
 
     def zoomout_back(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ZoomOut of a reverse map C_21, the same way."""
-        res = zoomout(C, phi2, phi1, m1, k_final=k, step=zoomout_step,
+        res = zoomout(C, phi2, phi1, m1, k_final=k, step=step,
                       subsample=samples[::-1] if isinstance(samples, tuple) else samples,
-                      final_iterations=zoomout_final_iterations,
-                      search_precision=zoomout_search_precision)
+                      final_iterations=final_iterations, search_precision=search_precision)
         return res.fmap_12, res.p2p_21
 
-    search = None
-    if symmetry1 is not None:
-        t0 = time.perf_counter()
-        symmetry1 = check_point_map(symmetry1, n1, n1)
-        if symmetry2 is not None:
-            symmetry2 = check_point_map(symmetry2, n2, n2)
-        alternatives = [check_fmap(C, name=f"search_inits[{i}]", square=True)
-                        for i, C in enumerate(search_inits)]
-        for i, C in enumerate(alternatives):
-            if C.shape[0] > k:
-                raise MatchingError(f"search_inits[{i}] must be at most {k} x {k}, got "
-                                    f"{C.shape[0]} x {C.shape[1]}")
-        search = search_orientation(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
-                                    zoomout_from, symmetry2=symmetry2, fmap_init_21=C0_21,
-                                    refine_21=zoomout_back, alternatives=alternatives)
-        timings["orientation_search"] = time.perf_counter() - t0
+    return zoomout_from, zoomout_back
 
-    t0 = time.perf_counter()
+
+def _orientation_search(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, C0_21, symmetry1, symmetry2,
+                        search_inits, k, zoomout_from, zoomout_back) -> OrientationSearch:
+    """:func:`match_meshes`' orientation search (``symmetry1`` given), its inputs checked."""
+    n1, n2 = V1.shape[0], V2.shape[0]
+    symmetry1 = check_point_map(symmetry1, n1, n1)
+    if symmetry2 is not None:
+        symmetry2 = check_point_map(symmetry2, n2, n2)
+    alternatives = [check_fmap(C, name=f"search_inits[{i}]", square=True)
+                    for i, C in enumerate(search_inits)]
+    for i, C in enumerate(alternatives):
+        if C.shape[0] > k:
+            raise MatchingError(f"search_inits[{i}] must be at most {k} x {k}, got "
+                                f"{C.shape[0]} x {C.shape[1]}")
+    return search_orientation(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
+                              zoomout_from, symmetry2=symmetry2, fmap_init_21=C0_21,
+                              refine_21=zoomout_back, alternatives=alternatives)
+
+
+def _refine(refine, V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, *, k, k_init, C0, p2p_init,
+            search, zoomout_from, progress
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`match_meshes`' refinement from C0 (k_init, k_init) or, after a search, from its
+    choice: (C_12, p2p_21 (n2,), p2p_12 (n1,) or None)."""
+    n1, n2 = V1.shape[0], V2.shape[0]
     p2p_12 = None
     # A search that keeps the fitted map leaves the refinement exactly as without it.
     kept = search is None or search.choice == "fitted"
@@ -431,7 +453,4 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
         res = pmf(ev1, phi1, m1, ev2, phi2, m2, k=k, p2p_init_21=(
             start_p2p if start_p2p is not None else fmap_to_p2p(start, phi1, phi2)))
         C, p2p = res.fmap_12, res.p2p_21
-    timings["refine"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_start
-    return MatchResult(fmap_12=C, p2p_21=p2p, fmap_init=C0, refine=refine, timings=timings,
-                       p2p_12=p2p_12, orientation=search)
+    return C, p2p, p2p_12

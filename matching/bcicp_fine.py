@@ -227,6 +227,43 @@ def _lstsq_fmap(p2p: np.ndarray, basis_source: np.ndarray, basis_target: np.ndar
     return np.linalg.lstsq(basis_target, basis_source[p2p], rcond=None)[0]
 
 
+def _repair_options(n_repair: int, coverage_rounds: int, outlier_fraction: float) -> dict:
+    """:func:`bcicp_fine_refine`'s repair options, checked, as :func:`_repair` takes them."""
+    opts = {"n_repair": check_count("n_repair", n_repair, 0),
+            "coverage_rounds": check_count("coverage_rounds", coverage_rounds, 1),
+            "outlier_fraction": float(outlier_fraction)}
+    if not 0 < opts["outlier_fraction"] < 1:
+        raise MatchingError(f"outlier_fraction must be in (0, 1), got {outlier_fraction!r}")
+    return opts
+
+
+def _bidirectional_embeddings(p2p_21: np.ndarray, p2p_12: np.ndarray, Phi1: np.ndarray,
+                              Phi2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bidirectional step's joint cost (module docstring, 2a): the least-squares maps
+    coupled, C_12 ← C_12 Q(C_21 C_12), C_21 ← C_21 Q(C_12 C_21), and the (n2, 2k) and
+    (n1, 2k) embeddings (Y2, Y1) whose nearest neighbours are the new p2p_21 and p2p_12."""
+    C12 = _lstsq_fmap(p2p_21, Phi1, Phi2)
+    C21 = _lstsq_fmap(p2p_12, Phi2, Phi1)
+    C12 = C12 @ _orthogonal(C21 @ C12)
+    C21 = C21 @ _orthogonal(C12 @ C21)
+    # the joint cost of matching.bcicp.joint_nearest_neighbors, at this step's precision
+    Y1 = np.hstack([Phi1 @ C12.T, Phi1])
+    Y2 = np.hstack([Phi2, Phi2 @ C21.T])
+    return Y2, Y1
+
+
+def _bijective_embeddings(p2p_21: np.ndarray, p2p_12: np.ndarray, Phi1: np.ndarray,
+                          Phi2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bijective step's cost (module docstring, 2b): the round trips' orthogonal self-maps
+    C_1, C_2 (k, k) and the (n2, 2k) and (n1, 2k) embeddings (Y2, Y1) whose nearest
+    neighbours are the new p2p_21 and p2p_12."""
+    C1 = _orthogonal(_lstsq_fmap(p2p_21[p2p_12], Phi1, Phi1))
+    C2 = _orthogonal(_lstsq_fmap(p2p_12[p2p_21], Phi2, Phi2))
+    Y2 = np.hstack([Phi1[p2p_21] @ C1.T, Phi2])
+    Y1 = np.hstack([Phi1, Phi2[p2p_12] @ C2.T])
+    return Y2, Y1
+
+
 def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np.ndarray,
                       F2: np.ndarray, evecs2: np.ndarray, *, p2p_21: np.ndarray,
                       p2p_12: np.ndarray | None = None, k: int = 50, n_iter: int = 10,
@@ -259,11 +296,7 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
     for name, evecs, n in (("evecs1", evecs1, n1), ("evecs2", evecs2, n2)):
         if np.ndim(evecs) != 2 or np.shape(evecs)[0] != n or np.shape(evecs)[1] < k:
             raise MatchingError(f"{name} must be ({n}, ≥ {k}), got {np.shape(evecs)}")
-    opts = {"n_repair": check_count("n_repair", n_repair, 0),
-            "coverage_rounds": check_count("coverage_rounds", coverage_rounds, 1),
-            "outlier_fraction": float(outlier_fraction)}
-    if not 0 < opts["outlier_fraction"] < 1:
-        raise MatchingError(f"outlier_fraction must be in (0, 1), got {outlier_fraction!r}")
+    opts = _repair_options(n_repair, coverage_rounds, outlier_fraction)
     n_iter = check_count("n_iter", n_iter, 0)
     n_smooth = check_count("n_smooth", n_smooth, 0)
     Phi1 = np.ascontiguousarray(np.asarray(evecs1, dtype=np.float64)[:, :k])
@@ -294,20 +327,11 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
     p2p_21, p2p_12 = _repair(p2p_21, p2p_12, g1, g2, longest, opts)
     history = [[_coverage(p2p_21, n1), _coverage(p2p_12, n2)]]
     for _ in range(n_iter):
-        C12 = _lstsq_fmap(p2p_21, Phi1, Phi2)
-        C21 = _lstsq_fmap(p2p_12, Phi2, Phi1)
-        C12 = C12 @ _orthogonal(C21 @ C12)
-        C21 = C21 @ _orthogonal(C12 @ C21)
-        # the joint cost of matching.bcicp.joint_nearest_neighbors, at this step's precision
-        Y1 = np.hstack([Phi1 @ C12.T, Phi1])
-        Y2 = np.hstack([Phi2, Phi2 @ C21.T])
+        Y2, Y1 = _bidirectional_embeddings(p2p_21, p2p_12, Phi1, Phi2)
         p2p_21, p2p_12 = search(Y2, Y1, step), search(Y1, Y2, step)
         step += 1
         p2p_21, p2p_12 = _repair(p2p_21, p2p_12, g1, g2, longest, opts)
-        C1 = _orthogonal(_lstsq_fmap(p2p_21[p2p_12], Phi1, Phi1))
-        C2 = _orthogonal(_lstsq_fmap(p2p_12[p2p_21], Phi2, Phi2))
-        Y2 = np.hstack([Phi1[p2p_21] @ C1.T, Phi2])
-        Y1 = np.hstack([Phi1, Phi2[p2p_12] @ C2.T])
+        Y2, Y1 = _bijective_embeddings(p2p_21, p2p_12, Phi1, Phi2)
         p2p_21, p2p_12 = search(Y2, Y1, step), search(Y1, Y2, step)
         step += 1
         p2p_21, p2p_12 = _repair(p2p_21, p2p_12, g1, g2, longest, opts)

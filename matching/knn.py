@@ -170,6 +170,36 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     Returns:
         (q,) int64 indices into ``reference``.
     """
+    query, reference, cells, subcells = _check_partition(query, reference, cells, n_probe,
+                                                         subcells, n_subprobe)
+    labels, dense = np.unique(cells, return_inverse=True)
+    m = labels.size
+    if subcells is not None:
+        sub = np.unique(subcells, return_inverse=True)[1]
+        parent = np.full(int(sub.max()) + 1, -1, dtype=np.int64)
+        parent[sub] = dense
+        if (parent[sub] != dense).any():
+            raise MatchingError("subcells must be nested in cells: a sub-cell spans two cells")
+        subcells = (sub, parent)
+    counts = np.bincount(dense, minlength=m)
+    probes, ranking, centre = _probe_cells(query, reference, dense, counts, n_probe,
+                                           two_level=subcells is not None)
+    if subcells is not None:
+        return _two_level_search(query, ranking, centre, reference, dense, probes, subcells,
+                                 n_subprobe)
+    order = np.argsort(dense, kind="stable")
+    sorted_ref = np.ascontiguousarray(reference[order])
+    cell_start = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(counts, out=cell_start[1:])
+    ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
+    local = _scan_cells(query, sorted_ref, ref_sq, cell_start, probes)
+    return order[local].astype(np.int64)
+
+
+def _check_partition(query, reference, cells, n_probe, subcells, n_subprobe
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`partitioned_nearest_neighbors`' arguments checked: (query (q, d) contiguous
+    float64, reference (r, d) float64, cells (r,), subcells (r,) or None)."""
     query = np.ascontiguousarray(query, dtype=np.float64)
     reference = np.asarray(reference, dtype=np.float64)
     cells = np.asarray(cells)
@@ -194,23 +224,24 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
         check_count("n_subprobe", n_subprobe)
     if not (np.isfinite(query).all() and np.isfinite(reference).all()):
         raise MatchingError("partitioned_nearest_neighbors: the embeddings contain NaN or inf")
-    labels, dense = np.unique(cells, return_inverse=True)
-    m = labels.size
-    if subcells is not None:
-        sub = np.unique(subcells, return_inverse=True)[1]
-        parent = np.full(int(sub.max()) + 1, -1, dtype=np.int64)
-        parent[sub] = dense
-        if (parent[sub] != dense).any():
-            raise MatchingError("subcells must be nested in cells: a sub-cell spans two cells")
-        subcells = (sub, parent)
-    counts = np.bincount(dense, minlength=m)
+    return query, reference, cells, subcells
+
+
+def _probe_cells(query, reference, dense, counts, n_probe, *, two_level
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Each query's ``n_probe`` nearest cells by centroid (cells ``dense`` (r,), dense labels
+    of ``counts`` (m,) rows each): (probes (q, min(n_probe, m)) distinct cells per row, the
+    queries the ranking used (q, d), the centre (d,) they were shifted by or None). With
+    ``two_level`` the ranking is in float32 on points centred at the reference mean."""
+    m = counts.size
     centroids = np.zeros((m, reference.shape[1]))
     np.add.at(centroids, dense, reference)
     centroids /= counts[:, None]
     n_probe = int(min(n_probe, m))
     probes = np.empty((query.shape[0], n_probe), dtype=np.int64)  # distinct cells per row
     ranking = query
-    if subcells is not None:
+    centre = None
+    if two_level:
         # The two-level search only ranks cells and sub-cells by their centroids (the final
         # scan is in double precision): in float32, on points centred at the reference mean
         # (small cancellation in ‖c‖² − 2 q·c), half the time of the largest GEMM.
@@ -222,22 +253,13 @@ def partitioned_nearest_neighbors(query: np.ndarray, reference: np.ndarray, cell
     for start in range(0, query.shape[0], block):
         stop = min(start + block, query.shape[0])
         dist = cen_sq[None, :] - 2.0 * (ranking[start:stop] @ centroids.T)
-        if n_probe < m and subcells is not None:
+        if n_probe < m and two_level:
             probes[start:stop] = _smallest(dist, n_probe)
         elif n_probe < m:
             probes[start:stop] = np.argpartition(dist, n_probe - 1, axis=1)[:, :n_probe]
         else:
             probes[start:stop] = np.arange(m)[None, :]
-    if subcells is not None:
-        return _two_level_search(query, ranking, centre, reference, dense, probes, subcells,
-                                 n_subprobe)
-    order = np.argsort(dense, kind="stable")
-    sorted_ref = np.ascontiguousarray(reference[order])
-    cell_start = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(counts, out=cell_start[1:])
-    ref_sq = np.einsum("ij,ij->i", sorted_ref, sorted_ref)
-    local = _scan_cells(query, sorted_ref, ref_sq, cell_start, probes)
-    return order[local].astype(np.int64)
+    return probes, ranking, centre
 
 
 def _two_level_search(query, ranking, centre, reference, dense, probes, subcells, n_subprobe):

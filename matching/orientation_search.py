@@ -175,27 +175,10 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
     add("S∘fitted", start(symmetry1[refined["fitted"][1]]))
     add("S∘(fitted∘S)", start(symmetry1[refined["fitted∘S"][1]]))
     shares = {}
-    for name, partner in PARTNERS.items():
-        p2p = refined[name][1]
-        region = mirrored_regions(V1, V2, F2, mass2, p2p, refined[partner][1], symmetry1)
-        if region.any():
-            shares[f"repaired {name}"] = float(mass2[region].sum() / mass2.sum())
-            add(f"repaired {name}", start(flip_regions(p2p, symmetry1, region)))
+    _add_repaired(V1, V2, F2, mass2, symmetry1, refined, shares, add, start)
     choice = _choose(scores, residuals)
-    for round_ in range(COMMUTATION_ROUNDS if symmetry2 is not None else 0):
-        p2p = refined[choice][1]
-        parts = commutation_regions(V1, V2, F2, mass2, p2p, symmetry1, symmetry2)
-        names = []
-        for i, part in enumerate(parts):
-            region = np.zeros(p2p.shape[0], dtype=bool)
-            region[part] = True
-            names.append(f"commuted part {round_ + 1}.{i + 1}")
-            shares[names[-1]] = float(mass2[part].sum() / mass2.sum())
-            add(names[-1], start(flip_regions(p2p, symmetry1, region)))
-        better = [name for name in names if _beats(name, choice, scores, residuals)]
-        if not better:
-            break
-        choice = min(better, key=lambda name: residuals[name])
+    choice = _commutation_rounds(V1, V2, F2, mass2, symmetry1, symmetry2, choice, refined,
+                                 scores, residuals, shares, add, start)
     for other in alternatives:
         found = search_orientation(V1, F1, V2, F2, basis1, mass1, basis2, mass2, other,
                                    symmetry1, refine, symmetry2=symmetry2)
@@ -217,6 +200,50 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
                              reversed_after=1.0 - scores[choice],
                              repaired_share=shares.get(choice, 0.0),
                              reverse_choice=None if reverse is None else reverse.choice)
+
+
+def _add_repaired(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,
+                  symmetry1: np.ndarray, refined: dict[str, tuple[np.ndarray, np.ndarray]],
+                  shares: dict[str, float], add: Callable[[str, np.ndarray], None],
+                  start: Callable[[np.ndarray], np.ndarray]) -> None:
+    """The ``repaired <c>`` candidates of :func:`search_orientation` (module docstring): for
+    each of the four refined starts c, the regions where c agrees with its partner of the
+    other class sent through S1 (``symmetry1`` (n1,)) and refined with ``add`` (name, start
+    map); their area shares of shape 2 go to ``shares``. ``refined``: name → (refined map,
+    point map (n2,)); ``start``: point map (n2,) → its (k × k) start map."""
+    for name, partner in PARTNERS.items():
+        p2p = refined[name][1]
+        region = mirrored_regions(V1, V2, F2, mass2, p2p, refined[partner][1], symmetry1)
+        if region.any():
+            shares[f"repaired {name}"] = float(mass2[region].sum() / mass2.sum())
+            add(f"repaired {name}", start(flip_regions(p2p, symmetry1, region)))
+
+
+def _commutation_rounds(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,
+                        symmetry1: np.ndarray, symmetry2: np.ndarray | None, choice: str,
+                        refined: dict[str, tuple[np.ndarray, np.ndarray]],
+                        scores: dict[str, float], residuals: dict[str, float],
+                        shares: dict[str, float], add: Callable[[str, np.ndarray], None],
+                        start: Callable[[np.ndarray], np.ndarray]) -> str:
+    """The part-by-part test of :func:`search_orientation` with the target's symmetry
+    ``symmetry2`` (n2,) (module docstring; none without it): up to :data:`COMMUTATION_ROUNDS`
+    rounds of ``commuted part r.i`` candidates, added as in :func:`_add_repaired`, each round
+    from the chosen candidate ``choice``; returns the chosen candidate's name after them."""
+    for round_ in range(COMMUTATION_ROUNDS if symmetry2 is not None else 0):
+        p2p = refined[choice][1]
+        parts = commutation_regions(V1, V2, F2, mass2, p2p, symmetry1, symmetry2)
+        names = []
+        for i, part in enumerate(parts):
+            region = np.zeros(p2p.shape[0], dtype=bool)
+            region[part] = True
+            names.append(f"commuted part {round_ + 1}.{i + 1}")
+            shares[names[-1]] = float(mass2[part].sum() / mass2.sum())
+            add(names[-1], start(flip_regions(p2p, symmetry1, region)))
+        better = [name for name in names if _beats(name, choice, scores, residuals)]
+        if not better:
+            break
+        choice = min(better, key=lambda name: residuals[name])
+    return choice
 
 
 def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,

@@ -165,9 +165,8 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             subsample: int | tuple[np.ndarray, np.ndarray] | None = None,
             positions: tuple[np.ndarray, np.ndarray] | None = None, full_steps: int = 0,
             final_iterations: int = 0, search_precision: str = "single",
-            adjoint: bool = False, seed: int = 0,
-            final_cells: np.ndarray | None = None, n_probe: int = 16,
-            final_subcells: np.ndarray | None = None, n_subprobe: int = 16,
+            adjoint: bool = False, seed: int = 0, final_cells: np.ndarray | None = None,
+            n_probe: int = 16, final_subcells: np.ndarray | None = None, n_subprobe: int = 16,
             sample_masses: np.ndarray | None = None) -> RefineResult:
     """Refine a square functional map by ZoomOut up to size ``k_final`` (Melzi et al. 2019).
 
@@ -188,27 +187,20 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         final_iterations: after reaching ``k_final``, this many more fixed-point iterations at
             size k_final and full resolution (point map of every vertex, then the full M2
             fit), each one more full-resolution search (within ``final_cells`` when given).
-            They undo most of what fitting the map on samples costs: on TOSCA full-res
-            cat0 → cat3 (2,500 samples, 9 % of the vertices; hierarchical polish) the error went
-            19.4 → 18.6 → 18.4 → 18.3 ×10⁻³ with 1, 2, 3 iterations.
+            They undo most of what fitting the map on samples costs.
         search_precision: "single" or "double": the arithmetic of the nearest-neighbour
             searches whose point map only feeds the next fit (every step, and the final
             iterations without ``final_cells``; :func:`matching.knn.nearest_neighbors`). The
-            returned point map is always searched in double precision. "single" makes the
-            searches ~1.9× faster (``scripts/bench_knn.py``) and changes only near-ties; on the
-            134 TOSCA-5K test pairs it left the mean error within 0.07 ×10⁻³ (module
-            docstring). "double" for bit-for-bit double-precision ZoomOut.
+            returned point map is always searched in double precision. "single" is faster and
+            changes only near-ties; "double" for bit-for-bit double-precision ZoomOut.
         full_steps: run the last ``full_steps`` steps at full resolution (every vertex) after
             the sampled ones (``subsample`` only; 0 = all steps on the samples).
         adjoint: nearest neighbours of rows of Φ2 C among rows of Φ1 (see ``fmap_to_p2p``).
         seed: seed of the farthest-point sampling (int ``subsample`` only).
         final_cells: (n1,) cell labels of shape 1's vertices (e.g. the proxy vertex each was
             merged into). When given, the final full-resolution point map searches only the
-            ``n_probe`` nearest cells of each vertex of shape 2
-            (``fmap_to_p2p(..., cells1=)``) instead of all of shape 1:
-            on TOSCA full-res cat0 → cat3 (27,894 vertices, k = 100, 600 cells) the point map was
-            99.98 % identical at n_probe = 16 (99.4 % at 8), 7.3× (9.9×) faster than the full
-            search. Not with ``adjoint``.
+            ``n_probe`` nearest cells of each vertex of shape 2 (``fmap_to_p2p(..., cells1=)``)
+            instead of all of shape 1. Not with ``adjoint``.
         n_probe: cells searched per vertex with ``final_cells``.
         sample_masses: with explicit samples, (s2,) the Voronoi masses of shape 2's samples
             (:func:`voronoi_masses` in ``positions[1]``, else Φ2[:, :k0]) when precomputed:
@@ -238,7 +230,26 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     full_steps = check_count("full_steps", full_steps, 0)
     final_iterations = check_count("final_iterations", final_iterations, 0)
     check_precision("search_precision", search_precision)
+    sampled = _sampled_fit(evecs1, evecs2, mass2, k0, k_final, subsample=subsample,
+                           positions=positions, sample_masses=sample_masses, seed=seed)
+    C, energies = _zoom_steps(fmap_12, evecs1, evecs2, mass2, sampled, k_final, step,
+                              full_steps, adjoint=adjoint, search_precision=search_precision)
+    C, p2p_full = _final_maps(C, evecs1, evecs2, mass2, energies, final_iterations,
+                              adjoint=adjoint, final_cells=final_cells, n_probe=n_probe,
+                              final_subcells=final_subcells, n_subprobe=n_subprobe,
+                              search_precision=search_precision)
+    return RefineResult(fmap_12=C, p2p_21=p2p_full, energies=np.asarray(energies),
+                        n_iterations=len(energies))
+
+
+def _sampled_fit(evecs1, evecs2, mass2, k0, k_final, *, subsample, positions, sample_masses,
+                 seed) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The sampled fit of :func:`zoomout` (module docstring), arguments as there (bases and
+    masses checked): None without ``subsample``, else (basis1 (s1, K) = Φ1[s1], basis2
+    (s2, K) = Φ2[s2], R (K, K), Qw (s2, K)) with Q R the QR factorisation of √w Φ2[s2] and
+    Qw = √w Q, w the Voronoi masses of shape 2's samples."""
     cells2 = evecs2[:, :k0]  # the embedding of shape 2's Voronoi cells
+    pos1 = None
     if positions is not None:
         if subsample is None or len(positions) != 2:
             raise MatchingError("positions must be a pair (V1, V2) and needs subsample")
@@ -252,52 +263,68 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
     if subsample is None:
         if sample_masses is not None:
             raise MatchingError("sample_masses go with explicit samples (s1, s2)")
-        basis1, basis2 = evecs1, evecs2
-        sub1 = None
-    else:
-        if not isinstance(subsample, (int, np.integer)):
-            if len(subsample) != 2:
-                raise MatchingError("subsample must be an int or a pair (s1, s2) of index arrays")
-            sub1 = check_indices("subsample[0]", subsample[0], evecs1.shape[0], unique=True)
-            sub2 = check_indices("subsample[1]", subsample[1], evecs2.shape[0], unique=True)
-            if sample_masses is not None:
-                sample_masses = check_weights("sample_masses", sample_masses, sub2.size)
-        else:
-            if sample_masses is not None:
-                raise MatchingError("sample_masses go with explicit samples (s1, s2)")
-            s = check_count("subsample", subsample, 1)
-            if s > min(evecs1.shape[0], evecs2.shape[0]):
-                raise MatchingError(f"{s} samples exceed the vertex count "
-                                    f"({min(evecs1.shape[0], evecs2.shape[0])})")
-            space1 = evecs1[:, :k0] if positions is None else pos1
-            sub1 = farthest_point_sampling(space1, s, seed=seed)
-            sub2 = farthest_point_sampling(cells2, s, seed=seed)
-        if sub2.size < k_final:
-            raise MatchingError(f"{sub2.size} samples on shape 2 cannot determine a "
-                                f"{k_final} × {k_final} map; use at least k_final samples")
-        basis1, basis2 = evecs1[sub1], evecs2[sub2]
-        # √(cell mass) row scaling turns the weighted least squares into a plain one, solved by
-        # one QR of the sample basis: the QR of its leading k columns is the leading block of
-        # Q and R, so every step's fit is a product and a triangular solve.
-        if sample_masses is None:
-            sample_masses = voronoi_masses(cells2, sub2, mass2)
-        root_w = np.sqrt(sample_masses)[:, None]
-        Q, R = np.linalg.qr(root_w * basis2)
-        Qw = Q * root_w  # ((√w Φ2s)[:, :k] C = √w Φ1[p2p]) ⟺ R_k C = (Q_k √w)ᵀ Φ1[p2p]
-        diag = np.abs(np.diag(R))
-        if diag.min() <= 1e-10 * diag.max():
-            raise MatchingError(f"the {sub2.size} samples do not determine a {k_final} × "
-                                f"{k_final} map (rank-deficient sample basis); use more "
-                                f"or better spread samples")
+        return None
+    sub1, sub2, sample_masses = _samples(evecs1, evecs2, k0, subsample, pos1, cells2,
+                                         sample_masses, seed)
+    if sub2.size < k_final:
+        raise MatchingError(f"{sub2.size} samples on shape 2 cannot determine a "
+                            f"{k_final} × {k_final} map; use at least k_final samples")
+    basis1, basis2 = evecs1[sub1], evecs2[sub2]
+    # √(cell mass) row scaling turns the weighted least squares into a plain one, solved by
+    # one QR of the sample basis: the QR of its leading k columns is the leading block of
+    # Q and R, so every step's fit is a product and a triangular solve.
+    if sample_masses is None:
+        sample_masses = voronoi_masses(cells2, sub2, mass2)
+    root_w = np.sqrt(sample_masses)[:, None]
+    Q, R = np.linalg.qr(root_w * basis2)
+    Qw = Q * root_w  # ((√w Φ2s)[:, :k] C = √w Φ1[p2p]) ⟺ R_k C = (Q_k √w)ᵀ Φ1[p2p]
+    diag = np.abs(np.diag(R))
+    if diag.min() <= 1e-10 * diag.max():
+        raise MatchingError(f"the {sub2.size} samples do not determine a {k_final} × "
+                            f"{k_final} map (rank-deficient sample basis); use more "
+                            f"or better spread samples")
+    return basis1, basis2, R, Qw
 
-    C = fmap_12
-    k = k0
+
+def _samples(evecs1, evecs2, k0, subsample, pos1, cells2, sample_masses, seed
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(s1,) and (s2,) sample indices of :func:`zoomout`'s ``subsample`` (explicit, checked, or
+    farthest-point samples of ``pos1`` (n1, 3), else Φ1[:, :k0], and of ``cells2`` (n2, d))
+    and the checked ``sample_masses`` (s2,) or None."""
+    if not isinstance(subsample, (int, np.integer)):
+        if len(subsample) != 2:
+            raise MatchingError("subsample must be an int or a pair (s1, s2) of index arrays")
+        sub1 = check_indices("subsample[0]", subsample[0], evecs1.shape[0], unique=True)
+        sub2 = check_indices("subsample[1]", subsample[1], evecs2.shape[0], unique=True)
+        if sample_masses is not None:
+            sample_masses = check_weights("sample_masses", sample_masses, sub2.size)
+    else:
+        if sample_masses is not None:
+            raise MatchingError("sample_masses go with explicit samples (s1, s2)")
+        s = check_count("subsample", subsample, 1)
+        if s > min(evecs1.shape[0], evecs2.shape[0]):
+            raise MatchingError(f"{s} samples exceed the vertex count "
+                                f"({min(evecs1.shape[0], evecs2.shape[0])})")
+        space1 = evecs1[:, :k0] if pos1 is None else pos1
+        sub1 = farthest_point_sampling(space1, s, seed=seed)
+        sub2 = farthest_point_sampling(cells2, s, seed=seed)
+    return sub1, sub2, sample_masses
+
+
+def _zoom_steps(C, evecs1, evecs2, mass2, sampled, k_final, step, full_steps, *, adjoint,
+                search_precision) -> tuple[np.ndarray, list[float]]:
+    """:func:`zoomout`'s steps from the (k0, k0) map ``C`` to size ``k_final``, on the samples
+    of ``sampled`` (:func:`_sampled_fit`; None: every vertex) but for the last ``full_steps``:
+    (C_{k_final} (k_final, k_final), the orthogonality defect of each step's map)."""
+    if sampled is not None:
+        basis1, basis2, R, Qw = sampled
+    k = C.shape[0]
     energies: list[float] = []
     # Steps are numbered from the end: k_final − k ≤ full_steps · step ⟺ one of the last
     # full_steps steps (the last one may be clipped).
     while k < k_final:
         k_next = min(k + step, k_final)
-        if sub1 is None or k_final - k <= full_steps * step:
+        if sampled is None or k_final - k <= full_steps * step:
             p2p = fmap_to_p2p(C, evecs1[:, :k], evecs2[:, :k], adjoint=adjoint,
                               precision=search_precision)
             C = p2p_to_fmap(p2p, evecs1[:, :k_next], evecs2[:, :k_next], mass2)
@@ -308,6 +335,16 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
             C = solve_triangular(R[:k_next, :k_next], rhs, lower=False)
         energies.append(orthogonality_defect(C))
         k = k_next
+    return C, energies
+
+
+def _final_maps(C, evecs1, evecs2, mass2, energies, final_iterations, *, adjoint, final_cells,
+                n_probe, final_subcells, n_subprobe, search_precision
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`zoomout`'s ``final_iterations`` from the (k_final, k_final) map ``C`` (each map's
+    orthogonality defect appended to ``energies``), then the returned full-resolution point
+    map: (C (k_final, k_final), p2p_21 (n2,))."""
+    k_final = C.shape[0]
     for _ in range(final_iterations):
         p2p = fmap_to_p2p(C, evecs1[:, :k_final], evecs2[:, :k_final], adjoint=adjoint,
                           cells1=final_cells, n_probe=n_probe, subcells1=final_subcells,
@@ -317,5 +354,4 @@ def zoomout(fmap_12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: 
         energies.append(orthogonality_defect(C))
     p2p_full = fmap_to_p2p(C, evecs1, evecs2, adjoint=adjoint, cells1=final_cells,
                            n_probe=n_probe, subcells1=final_subcells, n_subprobe=n_subprobe)
-    return RefineResult(fmap_12=C, p2p_21=p2p_full, energies=np.asarray(energies),
-                        n_iterations=len(energies))
+    return C, p2p_full
