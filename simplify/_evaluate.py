@@ -51,8 +51,6 @@ def _evaluate(S, W, a, b, out_x):
     position to out_x. cost is inf and reason < 1 (0 for geometry) when invalid."""
     X = S.X
     F = S.F
-    PF = S.PF
-    PZ = S.PZ
     loc = W.loc
     H = W.H
     O = W.O
@@ -80,78 +78,9 @@ def _evaluate(S, W, a, b, out_x):
     cost_kind = params[0]
     placement = params[1]
     if reason == 1 and cost_kind == COST_SPECTRAL:
-        mu = S.mass_weight[0]
-        rho = S.rho
-        eold = _spectral_base(X, F, PF, S.LPF, S.mass, S.Ev, rho, mu, loc, H, nh, O, nO,
-                              W.base, W.bmass)
-        costs = W.costs
-        n_alpha = 1 if placement == PLACEMENT_MIDPOINT else 3
-        for i in range(3):
-            costs[i] = np.inf
-        for i in range(n_alpha + 1):
-            if i < n_alpha:
-                alpha = 0.5 if n_alpha == 1 else 0.5 * i
-            else:
-                # Vertex of the parabola through the three samples, when it is a minimum
-                # strictly inside the segment and distinct from the midpoint.
-                if n_alpha != 3 or not np.isfinite(costs[0] + costs[1] + costs[2]):
-                    break
-                denom = 4.0 * (costs[0] - 2.0 * costs[1] + costs[2])
-                if denom <= 0.0:
-                    break
-                alpha = (3.0 * costs[0] - 4.0 * costs[1] + costs[2]) / denom
-                if not (ALPHA_LO < alpha < ALPHA_HI and abs(alpha - 0.5) > ALPHA_MID_GAP):
-                    break
-            _lerp(X, a, b, alpha, cand)
-            if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
-                c = _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF,
-                                    W.base, W.bmass, W.cur, W.cmass, eold)
-                if i < 3:
-                    costs[i] = c
-                if c < best:
-                    best = c
-                    best_alpha = alpha
-                    _copy3(X, cand, out_x)
-        if placement == PLACEMENT_QUADRIC:
-            # Off-segment candidate: the quadric minimiser keeps the surface where segment
-            # placements cut convex regions inward (area loss); P uses its projection on the
-            # segment, as for the QEM cost.
-            q = W.q
-            for j in range(10):
-                q[j] = S.Q[a, j] + S.Q[b, j]
-            if _qem_optimum(q, tmp[0]):
-                for d in range(3):
-                    X[cand, d] = tmp[0, d]
-                alpha = _segment_parameter(X, a, b, cand)
-                if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
-                    c = _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF,
-                                        W.base, W.bmass, W.cur, W.cmass, eold)
-                    if c < best:
-                        best = c
-                        best_alpha = alpha
-                        _copy3(X, cand, out_x)
+        best, best_alpha = _spectral_placement(S, W, a, b, cand, nh, nO, nNF, placement, out_x)
     elif reason == 1 and cost_kind == COST_QEM:
-        q = W.q
-        for j in range(10):
-            q[j] = S.Q[a, j] + S.Q[b, j]
-        used_optimum = False
-        if placement == PLACEMENT_OPTIMAL and _qem_optimum(q, tmp[0]):
-            for d in range(3):
-                X[cand, d] = tmp[0, d]
-            if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
-                best = _qem_cost(q, X[cand])
-                _copy3(X, cand, out_x)
-                used_optimum = True
-        if not used_optimum:
-            _lerp(X, a, b, 0.5, cand)
-            if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
-                best = _qem_cost(q, X[cand])
-                _copy3(X, cand, out_x)
-        if used_optimum:
-            # P uses the optimum's parameter projected on the segment.
-            for d in range(3):
-                X[cand, d] = out_x[d]
-            best_alpha = _segment_parameter(X, a, b, cand)
+        best, best_alpha = _qem_placement(S, W, a, b, cand, nO, placement, out_x)
     elif reason == 1:
         if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
             s = 0.0
@@ -162,6 +91,109 @@ def _evaluate(S, W, a, b, out_x):
     if reason == 1 and not np.isfinite(best):
         reason = 0
     return best, best_alpha, reason
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _spectral_placement(S, W, a, b, cand, nh, nO, nNF, placement, out_x):
+    """Spectral cost of a topologically valid collapse: ΔE at α = 0, 1/2, 1 and at the vertex of
+    the parabola through them (the midpoint alone with the midpoint placement) and, with the
+    quadric placement, at the QEM minimiser. Returns the best (cost, α) and writes its position
+    to out_x (cost inf, α = 1/2 when no placement is geometrically valid)."""
+    X = S.X
+    F = S.F
+    PF = S.PF
+    PZ = S.PZ
+    loc = W.loc
+    H = W.H
+    O = W.O
+    NF = W.NF
+    tmp = W.tmp
+    best = np.inf
+    best_alpha = 0.5
+    mu = S.mass_weight[0]
+    rho = S.rho
+    eold = _spectral_base(X, F, PF, S.LPF, S.mass, S.Ev, rho, mu, loc, H, nh, O, nO,
+                          W.base, W.bmass)
+    costs = W.costs
+    n_alpha = 1 if placement == PLACEMENT_MIDPOINT else 3
+    for i in range(3):
+        costs[i] = np.inf
+    for i in range(n_alpha + 1):
+        if i < n_alpha:
+            alpha = 0.5 if n_alpha == 1 else 0.5 * i
+        else:
+            # Vertex of the parabola through the three samples, when it is a minimum
+            # strictly inside the segment and distinct from the midpoint.
+            if n_alpha != 3 or not np.isfinite(costs[0] + costs[1] + costs[2]):
+                break
+            denom = 4.0 * (costs[0] - 2.0 * costs[1] + costs[2])
+            if denom <= 0.0:
+                break
+            alpha = (3.0 * costs[0] - 4.0 * costs[1] + costs[2]) / denom
+            if not (ALPHA_LO < alpha < ALPHA_HI and abs(alpha - 0.5) > ALPHA_MID_GAP):
+                break
+        _lerp(X, a, b, alpha, cand)
+        if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
+            c = _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF,
+                                W.base, W.bmass, W.cur, W.cmass, eold)
+            if i < 3:
+                costs[i] = c
+            if c < best:
+                best = c
+                best_alpha = alpha
+                _copy3(X, cand, out_x)
+    if placement == PLACEMENT_QUADRIC:
+        # Off-segment candidate: the quadric minimiser keeps the surface where segment
+        # placements cut convex regions inward (area loss); P uses its projection on the
+        # segment, as for the QEM cost.
+        q = W.q
+        for j in range(10):
+            q[j] = S.Q[a, j] + S.Q[b, j]
+        if _qem_optimum(q, tmp[0]):
+            for d in range(3):
+                X[cand, d] = tmp[0, d]
+            alpha = _segment_parameter(X, a, b, cand)
+            if _geometry_valid(a, b, X, F, O, nO, NF, tmp):
+                c = _spectral_delta(a, b, alpha, X, PF, PZ, rho, mu, H, nh, loc, NF, nNF,
+                                    W.base, W.bmass, W.cur, W.cmass, eold)
+                if c < best:
+                    _copy3(X, cand, out_x)
+                    return c, alpha
+    return best, best_alpha
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _qem_placement(S, W, a, b, cand, nO, placement, out_x):
+    """QEM cost of a topologically valid collapse: at the quadric minimiser (optimal
+    placement, when it exists and is geometrically valid) else at the midpoint; α is the
+    minimiser's parameter projected on the segment (1/2 at the midpoint). Returns (cost, α)
+    and writes the position to out_x."""
+    X = S.X
+    tmp = W.tmp
+    best = np.inf
+    best_alpha = 0.5
+    q = W.q
+    for j in range(10):
+        q[j] = S.Q[a, j] + S.Q[b, j]
+    used_optimum = False
+    if placement == PLACEMENT_OPTIMAL and _qem_optimum(q, tmp[0]):
+        for d in range(3):
+            X[cand, d] = tmp[0, d]
+        if _geometry_valid(a, b, X, S.F, W.O, nO, W.NF, tmp):
+            best = _qem_cost(q, X[cand])
+            _copy3(X, cand, out_x)
+            used_optimum = True
+    if not used_optimum:
+        _lerp(X, a, b, 0.5, cand)
+        if _geometry_valid(a, b, X, S.F, W.O, nO, W.NF, tmp):
+            best = _qem_cost(q, X[cand])
+            _copy3(X, cand, out_x)
+    if used_optimum:
+        # P uses the optimum's parameter projected on the segment.
+        for d in range(3):
+            X[cand, d] = out_x[d]
+        best_alpha = _segment_parameter(X, a, b, cand)
+    return best, best_alpha
 
 
 @njit(cache=True)

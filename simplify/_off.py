@@ -47,33 +47,7 @@ def _parse_off(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     if len(content) == 0:
         raise _ParseError("file has no content")
 
-    k = int(content[0])
-    header = lt.text(k)
-    m = _OFF_HEADER_RE.match(header)
-    if m is None:
-        raise _ParseError(
-            f"missing OFF header: first line is {header[:40]!r}, expected 'OFF'", k + 1)
-    if m.group(4) or m.group(5):
-        raise _ParseError("only 3-D OFF files are supported (found a 4OFF/nOFF header)", k + 1)
-    rest = m.group(6).split()
-    pos = 1
-    if rest and rest[0].upper() == "BINARY":
-        raise _ParseError("binary OFF is not supported; convert the file to ASCII OFF", k + 1)
-    if not rest:
-        if len(content) < 2:
-            raise _ParseError("missing the 'n_vertices n_faces n_edges' line after OFF", k + 1)
-        k = int(content[1])
-        rest = lt.text(k).split()
-        pos = 2
-    try:
-        nv, nf = int(rest[0]), int(rest[1])
-        if nv < 0 or nf < 0:
-            raise ValueError
-    except (ValueError, IndexError):
-        raise _ParseError(
-            f"invalid counts {' '.join(rest)!r}: expected 'n_vertices n_faces n_edges'",
-            k + 1) from None
-
+    nv, nf, pos = _header_counts(lt, content)
     body = content[pos:]
     if len(body) < nv + nf:
         raise _ParseError(
@@ -117,6 +91,38 @@ def _parse_off(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     F = _check_integral(values[first[:, None] + 1 + np.arange(3)], rows, f_line_no,
                         "face vertex index")
     return V, F
+
+
+def _header_counts(lt: _LineTable, content: np.ndarray) -> tuple[int, int, int]:
+    """The header (``[ST][C][N]OFF``) and counts of the file, on the first content line or the
+    next one; returns (n_vertices, n_faces, index in ``content`` of the first body line)."""
+    k = int(content[0])
+    header = lt.text(k)
+    m = _OFF_HEADER_RE.match(header)
+    if m is None:
+        raise _ParseError(
+            f"missing OFF header: first line is {header[:40]!r}, expected 'OFF'", k + 1)
+    if m.group(4) or m.group(5):
+        raise _ParseError("only 3-D OFF files are supported (found a 4OFF/nOFF header)", k + 1)
+    rest = m.group(6).split()
+    pos = 1
+    if rest and rest[0].upper() == "BINARY":
+        raise _ParseError("binary OFF is not supported; convert the file to ASCII OFF", k + 1)
+    if not rest:
+        if len(content) < 2:
+            raise _ParseError("missing the 'n_vertices n_faces n_edges' line after OFF", k + 1)
+        k = int(content[1])
+        rest = lt.text(k).split()
+        pos = 2
+    try:
+        nv, nf = int(rest[0]), int(rest[1])
+        if nv < 0 or nf < 0:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise _ParseError(
+            f"invalid counts {' '.join(rest)!r}: expected 'n_vertices n_faces n_edges'",
+            k + 1) from None
+    return nv, nf, pos
 
 
 def _write_off(fh: BinaryIO, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None) -> None:

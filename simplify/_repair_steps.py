@@ -226,20 +226,7 @@ def _topology_round(V, F, face_id, vmap, rep: RepairReport, mode: str, orient: b
         for k in np.minimum(a_in, b_in) * np.int64(n_input) + np.maximum(a_in, b_in):
             seen_nm_edges.add(int(k))
         if mode == "remove":
-            # Keep, per such edge, the two faces best attached to the rest of the surface (most
-            # edges shared with exactly one other face; ties: lowest face number) and delete the
-            # others: dangling flaps and fins go, the main sheet stays.
-            group_of = np.empty(sk.size, dtype=np.int64)
-            group_of[order] = np.repeat(np.arange(gstart.size), gsize)
-            attached = (gsize[group_of] == 2).reshape(nf, 3).sum(axis=1)
-            members = order[np.repeat(gstart[big], gsize[big]) + _ranges(gsize[big])]
-            grp = np.repeat(np.arange(int(big.sum())), gsize[big])
-            faces = members // 3
-            ranked = np.lexsort((faces, -attached[faces], grp))
-            rank = np.empty(ranked.size, dtype=np.int64)
-            rank[ranked] = _ranges(gsize[big])
-            drop = np.zeros(nf, dtype=bool)
-            drop[faces[rank >= 2]] = True
+            drop = _extra_faces(nf, order, gstart, gsize, big)
             rep.faces_removed_at_nonmanifold_edges += int(drop.sum())
             keep = ~drop
             return F[keep], face_id[keep], vmap, False
@@ -261,18 +248,7 @@ def _topology_round(V, F, face_id, vmap, rep: RepairReport, mode: str, orient: b
         linked &= ~same_dir
         rep.nonorientable_edges_cut += int(same_dir.sum())
 
-    # Fans: corners (3f + c) linked through the linked pairs, matched by vertex.
-    s1, s2 = h1[linked], h2[linked]
-    e1 = s1 - s1 % 3 + (s1 % 3 + 1) % 3
-    e2 = s2 - s2 % 3 + (s2 % 3 + 1) % 3
-    sd = same_dir[linked]
-    a = np.concatenate([s1, e1])
-    b = np.concatenate([np.where(sd, s2, e2), np.where(sd, e2, s2)])
-    m = 3 * nf
-    graph = sp.coo_matrix((np.ones(a.size, dtype=np.int8), (a, b)), shape=(m, m))
-    n_fan, fan = csgraph.connected_components(graph, directed=False)
-    fan_vertex = np.empty(n_fan, dtype=np.int64)
-    fan_vertex[fan] = start
+    n_fan, fan, fan_vertex = _corner_fans(start, h1, h2, same_dir, linked)
     fans_per_vertex = np.bincount(fan_vertex, minlength=n)
     split = fans_per_vertex > 1
     n_flip = int(flip.sum())
@@ -282,6 +258,57 @@ def _topology_round(V, F, face_id, vmap, rep: RepairReport, mode: str, orient: b
     rep.faces_flipped += n_flip
     rep.nonmanifold_vertices_split += int(split.sum())
     rep.vertex_copies_added += int((fans_per_vertex[split] - 1).sum())
+    F_new, vmap_new = _vertex_per_fan(n_fan, fan, fan_vertex, vmap)
+    if n_flip:
+        F_new[flip] = F_new[flip][:, ::-1]
+    return F_new, face_id, vmap_new, False
+
+
+def _extra_faces(nf: int, order: np.ndarray, gstart: np.ndarray, gsize: np.ndarray,
+                 big: np.ndarray) -> np.ndarray:
+    """The faces (mask (nf,)) to delete at the edges of more than two faces (``big`` groups of
+    the half-edges sorted by ``order``, starting at ``gstart``, of ``gsize`` half-edges)."""
+    # Keep, per such edge, the two faces best attached to the rest of the surface (most
+    # edges shared with exactly one other face; ties: lowest face number) and delete the
+    # others: dangling flaps and fins go, the main sheet stays.
+    group_of = np.empty(order.size, dtype=np.int64)
+    group_of[order] = np.repeat(np.arange(gstart.size), gsize)
+    attached = (gsize[group_of] == 2).reshape(nf, 3).sum(axis=1)
+    members = order[np.repeat(gstart[big], gsize[big]) + _ranges(gsize[big])]
+    grp = np.repeat(np.arange(int(big.sum())), gsize[big])
+    faces = members // 3
+    ranked = np.lexsort((faces, -attached[faces], grp))
+    rank = np.empty(ranked.size, dtype=np.int64)
+    rank[ranked] = _ranges(gsize[big])
+    drop = np.zeros(nf, dtype=bool)
+    drop[faces[rank >= 2]] = True
+    return drop
+
+
+def _corner_fans(start: np.ndarray, h1: np.ndarray, h2: np.ndarray, same_dir: np.ndarray,
+                 linked: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """The fans of faces: components of the corners (3f + c) linked through the ``linked``
+    half-edge pairs (h1, h2); returns (number of fans, fan of each corner, vertex of each
+    fan)."""
+    m = start.size
+    # Fans: corners (3f + c) linked through the linked pairs, matched by vertex.
+    s1, s2 = h1[linked], h2[linked]
+    e1 = s1 - s1 % 3 + (s1 % 3 + 1) % 3
+    e2 = s2 - s2 % 3 + (s2 % 3 + 1) % 3
+    sd = same_dir[linked]
+    a = np.concatenate([s1, e1])
+    b = np.concatenate([np.where(sd, s2, e2), np.where(sd, e2, s2)])
+    graph = sp.coo_matrix((np.ones(a.size, dtype=np.int8), (a, b)), shape=(m, m))
+    n_fan, fan = csgraph.connected_components(graph, directed=False)
+    fan_vertex = np.empty(n_fan, dtype=np.int64)
+    fan_vertex[fan] = start
+    return n_fan, fan, fan_vertex
+
+
+def _vertex_per_fan(n_fan: int, fan: np.ndarray, fan_vertex: np.ndarray, vmap: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The faces (f, 3) on one new vertex per fan, and the new vertices' input vertices."""
+    m = fan.size
     # New vertex per fan, numbered by (current vertex, first corner) so unsplit vertices keep
     # their relative order.
     first_corner = np.full(n_fan, m, dtype=np.int64)
@@ -289,11 +316,9 @@ def _topology_round(V, F, face_id, vmap, rep: RepairReport, mode: str, orient: b
     fan_order = np.lexsort((first_corner, fan_vertex))
     new_id = np.empty(n_fan, dtype=np.int64)
     new_id[fan_order] = np.arange(n_fan)
-    F_new = new_id[fan].reshape(nf, 3)
+    F_new = new_id[fan].reshape(m // 3, 3)
     vmap_new = vmap[fan_vertex[fan_order]]
-    if n_flip:
-        F_new[flip] = F_new[flip][:, ::-1]
-    return F_new, face_id, vmap_new, False
+    return F_new, vmap_new
 
 
 def _ranges(sizes: np.ndarray) -> np.ndarray:

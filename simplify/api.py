@@ -38,20 +38,10 @@ AUTO_FINE_SPECTRUM_MAX = 500_000
 
 
 def simplify_mesh(
-    V: np.ndarray,
-    F: np.ndarray,
-    n_vertices: int,
-    *,
-    cost: str = "spectral",
-    k: int = 100,
-    placement: str = "optimal",
-    mass_weight: float | None = None,
-    progress: bool = False,
-    prereduce: int | str | None = "auto",
-    fine_spectrum: bool | str = "auto",
-    schedule: str = "auto",
-    prereducer: str = "auto",
-) -> Simplification:
+        V: np.ndarray, F: np.ndarray, n_vertices: int, *, cost: str = "spectral", k: int = 100,
+        placement: str = "optimal", mass_weight: float | None = None, progress: bool = False,
+        prereduce: int | str | None = "auto", fine_spectrum: bool | str = "auto",
+        schedule: str = "auto", prereducer: str = "auto") -> Simplification:
     """Simplify a triangle mesh to ``n_vertices`` vertices by greedy edge collapse.
 
     The mesh is scaled to unit area, its K smallest Laplace–Beltrami eigenpairs
@@ -82,18 +72,16 @@ def simplify_mesh(
             functional map.
         placement: "optimal", "midpoint", or (spectral cost only) "quadric".
         mass_weight: weight w ≥ 0 of the mass-preservation term (spectral cost only). ``None``
-            (default) means w = DEFAULT_MASS_WEIGHT = 1 for the spectral cost: on the 8 meshes
-            of the README's table it lowered both ‖C‖_L and ‖C‖_D against the paper's cost.
-            ``0`` is exactly the paper's cost.
+            (default): DEFAULT_MASS_WEIGHT = 1 for the spectral cost; 0 is exactly the paper's cost.
         progress: show a tqdm progress bar.
         prereduce: QEM pre-reduction for big meshes (ours): ``"auto"`` (default) pre-reduces
             meshes of more than AUTO_PREREDUCE_THRESHOLD = 200,000 vertices to
             max(AUTO_PREREDUCE_SIZE = 50,000, 2·n_vertices) vertices; an int w pre-reduces to w
-            vertices whenever the input has more than w (n_vertices < w is required);
-            ``None`` never pre-reduces. Smaller meshes take exactly the direct path. With
-            pre-reduction, the spectral collapse runs on the working mesh Y (w vertices,
-            eigenpairs of Y) and the result composes the two stages: P = P_spectral · P_qem
-            (m × n, rows sum to 1), assignment = a_spectral[a_qem].
+            vertices whenever the input has more than w (n_vertices < w is required); ``None``
+            never pre-reduces; smaller meshes take exactly the direct path. With pre-reduction
+            the spectral collapse runs on the working mesh Y (w vertices, eigenpairs of Y) and
+            the two stages compose: P = P_spectral · P_qem (m × n, rows sum to 1), assignment =
+            a_spectral[a_qem].
         fine_spectrum: with pre-reduction, what the functional map is measured against:
             ``True``: the input's own K eigenpairs (C = Φ̃ᵀ M̃ P Φ with the composed P; costs a
             fine eigensolve); ``False``: the working mesh's (C = Φ̃ᵀ M̃ P_spectral Φ_Y, and
@@ -104,8 +92,7 @@ def simplify_mesh(
             has more than 80·K vertices, then the spectral cost with lazy re-evaluation down to
             50·K, then the spectral cost as the paper runs it; one engine carries the fine
             basis through all three, so P and C are those of the input. ``"single"``: the
-            requested cost from the first collapse to the last. See :mod:`simplify.schedule`
-            and the README's measurements.
+            requested cost from the first collapse to the last. See :mod:`simplify.schedule`.
         prereducer: the implementation of the QEM pre-reduction (:mod:`simplify.prereduce`):
             ``"auto"`` (default): ``fast-simplification``, checked (a valid manifold, the
             input's components, no sliver), and when the check fails its collapses replayed
@@ -121,6 +108,22 @@ def simplify_mesh(
         MeshError: invalid mesh. SimplificationError: invalid target or option.
     """
     t_start = time.perf_counter()
+    mass_weight, schedule = _check_options(cost, placement, mass_weight, k, schedule,
+                                           n_vertices, prereduce, prereducer, fine_spectrum)
+    V, F, m, k, working, fine = _check_target(V, F, n_vertices, k, prereduce, fine_spectrum)
+    options = dict(cost=cost, k=k, placement=placement, mass_weight=float(mass_weight),
+                   progress=progress, schedule=schedule, t_start=t_start)
+    if working is None:
+        return _simplify_direct(V, F, m, **options)
+    return _simplify_prereduced(V, F, m, working, fine_spectrum=fine, prereducer=prereducer,
+                                **options)
+
+
+def _check_options(cost, placement, mass_weight, k, schedule, n_vertices, prereduce,
+                   prereducer, fine_spectrum):
+    """The option checks of :func:`simplify_mesh` (before the mesh is looked at), in its order;
+    returns (mass_weight, schedule) with their defaults resolved (w for ``None``; "single" for
+    the costs with one phase)."""
     if cost not in COSTS:
         raise SimplificationError(f"unknown cost {cost!r}; choose one of {sorted(COSTS)}")
     if placement not in PLACEMENTS:
@@ -153,6 +156,13 @@ def simplify_mesh(
     if not (fine_spectrum == "auto" or isinstance(fine_spectrum, bool)):
         raise SimplificationError(
             f"fine_spectrum must be True, False or 'auto', got {fine_spectrum!r}")
+    return mass_weight, schedule
+
+
+def _check_target(V, F, n_vertices, k, prereduce, fine_spectrum):
+    """The mesh validated and the target, k and the pre-reduction's working size checked
+    against it (a warning when m < 3·k); returns (V, F, n_vertices, k, working size or None,
+    fine_spectrum with "auto" resolved on the pre-reduced path)."""
     V, F = validate_mesh(V, F)
     n = V.shape[0]
     n_vertices = int(n_vertices)
@@ -172,7 +182,7 @@ def simplify_mesh(
     if n_vertices < 3 * k:
         warnings.warn(
             f"target of {n_vertices} vertices is below 3·k = {3 * k}: the coarse mesh is too "
-            f"small to hold {k} eigenvectors well", SimplificationWarning, stacklevel=2)
+            f"small to hold {k} eigenvectors well", SimplificationWarning, stacklevel=3)
 
     working = _working_size(prereduce, n, n_vertices)
     if working is not None:
@@ -187,11 +197,15 @@ def simplify_mesh(
                 fixes=[_AUTO_PREREDUCE])
         if fine_spectrum == "auto":
             fine_spectrum = n <= AUTO_FINE_SPECTRUM_MAX
-        return _simplify_prereduced(
-            V, F, n_vertices, working, cost=cost, k=k, placement=placement,
-            mass_weight=float(mass_weight), progress=progress, fine_spectrum=fine_spectrum,
-            schedule=schedule, prereducer=prereducer, t_start=t_start)
+    return V, F, n_vertices, k, working, fine_spectrum
 
+
+def _simplify_direct(V, F, n_vertices: int, *, cost: str, k: int, placement: str,
+                     mass_weight: float, progress: bool, schedule: str,
+                     t_start: float) -> Simplification:
+    """The direct path: eigenpairs of the unit-area input, the collapses, the coarse spectrum,
+    the functional map and the energy."""
+    n = V.shape[0]
     Vu, scale = normalize_area(V, F)
     L, mass = laplacian_operators(Vu, F)
     t0 = time.perf_counter()
@@ -201,7 +215,7 @@ def simplify_mesh(
 
     out, reached, t_red = _reduce(Vu, F, n_vertices, cost=cost, placement=placement,
                                   basis=evecs, k=k, mass_weight=float(mass_weight),
-                                  schedule=schedule, progress=progress, stacklevel=3)
+                                  schedule=schedule, progress=progress, stacklevel=4)
     cevals, cevecs, mass_c, t_ceig = _coarse_spectrum(out, k)
 
     P = out.restriction

@@ -174,6 +174,21 @@ def laplacian_eigenpairs(
     n = m.shape[0]
     if method not in METHODS:
         raise EigenSolverError(f"unknown method {method!r}; choose one of {METHODS}")
+    sigma, tol = _check_sigma_tol_threads(sigma, tol, threads, m)
+
+    with blas_threads(threads):
+        labels, ncomp = _null_components(Lc)
+        c = ncomp if labels is not None else 0
+        method = _resolve_method(method, n, k, c)
+        evals, evecs = _solve(Lc, m, k, method, sigma, tol, labels, ncomp)
+        return _finalize(Lc, m, evals[:k], evecs[:, :k], n_null=min(c, k), tol=tol,
+                         method=method)
+
+
+def _check_sigma_tol_threads(sigma: float | None, tol: float, threads: int | None,
+                             m: np.ndarray) -> tuple[float, float]:
+    """The shift (default ``-1e-3 / sum(m)``) and tolerance as floats, ``threads`` checked;
+    raises :class:`~simplify.errors.EigenSolverError` on a bad value."""
     if sigma is None:
         sigma = _DEFAULT_SIGMA_UNIT_AREA / float(m.sum())
     else:
@@ -188,30 +203,34 @@ def laplacian_eigenpairs(
     if threads is not None and (isinstance(threads, (bool, np.bool_))
                                 or not isinstance(threads, (int, np.integer)) or threads < 1):
         raise EigenSolverError(f"threads must be a positive integer or None, got {threads!r}")
+    return sigma, tol
 
-    with blas_threads(threads):
-        labels, ncomp = _null_components(Lc)
-        c = ncomp if labels is not None else 0
-        method = _resolve_method(method, n, k, c)
-        if c >= k and method != "dense":
-            evals, evecs = np.empty(0), np.empty((n, 0))  # the null space alone answers
-        elif method == "dense":
-            evals, evecs = _solve_dense(Lc, m, k)
-            if c:  # replace the computed null vectors by the exact indicators (same space)
-                evals, evecs = evals[c:], evecs[:, c:]
-        elif method in ("arpack_cholmod", "arpack_superlu"):
-            evals, evecs = _solve_arpack(Lc, m, k - c, sigma, tol, labels,
-                                         cholmod=method == "arpack_cholmod")
-        else:
-            evals, evecs = _solve_lobpcg(Lc, m, k - c, sigma, tol, labels)
-        if c:
-            z = _indicators(labels, ncomp, m, count=min(c, k))
-            # exact null vectors (L 1_C = 0 up to rounding): eigenvalue 0.0 exactly, which also
-            # keeps them in component order through the final stable sort
-            evals = np.concatenate([np.zeros(z.shape[1]), evals])
-            evecs = np.hstack([z, evecs])
-        return _finalize(Lc, m, evals[:k], evecs[:, :k], n_null=min(c, k), tol=tol,
-                         method=method)
+
+def _solve(Lc, m: np.ndarray, k: int, method: str, sigma: float, tol: float, labels,
+           ncomp: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenpairs by the resolved ``method`` in the complement of the null space (``ncomp``
+    components, vertex ``labels``; None: no null space), the exact indicators first; not yet
+    cut to k, nor verified."""
+    n = m.shape[0]
+    c = ncomp if labels is not None else 0
+    if c >= k and method != "dense":
+        evals, evecs = np.empty(0), np.empty((n, 0))  # the null space alone answers
+    elif method == "dense":
+        evals, evecs = _solve_dense(Lc, m, k)
+        if c:  # replace the computed null vectors by the exact indicators (same space)
+            evals, evecs = evals[c:], evecs[:, c:]
+    elif method in ("arpack_cholmod", "arpack_superlu"):
+        evals, evecs = _solve_arpack(Lc, m, k - c, sigma, tol, labels,
+                                     cholmod=method == "arpack_cholmod")
+    else:
+        evals, evecs = _solve_lobpcg(Lc, m, k - c, sigma, tol, labels)
+    if c:
+        z = _indicators(labels, ncomp, m, count=min(c, k))
+        # exact null vectors (L 1_C = 0 up to rounding): eigenvalue 0.0 exactly, which also
+        # keeps them in component order through the final stable sort
+        evals = np.concatenate([np.zeros(z.shape[1]), evals])
+        evecs = np.hstack([z, evecs])
+    return evals, evecs
 
 
 

@@ -67,6 +67,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     target.add_argument("--ratio", "-r", type=open_ratio, metavar="R",
                         help="target size as a fraction of the input vertex count, 0 < R < 1: "
                              "N = round(R * input vertices)")
+    _add_collapse_arguments(p)
+    p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
+                   help="HDF5 result file to write (required); replaced atomically if it exists")
+    p.add_argument("--mesh-out", metavar="COARSE_MESH",
+                   help="also write the coarse mesh to this file, in the input's units (format "
+                        "chosen from the extension by simplify.mesh_io.write_mesh)")
+    p.add_argument("--drop-unreferenced", action="store_true",
+                   help="drop input vertices that no triangle uses instead of rejecting the mesh")
+    add_repair_arguments(p, before="simplifying it",
+                         note="; the report of what changed is printed")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress bars and no summary (errors and a warning when the target "
+                        "size is not reached still go to stderr)")
+    p.set_defaults(func=run)
+
+
+def _add_collapse_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of the simplification itself: cost, K, placement, mass weight, schedule and
+    pre-reduction (the keywords of :func:`simplify.simplify_mesh`)."""
     p.add_argument("--cost", choices=COSTS, default="spectral",
                    help="collapse cost: 'spectral' (spectrum-preserving, Lescoat et al. 2020), "
                         "'qem' (quadric error metric, Garland & Heckbert 1997) or 'edge_length' "
@@ -103,19 +122,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "where its checks accept them), 'engine' (the engine alone, slower), "
                         "'auto' the fast one with its output checked and 'replay' when the "
                         "check fails (default: %(default)s)")
-    p.add_argument("--output", "-o", required=True, metavar="OUT.h5",
-                   help="HDF5 result file to write (required); replaced atomically if it exists")
-    p.add_argument("--mesh-out", metavar="COARSE_MESH",
-                   help="also write the coarse mesh to this file, in the input's units (format "
-                        "chosen from the extension by simplify.mesh_io.write_mesh)")
-    p.add_argument("--drop-unreferenced", action="store_true",
-                   help="drop input vertices that no triangle uses instead of rejecting the mesh")
-    add_repair_arguments(p, before="simplifying it",
-                         note="; the report of what changed is printed")
-    p.add_argument("--quiet", "-q", action="store_true",
-                   help="no progress bars and no summary (errors and a warning when the target "
-                        "size is not reached still go to stderr)")
-    p.set_defaults(func=run)
 
 
 def _prereduce_arg(text: str) -> str | int | None:
