@@ -19,6 +19,12 @@ directory), one folder per mesh content (hash) and target; outputs found there a
 Default set (``--data``, ``../shared/data``): the full-resolution TOSCA meshes, the ``single/``
 meshes, and 12 TOSCA-5K shapes (3 per class), each to 600 vertices and to 3 % of its vertices.
 
+``--perturb EPS`` also runs ours on the input moved by EPS × its bounding-box diagonal × a
+standard normal per coordinate (seed 0): the rounding noise of a greedy order, against which a
+difference to the reference is read. ``--json FILE`` appends one line per row; the last table
+gives, per class (the data folder and the shape's name without its digits), the median of
+ours / reference.
+
 Examples::
 
     python scripts/bench_reference.py --reference /tmp/ref_sms/src/bin/spectral-collapsing
@@ -29,6 +35,8 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
+import re
 import shutil
 import subprocess
 import time
@@ -117,6 +125,14 @@ def main() -> None:
     p.add_argument("--reference", type=Path, help="the reference's spectral-collapsing binary")
     p.add_argument("--cache-dir", type=Path, default=Path("/tmp/bench_reference"),
                    help="the reference's outputs (default: %(default)s)")
+    p.add_argument("--perturb", type=float, default=0.0,
+                   help="also run ours on the input moved by this × its diagonal (e.g. 1e-12)")
+    p.add_argument("--mass-weights", default="",
+                   help="comma-separated extra mass weights for ours with the default schedule "
+                        "(e.g. 3,10: rows 'ours, mass weight 3', …)")
+    p.add_argument("--only-extra", action="store_true",
+                   help="run only the --mass-weights rows of ours (and the reference, cached)")
+    p.add_argument("--json", type=Path, help="append one JSON line per row to this file")
     p.add_argument("--markdown", action="store_true", help="markdown table")
     args = p.parse_args()
 
@@ -133,6 +149,7 @@ def main() -> None:
     if reference is None:
         print("no --reference: our simplifier only")
     rows = []
+    records: list[dict] = []
     with threadpool_limits(1):
         for mesh in meshes:
             V, F = read_mesh(mesh)
@@ -152,11 +169,20 @@ def main() -> None:
                         Vc, Fc, P, seconds = ref
                         results["reference"] = (score(Vc, Fc, P, scale, fine_evals,
                                                       fine_evecs), seconds)
-                for label, kw in (("ours, paper's cost",
-                                   {"mass_weight": 0.0, "schedule": "single"}),
-                                  ("ours, default", {})):
+                variants = [] if args.only_extra else [
+                    ("ours, paper's cost", V, {"mass_weight": 0.0, "schedule": "single"}),
+                    ("ours, default", V, {})]
+                variants += [(f"ours, mass weight {w:g}", V, {"mass_weight": w})
+                             for w in map(float, filter(None, args.mass_weights.split(",")))]
+                if args.perturb > 0:
+                    diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+                    moved = V + args.perturb * diagonal * \
+                        np.random.default_rng(0).standard_normal(V.shape)
+                    variants += [(f"{label} (perturbed)", moved, kw)
+                                 for label, _, kw in variants]
+                for label, Vin, kw in variants:
                     t0 = time.perf_counter()
-                    s = simplify_mesh(V, F, n, k=args.k, **kw)
+                    s = simplify_mesh(Vin, F, n, k=args.k, **kw)
                     seconds = time.perf_counter() - t0
                     results[label] = (score(s.vertices, s.faces, s.restriction, scale,
                                             fine_evals, fine_evecs), seconds)
@@ -169,8 +195,47 @@ def main() -> None:
                                  f"{rep.laplacian_norm:.0f}", f"{rep.orthogonality_norm:.3f}",
                                  f"{rep.eigenvalue_error_mean:.4f}", f"{seconds:.1f}", ratio])
                     print("  ".join(rows[-1]), flush=True)
+                    record = {"mesh": str(mesh), "class": mesh_class(mesh), "n": V.shape[0],
+                              "target": n, "simplifier": label,
+                              "C_L": rep.laplacian_norm, "C_D": rep.orthogonality_norm,
+                              "eigenvalue_error": rep.eigenvalue_error_mean,
+                              "seconds": seconds}
+                    records.append(record)
+                    if args.json:
+                        with args.json.open("a") as f:
+                            f.write(json.dumps(record) + "\n")
     print(table(rows, ["mesh", "n", "target", "simplifier", "‖C‖_L", "‖C‖_D",
                        "eigenvalue error", "s", "‖C‖_L / ‖C‖_D vs reference"], args.markdown))
+    summary = class_summary(records)
+    if summary:
+        print(table(summary, ["class", "target", "simplifier", "meshes",
+                              "median ‖C‖_L / reference", "median ‖C‖_D / reference",
+                              "worst ‖C‖_L / reference"], args.markdown))
+
+
+def mesh_class(mesh: Path) -> str:
+    """The data folder and the shape's name without digits: 'tosca_5k/cat', 'single/bunny'."""
+    return f"{mesh.parent.name}/{re.sub(r'[0-9_]+$', '', mesh.stem) or mesh.stem}"
+
+
+def class_summary(records: list[dict]) -> list[list[str]]:
+    """Per class, target ("600" or "other": the percentage's) and simplifier: the medians (and
+    the worst) of ours / reference over the meshes that have a reference row."""
+    ref = {(r["mesh"], r["target"]): r for r in records if r["simplifier"] == "reference"}
+    groups: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    for r in records:
+        base = ref.get((r["mesh"], r["target"]))
+        if base is None or r["simplifier"] == "reference":
+            continue
+        kind = "600" if r["target"] == 600 else "other"
+        groups.setdefault((r["class"], kind, r["simplifier"]), []).append(
+            (r["C_L"] / base["C_L"], r["C_D"] / base["C_D"]))
+    out = []
+    for (cls, kind, label), ratios in sorted(groups.items()):
+        q = np.array(ratios)
+        out.append([cls, kind, label, str(len(q)), f"{np.median(q[:, 0]):.2f}",
+                    f"{np.median(q[:, 1]):.2f}", f"{q[:, 0].max():.2f}"])
+    return out
 
 
 if __name__ == "__main__":

@@ -91,6 +91,65 @@ def collapse(S, W, e, alpha, x):
                     _refresh(S, W, ve[w, l], t)
 
 
+@njit(cache=True, inline="always")
+def _merge_faces(S, a, b):
+    """Faces of collapsing b into a: delete the edge's faces, re-point b's other faces to a."""
+    F = S.F
+    vf = S.vf
+    vfc = S.vfc
+    for i in range(vfc[b]):
+        f = vf[b, i]
+        if F[f, 0] == a or F[f, 1] == a or F[f, 2] == a:
+            S.face_alive[f] = False
+            for c in range(3):
+                v = F[f, c]
+                if v != b:
+                    _list_remove(vf, vfc, v, f)
+        else:
+            for c in range(3):
+                if F[f, c] == b:
+                    F[f, c] = a
+            vf[a, vfc[a]] = f
+            vfc[a] += 1
+    vfc[b] = 0
+
+
+@njit(cache=True, inline="always")
+def _merge_edges(S, e, a, b):
+    """Edges of collapsing e = (a, b): drop e and the duplicates (b, c) of common neighbours
+    (from the heap too), re-point the rest to a."""
+    e_uv = S.e_uv
+    ve = S.ve
+    vec = S.vec
+    size = _heap_remove(S.heap, S.hpos, S.e_cost, S.counters[C_HEAP], e)
+    S.e_alive[e] = False
+    _list_remove(ve, vec, a, e)
+    n_a = vec[a]
+    for i in range(vec[b]):
+        g = ve[b, i]
+        if g == e:
+            continue
+        other = _other(e_uv, g, b)
+        duplicate = False
+        for j in range(n_a):
+            if _other(e_uv, ve[a, j], a) == other:
+                duplicate = True
+                break
+        if duplicate:
+            size = _heap_remove(S.heap, S.hpos, S.e_cost, size, g)
+            S.e_alive[g] = False
+            _list_remove(ve, vec, other, g)
+        else:
+            if e_uv[g, 0] == b:
+                e_uv[g, 0] = a
+            else:
+                e_uv[g, 1] = a
+            ve[a, vec[a]] = g
+            vec[a] += 1
+    vec[b] = 0
+    S.counters[C_HEAP] = size
+
+
 @njit(cache=True)
 def commit(S, e, alpha, x):
     """Merge b into a for edge e = (a, b) at position x with restriction weight α on b:
@@ -126,50 +185,8 @@ def commit(S, e, alpha, x):
         S.Q[a, j] += S.Q[b, j]
     S.rho[a] += S.rho[b]
     S.rho[b] = 0.0
-    # Faces: delete the edge's faces, re-point b's other faces to a.
-    for i in range(vfc[b]):
-        f = vf[b, i]
-        if F[f, 0] == a or F[f, 1] == a or F[f, 2] == a:
-            S.face_alive[f] = False
-            for c in range(3):
-                v = F[f, c]
-                if v != b:
-                    _list_remove(vf, vfc, v, f)
-        else:
-            for c in range(3):
-                if F[f, c] == b:
-                    F[f, c] = a
-            vf[a, vfc[a]] = f
-            vfc[a] += 1
-    vfc[b] = 0
-    # Edges: drop (a, b) and the duplicates (b, c) of common neighbours; re-point the rest.
-    size = _heap_remove(S.heap, S.hpos, S.e_cost, S.counters[C_HEAP], e)
-    S.e_alive[e] = False
-    _list_remove(ve, vec, a, e)
-    n_a = vec[a]
-    for i in range(vec[b]):
-        g = ve[b, i]
-        if g == e:
-            continue
-        other = _other(e_uv, g, b)
-        duplicate = False
-        for j in range(n_a):
-            if _other(e_uv, ve[a, j], a) == other:
-                duplicate = True
-                break
-        if duplicate:
-            size = _heap_remove(S.heap, S.hpos, S.e_cost, size, g)
-            S.e_alive[g] = False
-            _list_remove(ve, vec, other, g)
-        else:
-            if e_uv[g, 0] == b:
-                e_uv[g, 0] = a
-            else:
-                e_uv[g, 1] = a
-            ve[a, vec[a]] = g
-            vec[a] += 1
-    vec[b] = 0
-    S.counters[C_HEAP] = size
+    _merge_faces(S, a, b)
+    _merge_edges(S, e, a, b)
     S.v_alive[b] = False
     S.boundary[a] = S.boundary[a] or S.boundary[b]
     S.comp_size[S.comp[a]] -= 1
