@@ -26,67 +26,8 @@ for every step, as in the paper. ``full_steps`` runs the last steps at full reso
 The variant ``matching.match_meshes`` uses by default — 2,500 spectral farthest-point samples,
 step 2, every step on the samples with single-precision searches, then 2 final iterations and
 the final map at full resolution in double precision — was chosen by measurement on TOSCA-5K
-(k 20 → 100 from the same descriptor init; one BLAS thread; README, "Matching", has the
-benchmark against pyFM in the same process). On all 134 test pairs: 50.04 ×10⁻³ against pyFM's
-49.65, 7.7× faster (median pair +0.12 ×10⁻³, ours ≤ pyFM on 43 % of the pairs); without the
-final iterations (the default until 2026-12-15) 50.39 at 9.8× (median +0.39, 33 %); with
-double-precision step searches and no final iterations 50.28 at 5.7×.
-
-Tried on 2026-12-15 to close that gap (mean direct error ×10⁻³ on the first 46 of the 134 test
-pairs; pyFM's full-resolution step-1 ``zoomout_refine`` on the same pairs: 43.15; rows with
-step 1 used single-precision searches):
-
-    2,500 samples, step 2, no final iterations (the default then)       44.37
-    full resolution, step 2                                             43.98
-    2,500 samples, step 2, 2 final iterations                           43.97
-    2,500 samples, step 1, 0 / 2 / 3 final iterations                   43.39 / 43.12 / 43.04
-    3,000 samples, step 1, 2 final iterations                           44.12
-
-The step decides most of the gap on these pairs (full resolution at step 2 is no better than
-sampling at step 2 with two final iterations), and the final iterations take back most of what
-sampling costs. On all 134 pairs step 2 with 1 / 2 final iterations averaged 50.06 / 49.95 (one
-run each, without pyFM), and step 1 with 3 final iterations and single-precision searches
-(``search_precision="single"``) 50.50 against pyFM's 49.77 in the same run at 0.205 × its time
-(4.9× faster): closer to pyFM on the typical pair (median difference +0.10 against +0.4; 73–78 %
-identical point-map entries against 57–60 %), but worse on the mean, which a few unstable pairs
-decide (horse15 → horse6 111.8 against pyFM's 89.2; horse5 → horse7 37.8 against 55.3).
-
-Bidirectional final iterations (tried 2026-12-15, later; every 3rd test pair, 45 pairs; mean direct
-error ×10⁻³, extra seconds per pair after the default's steps): from the default's C_12 and
-C_21 = C_12ᵀ, joint nearest neighbours between [Φ2, Φ2 C_21ᵀ] and [Φ1 C_12ᵀ, Φ1] (BCICP's step 2,
-``matching.bcicp.joint_nearest_neighbors``) and both fits, at k_final and full resolution:
-
-    the default then (no final iterations)                              43.09
-    2 plain final iterations (``final_iterations=2``)                   42.83   +0.28 s
-    1 / 2 / 3 bidirectional iterations                                  43.19 / 42.99 / 42.88
-                                                                        +0.55 / 0.91 / 1.22 s
-    2 / 3 bidirectional, maps made orthogonal and mutually inverse
-    first (``consistent_fmaps``)                                        43.50 / 43.67
-
-Bijectivity adds nothing the plain iterations do not give, at 2–4× their cost. The 2 plain
-final iterations then ran on all 134 pairs against pyFM (50.04 against 49.65; above) and became
-the default.
-
-Earlier measurements (double-precision searches, no final iterations; first 14 of 17 pairs
-spread over all classes, every 8th test pair; 17-pair means in brackets; refinement seconds
-per pair on the loaded 2-core machine, compare within a group of runs only):
-
-    full resolution, step 1 (= pyFM's zoomout_refine)   59.3 (51.2)   19.5 s
-    2,000 samples, step 1                               62.4 (53.8)    3.8 s  same run
-    2,000 samples, step 1, last 1 / 3 steps full        62.2 / 62.1    4.3 / 5.0 s  same run
-    2,000 samples, step 1, other FPS seed               62.0
-    2,000 samples, step 1, adjoint final conversion     62.8
-    2,000 / 3,000 samples in 3D, step 1                 61.5 / 60.1    4.3 / 9.7 s
-    3,000 samples, step 1 / step 2                      63.1 / 58.1    9.7 / 5.8 s
-    2,500 samples, step 2                               58.8 (50.8)    6.5 s  same run
-    2,500 samples, step 2, last 1 / 2 steps full        58.7 / 58.6 (50.7 / 50.6)   5.8 / 6.4 s
-    2,500 / 3,000 samples in 3D, step 2                 59.4 / 59.5    5.7 / 9.2 s  same run
-
-and every step at full resolution with the inverted-file search of
-``partitioned_nearest_neighbors`` instead of samples (cells = the 3D Voronoi cells of 64 or 128
-farthest points of shape 1; 8 or 16 probed) stayed within the pair-to-pair noise and was not
-faster. Sampling perturbs the trajectory of the iterations; a few pairs move by several ×10⁻³
-either way (another FPS seed moves them as much) and dominate the means.
+against pyFM's full-resolution ZoomOut and the other variants tried (docs/benchmarks.md,
+"ZoomOut variants"): within 1 % of pyFM's error at 7.7× its speed.
 
 ``energies`` (one per step, in step order, of the map C_k' each step fits, then one per final
 iteration): the orthogonality
