@@ -348,10 +348,15 @@ PARALLEL_MIN_VERTICES = 10_000
 
 
 def _prepare_task(spec: dict[str, Any]) -> dict[str, Any]:
-    """One shape in a worker process (:class:`fmap_hier.process_pool.LocalPool` task)."""
-    return {"shape": _prepare_loaded(spec["mesh"], spec["digest"], spec["options"],
-                                     cache=spec["cache"], cache_dir=spec["cache_dir"],
-                                     progress=False)}
+    """One shape in a worker process (:class:`fmap_hier.process_pool.LocalPool` task), with
+    the warnings it raised, to be raised again in the caller's process (where its filters and
+    the command line's formatting apply)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        shape = _prepare_loaded(spec["mesh"], spec["digest"], spec["options"],
+                                cache=spec["cache"], cache_dir=spec["cache_dir"],
+                                progress=False)
+    return {"shape": shape, "warnings": [(w.category, str(w.message)) for w in caught]}
 
 
 def _worker_lost(spec: dict[str, Any], reason: str) -> dict[str, Any]:
@@ -379,6 +384,8 @@ def _prepare_in_workers(todo: list, out: list, seconds: list[float], options: Sh
                     lost.append(todo[j])
                 else:
                     out[todo[j][0]] = result["shape"]
+                    for category, message in result["warnings"]:
+                        warnings.warn(message, category, stacklevel=3)
     finally:
         pool.close()
     done = [item for item in todo if out[item[0]] is not None]

@@ -64,3 +64,21 @@ def test_prepare_shapes_without_a_main_guard_falls_back_to_this_process(tmp_path
     assert done.returncode == 0, done.stderr[-2000:]
     assert "shapes 2 [10242, 10242]" in done.stdout
     assert "warned True" in done.stdout
+
+
+def test_warnings_of_shape_workers_reach_the_caller():
+    """A warning raised while a worker prepares a shape is raised again in the calling process
+    (so that its filters, ``pytest.warns`` and the command line's formatting see it)."""
+    import pytest
+    from meshes import icosphere
+
+    from fmap_hier.shape import PARALLEL_MIN_VERTICES, ShapeOptions, prepare_shapes
+    from simplify.errors import SimplificationWarning
+
+    V, F = icosphere(5)
+    assert V.shape[0] >= PARALLEL_MIN_VERTICES  # so the two shapes go to worker processes
+    with pytest.warns(SimplificationWarning, match="below 3·k") as record:
+        shapes, _ = prepare_shapes([(V, F), (V * [1.0, 1.1, 0.9], F)],
+                                   options=ShapeOptions(k=8, coarse=20), jobs=2, cache=False)
+    assert len(shapes) == 2 and all(s.simplification is not None for s in shapes)
+    assert sum("below 3·k" in str(w.message) for w in record) >= 2  # one per shape
