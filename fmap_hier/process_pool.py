@@ -48,9 +48,13 @@ class LocalPool:
     that merely shared the broken pool are done normally.
     """
 
-    def __init__(self, jobs: int, max_attempts: int = MAX_ATTEMPTS):
+    def __init__(self, jobs: int, max_attempts: int = MAX_ATTEMPTS, *,
+                 retry_alone: bool = True):
         self.jobs = jobs
         self.max_attempts = max_attempts
+        #: False: when the pool breaks, every unfinished task is failed at once (``fail``),
+        #: for callers that rather finish the work themselves than look for the culprit.
+        self.retry_alone = retry_alone
         self._pool = None
 
     def _get(self):
@@ -110,6 +114,11 @@ class LocalPool:
                 handed_out |= {futures[f] for f in not_done if f.running()}
             if broken:
                 self._discard()
+                if not self.retry_alone:
+                    for i in sorted(pending):
+                        yield i, fail(pending[i], "the worker processes stopped (killed, out "
+                                                  "of memory, crashed, or could not start)")
+                    return
                 breaks += 1
                 suspects = sorted(handed_out & set(pending))
                 if not suspects or breaks >= self.max_attempts:  # culprit unknown: all alone

@@ -352,7 +352,9 @@ def _prepare_task(spec: dict[str, Any]) -> dict[str, Any]:
     the warnings it raised, to be raised again in the caller's process (where its filters and
     the command line's formatting apply)."""
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+        warnings.simplefilter("always")  # each shape's own, even where another shape warned
+        for hidden in (DeprecationWarning, PendingDeprecationWarning):  # hidden by default
+            warnings.filterwarnings("ignore", category=hidden)
         shape = _prepare_loaded(spec["mesh"], spec["digest"], spec["options"],
                                 cache=spec["cache"], cache_dir=spec["cache_dir"],
                                 progress=False)
@@ -367,13 +369,13 @@ def _prepare_in_workers(todo: list, out: list, seconds: list[float], options: Sh
                         jobs: int, cache: bool, cache_dir: Any, progress: bool) -> list:
     """Prepare the ``todo`` shapes (index, mesh, digest, load seconds) in ``jobs`` spawned
     workers, filling ``out`` and ``seconds``; returns the items left to prepare in this
-    process: those whose worker died (a worker that kills its process is found by running
-    the tasks of a broken pool alone once) or could not start (typically a script without an
-    ``if __name__ == "__main__":`` guard, which spawned workers cannot import; warned)."""
+    process when the pool broke (a worker died, or none could start: typically a script
+    without an ``if __name__ == "__main__":`` guard, which spawned workers cannot import;
+    warned): every shape not finished by then, as before the pool was shared."""
     t0 = time.perf_counter()
     specs = [{"mesh": mesh, "digest": digest, "options": options, "cache": cache,
               "cache_dir": cache_dir} for _, mesh, digest, _ in todo]
-    pool = LocalPool(min(jobs, len(todo)), max_attempts=1)
+    pool = LocalPool(min(jobs, len(todo)), retry_alone=False)
     lost = []
     try:
         # the workers show no bars of their own (two processes would garble them)

@@ -119,9 +119,9 @@ def check_eigenpairs(name: str, evals: np.ndarray, evecs: np.ndarray,
     third when given; the first ``k`` of each when ``k`` is set (:func:`check_evals`,
     :func:`check_basis`, :func:`check_weights`), else MatchingError. ``name`` is the suffix of
     the argument names in the messages ("1", "2" or ""); ``n`` the required number of rows;
-    with ``zero_tol`` an eigenvalue below −zero_tol · max(1, max |λ|) is an error (a Laplacian's
-    are ≥ 0; the null space's round-off is tolerated). The one eigenpair check of
-    :mod:`matching` (:func:`matching.spectrum.check_spectrum` checks a ``Spectrum``)."""
+    with ``zero_tol`` an eigenvalue below −zero_tol · max |λ| is an error (a Laplacian's are
+    ≥ 0; the null space's round-off is tolerated, at any scale of the mesh). The one eigenpair
+    check of :mod:`matching` (:func:`matching.spectrum.check_spectrum` checks a ``Spectrum``)."""
     evals = check_evals(f"evals{name}", evals, k)
     evecs = check_basis(f"evecs{name}", evecs, k)
     if n is not None and evecs.shape[0] != n:
@@ -130,7 +130,8 @@ def check_eigenpairs(name: str, evals: np.ndarray, evecs: np.ndarray,
         raise MatchingError(f"evals{name} has {evals.size} values but evecs{name} has "
                             f"{evecs.shape[1]} columns; pass matching eigenpairs (e.g. "
                             f"evals[:k], evecs[:, :k])")
-    if zero_tol is not None and (evals < -zero_tol * max(1.0, np.abs(evals).max())).any():
+    scale = max(float(np.abs(evals).max()), np.finfo(float).tiny)
+    if zero_tol is not None and (evals < -zero_tol * scale).any():
         raise MatchingError(f"evals{name} must be >= 0 (Laplacian eigenvalues), found "
                             f"{evals.min():g}")
     if mass is None:

@@ -320,9 +320,10 @@ def _simplify_prereduced(V, F, n_vertices: int, working: int, *, cost: str, k: i
     pre = qem_prereduce(Vu, F, working, method=prereducer, progress=progress)
     timings["prereduce"] = pre.seconds
     if pre.note:
-        warnings.warn(f"the fast QEM pre-reduction's output was not used ({pre.note}); its "
-                      "collapses were replayed by the collapse engine instead",
-                      SimplificationWarning, stacklevel=3)
+        instead = ("its collapses were replayed by the collapse engine" if pre.method == "replay"
+                   else "the collapse engine ran alone")
+        warnings.warn(f"the fast QEM pre-reduction's output was not used ({pre.note}); "
+                      f"{instead} instead", SimplificationWarning, stacklevel=3)
     reached = pre.reached_target
     Vw, Fw = pre.vertices, pre.faces
     nw = Vw.shape[0]

@@ -73,9 +73,9 @@ class Prereduction:
         restriction: (w, n) CSR, non-negative, rows summing to 1.
         assignment: (n,) int64, the working vertex each input vertex was merged into.
         method: "fast", "replay" or "engine", the implementation that produced it.
-        note: why ``"auto"`` fell back to ``"replay"`` ("" otherwise).
+        note: why the library's own output was not used ("" otherwise).
         n_collapses, n_rejections, n_reevaluations: the engine's counters (collapses only
-            for "fast").
+            for "fast"; with "replay" a record rejected in two passes counts twice).
         n_replayed: the library's records the engine committed ("replay"; 0 otherwise).
         reached_target: False when the engine ran out of valid collapses.
         seconds: wall time.
@@ -101,7 +101,9 @@ def qem_prereduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, method: str 
     with the QEM cost. ``"engine"`` stops at exactly ``n_vertices`` (unless no valid collapse
     is left); ``"fast"`` asks for the face count a mesh of that many vertices and the input's
     Euler characteristic has (:func:`target_faces`): exact for closed meshes, approximate with
-    boundaries (at least MIN_SIZE_RATIO × ``n_vertices``, else the engine runs)."""
+    boundaries (at least MIN_SIZE_RATIO × ``n_vertices``, else ``"replay"`` runs); without
+    the library's records (the library missing, or no reduction to ask of it) ``"auto"`` and
+    ``"replay"`` run the engine alone and say why in ``note``."""
     check_prereducer(method)
     t0 = time.perf_counter()
     if method == "engine":
@@ -111,6 +113,8 @@ def qem_prereduce(V: np.ndarray, F: np.ndarray, n_vertices: int, *, method: str 
         collapses, result, note = _fast(V, F, n_vertices, check=method != "replay")
     if result is not None:
         return _finish(result, "fast", "", t0)
+    if collapses is None and method != "fast":
+        return _finish(_engine(V, F, n_vertices, progress), "engine", note, t0)
     if method == "fast":
         raise SimplificationError(
             f"the fast-simplification pre-reduction failed: {note}",

@@ -300,3 +300,22 @@ def test_a_killed_worker_process_is_replaced_and_its_task_retried(tmp_path) -> N
         pool.close()
     assert got[0] == {"value": 0} and got[2] == {"value": 2}
     assert "died 2 times" in got[1]["failed"]
+
+
+def test_local_pool_without_solo_retries_fails_every_unfinished_task_at_once(tmp_path):
+    """``retry_alone=False`` (the shape stage's pool): a broken pool hands every unfinished
+    task back through ``fail`` at once instead of rerunning them one by one."""
+    from dataset_maker import die_once_task
+
+    from fmap_hier.process_pool import LocalPool
+
+    specs = [{"value": 0, "marker": str(tmp_path / "a"), "always": True},
+             {"value": 1, "marker": str(tmp_path / "b"), "always": True}]
+    pool = LocalPool(2, retry_alone=False)
+    try:
+        got = dict(pool.map_unordered(die_once_task, specs,
+                                      lambda spec, reason: {"failed": reason}))
+    finally:
+        pool.close()
+    assert set(got) == {0, 1}
+    assert all("worker processes stopped" in r["failed"] for r in got.values())
