@@ -54,15 +54,6 @@ def _sift_down(heap, hpos, key, size, i):
 
 
 @njit(cache=True)
-def heap_build(heap, hpos, key, size):
-    """Heap of the edges 0..size-1 keyed by ``key``."""
-    for i in range(size):
-        heap[i] = i
-        hpos[i] = i
-    heap_build_from(heap, hpos, key, size)
-
-
-@njit(cache=True)
 def _heap_fix(heap, hpos, key, size, e):
     i = hpos[e]
     _sift_up(heap, hpos, key, i)

@@ -188,16 +188,13 @@ class CollapseEngine:
     def _build_queue(self) -> None:
         S = self.state
         _evaluate.evaluate_all(S, self._scratch)
-        if S.e_alive.all():
-            S.counters[kstate.C_HEAP] = S.e_uv.shape[0]
-            _heap.heap_build(S.heap, S.hpos, S.e_cost, S.e_uv.shape[0])
-        else:  # after :meth:`replay`: the live edges only
-            live = np.flatnonzero(S.e_alive)
-            S.heap[: live.size] = live
-            S.hpos[:] = -1
-            S.hpos[live] = np.arange(live.size)
-            S.counters[kstate.C_HEAP] = live.size
-            _heap.heap_build_from(S.heap, S.hpos, S.e_cost, live.size)
+        # The live edges (all of them, unless :meth:`replay` ran), in id order.
+        live = np.flatnonzero(S.e_alive)
+        S.heap[: live.size] = live
+        S.hpos[:] = -1
+        S.hpos[live] = np.arange(live.size)
+        S.counters[kstate.C_HEAP] = live.size
+        _heap.heap_build_from(S.heap, S.hpos, S.e_cost, live.size)
         self._queued = True
 
     def _grow(self) -> None:

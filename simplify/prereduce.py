@@ -132,18 +132,18 @@ def _engine(V, F, n_vertices: int, progress: bool) -> dict:
     return _engine_result(qem, qem.run(n_vertices, progress=progress, desc="pre-reduce (qem)"))
 
 
-def _replay(V, F, n_vertices: int, collapses: np.ndarray | None, progress: bool) -> dict:
+def _replay(V, F, n_vertices: int, collapses: np.ndarray, progress: bool) -> dict:
     """The library's records committed by the engine where it accepts them (passes while
     one commits REPLAY_MIN_GAIN of what is left), then its greedy queue to ``n_vertices``."""
     qem = CollapseEngine(V, F, cost="qem", placement="optimal")
     replayed = 0
-    if collapses is not None and len(collapses):
-        while qem.n_alive > n_vertices:
-            left = qem.n_alive - n_vertices
-            qem.replay(collapses, n_vertices, progress=progress, desc="pre-reduce (replay)")
-            replayed += left - (qem.n_alive - n_vertices)
-            if left - (qem.n_alive - n_vertices) < REPLAY_MIN_GAIN * left:
-                break
+    while qem.n_alive > n_vertices:
+        left = qem.n_alive - n_vertices
+        qem.replay(collapses, n_vertices, progress=progress, desc="pre-reduce (replay)")
+        gained = left - (qem.n_alive - n_vertices)
+        replayed += gained
+        if gained < REPLAY_MIN_GAIN * left:
+            break
     reached = qem.run(n_vertices, progress=progress, desc="pre-reduce (qem)")
     return dict(_engine_result(qem, reached), n_replayed=replayed)
 
