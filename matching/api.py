@@ -219,40 +219,36 @@ def match_meshes(
         orientation: use the orientation-preserving term (prevents left/right flips).
         zoomout_samples: ZoomOut's accelerated variant (Melzi et al. 2019): the iterations run on
             this many farthest-point samples of each shape's spectral embedding, the final point
-            map at full resolution. ``None`` (or meshes not larger than this) runs every step
-            at full resolution. A pair ``(s1, s2)`` of vertex index arrays gives the samples
-            explicitly (e.g. precomputed per shape; ``matching.zoomout``'s ``subsample``).
+            map at full resolution; ``None`` (or meshes not larger) runs every step at full
+            resolution; a pair ``(s1, s2)`` of vertex index arrays gives the samples explicitly.
         zoomout_final_iterations: extra full-resolution iterations at size k after the last
-            step (``matching.zoomout``'s ``final_iterations``; each one more n2 × n1 search;
-            2 by default: they take back most of what the sampled steps cost).
-        zoomout_search_precision: "single" (default) or "double": arithmetic of ZoomOut's
-            step searches (``matching.zoomout``'s ``search_precision``; the returned point
-            map is always searched in double precision).
+            step (``zoomout``'s ``final_iterations``, each one more n2 × n1 search; 2: they
+            take back most of what the sampled steps cost).
+        zoomout_search_precision: "single" or "double": arithmetic of ZoomOut's step searches
+            (``zoomout``'s ``search_precision``; the returned map is always double precision).
         zoomout_step: ZoomOut's size increase per iteration (k_init → k). ``zoomout_samples=None,
             zoomout_step=1, zoomout_final_iterations=0`` is pyFM's algorithm, up to
             single-precision near-ties in the step searches.
-        threads: BLAS threads for the whole call (threadpoolctl; ``None`` leaves the current
-            setting). One thread by default: more made these chains of mid-sized GEMMs slower.
+        threads: BLAS threads for the whole call (threadpoolctl; ``None``: as set). One by
+            default: more made these chains of mid-sized GEMMs slower.
         descriptors1, descriptors2: precomputed (n1, d) and (n2, d) descriptor matrices (e.g.
             from a cache); then ``descriptor``, ``n_descr`` and ``subsample`` are not used.
-        fmap_init: a (k_init, k_init) initial C_12 to refine instead of the descriptor-based
-            one (no descriptors are computed; e.g. a map transported from other meshes;
-            :func:`fit_initial_map` is the default init on its own).
+        fmap_init: a (k_init, k_init) initial C_12 to refine instead of :func:`fit_initial_map`'s
+            (no descriptors computed; e.g. transported from other meshes).
         p2p_init: an (n2,) initial point map 2 → 1 to refine instead (not with ``fmap_init``):
             ``"bcicp"`` and ``"pmf"`` start from the point map itself, the other refinements
             from its (k_init × k_init) functional map (``fmap_init`` of the result);
             ``"none"`` returns it unchanged.
         symmetry1: (n1,) shape 1's intrinsic self-symmetry (vertex ↦ mirror vertex;
             :func:`matching.symmetry.self_symmetry`), or None. With it the orientation is
-            searched (:mod:`matching.orientation_search`): the initial map and its
-            compositions with the symmetry are refined by ZoomOut, one is chosen by its rule,
-            and ``refine`` then starts from it (``"zoomout"``: the winner is the result).
+            searched (:mod:`matching.orientation_search`: the initial map and its compositions
+            with it refined by ZoomOut, one chosen; ``refine`` starts from it, ``"zoomout"``'s
+            result is the winner).
             ``MatchResult.orientation`` records the search.
         symmetry2: (n2,) shape 2's self-symmetry, or None (only with ``symmetry1``): the
             search then also tries, part by part, the parts where the chosen map does not
-            commute with the two symmetries, and the reverse direction's search
-            (:mod:`matching.orientation_search`), whose initial map C_21 is fitted like the
-            forward one (from the descriptors) or given as ``fmap_init_21``.
+            commute with the two symmetries, and the reverse direction's search, whose initial
+            map C_21 is fitted like the forward one or given as ``fmap_init_21``.
         fmap_init_21: the reverse direction's (k_init, k_init) initial C_21, with
             ``fmap_init`` (e.g. transported from other meshes as the forward one); without it
             and with ``fmap_init`` or ``p2p_init``, the search has no reverse candidate.
@@ -263,19 +259,23 @@ def match_meshes(
     Returns:
         :class:`MatchResult`.
     """
-    return _match(V1, F1, V2, F2, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
-                  subsample, orientation, zoomout_samples, zoomout_step,
-                  zoomout_final_iterations, zoomout_search_precision,
-                  (descriptors1, descriptors2), fmap_init, fmap_init_21, p2p_init, symmetry1,
-                  symmetry2, search_inits, threads, progress)
+    return _match(V1, F1, V2, F2, refine=refine, k=k, k_init=k_init, spectrum1=spectrum1,
+                  spectrum2=spectrum2, descriptor=descriptor, n_descr=n_descr,
+                  subsample=subsample, orientation=orientation, zoomout_samples=zoomout_samples,
+                  zoomout_step=zoomout_step, zoomout_final_iterations=zoomout_final_iterations,
+                  zoomout_search_precision=zoomout_search_precision,
+                  given=(descriptors1, descriptors2), fmap_init=fmap_init,
+                  fmap_init_21=fmap_init_21, p2p_init=p2p_init, symmetry1=symmetry1,
+                  symmetry2=symmetry2, search_inits=search_inits, threads=threads,
+                  progress=progress)
 
 
-def _match(V1, F1, V2, F2, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
+def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
            zoomout_search_precision, given, fmap_init, fmap_init_21, p2p_init, symmetry1,
            symmetry2, search_inits, threads, progress) -> MatchResult:
-    """:func:`match_meshes`, its arguments in its order (with ``given`` = (descriptors1,
-    descriptors2)), within the BLAS thread limit ``threads``."""
+    """:func:`match_meshes` (``given`` = (descriptors1, descriptors2)), within the BLAS thread
+    limit ``threads``."""
     with blas_threads(threads):  # checks threads (a positive integer or None)
         t_start = time.perf_counter()
         _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision)
