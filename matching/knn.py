@@ -234,9 +234,7 @@ def _probe_cells(query, reference, dense, counts, n_probe, *, two_level
     queries the ranking used (q, d), the centre (d,) they were shifted by or None). With
     ``two_level`` the ranking is in float32 on points centred at the reference mean."""
     m = counts.size
-    centroids = np.zeros((m, reference.shape[1]))
-    np.add.at(centroids, dense, reference)
-    centroids /= counts[:, None]
+    centroids = _label_means(reference, dense, counts)
     n_probe = int(min(n_probe, m))
     probes = np.empty((query.shape[0], n_probe), dtype=np.int64)  # distinct cells per row
     ranking = query
@@ -267,7 +265,6 @@ def _two_level_search(query, ranking, centre, reference, dense, probes, subcells
     labels, and each query's probed cells ``probes`` (q, P) given; sub-cells are ranked with
     ``ranking``, the float32 queries centred at ``centre``; ``subcells`` = (dense sub-cell
     labels (r,), the cell of each sub-cell), checked nested)."""
-    r = reference.shape[0]
     m = int(dense.max()) + 1
     sub, parent = subcells
     ms = parent.size
@@ -278,8 +275,7 @@ def _two_level_search(query, ranking, centre, reference, dense, probes, subcells
     sub = renumber[sub]
     parent = parent[by_parent]
     sub_count = np.bincount(sub, minlength=ms)
-    members = sp.csr_matrix((np.ones(r), (sub, np.arange(r))), shape=(ms, r))
-    centroids = ((members @ reference) / sub_count[:, None] - centre).astype(np.float32)
+    centroids = (_label_means(reference, sub, sub_count) - centre).astype(np.float32)
     cen_sq = np.einsum("ij,ij->i", centroids, centroids)
     first_sub = np.searchsorted(parent, np.arange(m + 1))  # sub-cells of c: first[c]..first[c+1]
     width = int(np.diff(first_sub).max())
@@ -326,6 +322,15 @@ def _two_level_search(query, ranking, centre, reference, dense, probes, subcells
         local = _scan_cells(query[start:stop], sorted_ref, ref_sq, sub_start, sub_probe)
         out[start:stop] = order[local]
     return out
+
+
+def _label_means(points: np.ndarray, labels: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(m, d) mean of the rows of ``points`` (r, d) that carry each dense label of ``labels``
+    (r,) in range(m), ``counts`` (m,) rows each: one sparse product, which sums each label's
+    rows in row order (as an accumulation would) at BLAS-like speed."""
+    r = points.shape[0]
+    members = sp.csr_matrix((np.ones(r), (labels, np.arange(r))), shape=(counts.size, r))
+    return (members @ points) / counts[:, None]
 
 
 @njit(cache=True)
