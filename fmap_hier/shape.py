@@ -28,6 +28,7 @@ import numpy as np
 
 from fmap_hier import cache as shape_cache
 from fmap_hier.errors import InsufficientMemoryError
+from fmap_hier.lift import restrict_fmap
 from fmap_hier.memory import check_shape_memory
 from fmap_hier.process_pool import LocalPool
 from fmap_hier.shape_data import (  # noqa: F401  (re-exported: their historic home)
@@ -46,8 +47,9 @@ from fmap_hier.shape_data import (  # noqa: F401  (re-exported: their historic h
 )
 from matching.api import initial_map_terms
 from matching.descriptors import descriptors
+from matching.fmap_terms import DescriptorTerms
 from matching.spectrum import Spectrum, mesh_spectrum
-from matching.symmetry import self_symmetry
+from matching.symmetry import SelfSymmetry, reversing_fits, self_symmetry
 from matching.zoomout import farthest_point_sampling, voronoi_masses
 from simplify import mesh_io  # its readers looked up at call time: tests stand in for them
 from simplify.api import simplify_mesh
@@ -222,12 +224,6 @@ def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name:
         descr = descriptors(matched.evals, matched.evecs, matched.mass, kind=options.descriptor,
                             n_descr=options.n_descr, subsample=options.descr_subsample)
         timings["descriptors"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
-        symmetry = self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
-                                 k_init=min(SYMMETRY_K_INIT, matched.evals.size),
-                                 threads=FINE_INIT_THREADS)
-        timings["symmetry"] = time.perf_counter() - t0
         samples = sample_masses = None
         if n > FINE_SAMPLES_COUNT and fine.evecs.shape[1] >= FINE_SAMPLES_DIM:
             t0 = time.perf_counter()
@@ -242,6 +238,9 @@ def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name:
                                       n_descr=options.n_descr, subsample=options.descr_subsample,
                                       threads=FINE_INIT_THREADS)
             timings["init_terms"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        symmetry = _self_symmetry(V, F, fine, simp, matched, descr, terms)
+        timings["symmetry"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return PreparedShape(name=name, vertices=V, faces=F, mesh_hash=digest, options=options,
                          key=shape_key(digest, options), scale=scale, fine=fine,
@@ -249,6 +248,24 @@ def _compute_shape(V: np.ndarray, F: np.ndarray, options: ShapeOptions, *, name:
                          timings=timings, from_cache=False, fine_samples=samples,
                          fine_sample_masses=sample_masses,
                          init_terms=terms, symmetry=symmetry)
+
+
+def _self_symmetry(V: np.ndarray, F: np.ndarray, fine: Spectrum, simp: Simplification | None,
+                   matched: Spectrum, descr: np.ndarray, terms: DescriptorTerms | None
+                   ) -> SelfSymmetry | None:
+    """The shape's self-symmetry on the mesh the pair stage matches (the proxy, else the fine
+    mesh), refined there. With a proxy and the fine init's terms, its reversing maps are fitted
+    on the fine mesh and restricted to the proxy, as the pair's initial map is: on TOSCA-5K the
+    proxy's own fits left a limb mapped onto itself on most shapes (docs/benchmarks.md)."""
+    k_sym = min(SYMMETRY_K_INIT, matched.evals.size)
+    Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
+    starts = None
+    if simp is not None and terms is not None and terms.orientation is not None:
+        with blas_threads(FINE_INIT_THREADS):
+            starts = [restrict_fmap(C, simp.fmap, simp.fmap, size=(k_sym, k_sym))
+                      for C in reversing_fits(terms, fine.evals, fine.evecs, fine.mass)]
+    return self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
+                         k_init=k_sym, threads=FINE_INIT_THREADS, starts=starts)
 
 
 def _without_fine_basis(s: Simplification) -> Simplification:

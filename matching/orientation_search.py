@@ -16,19 +16,19 @@ its functional map) the search refines, with the caller's refinement (ZoomOut, s
 With the target's symmetry S2 too, the chosen map is then tested part by part: where it does
 not commute with the two symmetries (:func:`matching.symmetry.commutation_regions`: one part
 sent to its mirror image, its partner not), each such part alone is sent through S1 and refined
-(``commuted part r.i``); a candidate that beats the chosen map on both tests below replaces it
+(``commuted part r.i``); a candidate that beats the chosen map by the rule below replaces it
 (the lowest residual of those), up to :data:`COMMUTATION_ROUNDS` times.
 
 Other initial maps of the same direction (``alternatives``; the pipeline's is the 14 × 14 fit
 next to the 20 × 20 one) get the same search each, and their chosen point maps, refined from
 their k × k functional maps, are candidates ``init <k>×<k>`` that replace the chosen map when
-they beat it on both tests: a descriptor fit's basin depends on its size (docs/benchmarks.md).
+they beat it by that rule: a descriptor fit's basin depends on its size (docs/benchmarks.md).
 
 Last, with the reverse direction's initial map C0' (k × k, shape 2 → shape 1) and its refinement
 as well, the whole search runs in the reverse direction (S2 as the source's symmetry), and its
 chosen point map, read back as a map 1 → 2 (the transpose of its functional map, which for a
 near-isometry is its inverse) and refined, is the candidate ``reverse``; it replaces the chosen
-map when it beats it on both tests. The two directions' initial maps are fitted separately and
+map when it beats it. The two directions' initial maps are fitted separately and
 land in different basins as often as not: of the 17 TOSCA-5K pairs still flipped after the steps
 above, the reverse direction was right on 8 (docs/benchmarks.md).
 
@@ -44,13 +44,16 @@ The choice uses two ground-truth-free tests, each for what it can see:
    is higher than a consistent map's, while a map and its global mirror image have the same
    residual (which is why the orientation test comes first).
 
-A direct-class fitted map is kept unless candidates beat it on *both* tests (a higher score
-and a lower residual); then the one of those with the lowest residual wins. Each test alone
-can be fooled (the residual also favours maps that are smooth but wrong elsewhere: choosing the
-lowest residual outright made 25 of the 134 TOSCA-5K pairs worse for 27 better,
-docs/benchmarks.md), a candidate better on both is better by every measure the search has.
-When the fitted map is a mirror image, the direct-class candidate with the lowest residual
-wins.
+So the orientation test sorts candidates into the two classes and the residual ranks them
+within the direct one: the direct-class candidate (score ≥ ½) with the lowest residual wins,
+and a later candidate replaces the chosen one when it is of the direct class with a lower
+residual. Within a class the orientation score differs by noise: on the 600-vertex proxies of
+TOSCA horse15 → horse5 the right map scored 0.893 and a partially mirrored one 0.906. A rule
+that also asked for a higher score (the earlier one: a candidate had to beat the fitted map on
+both tests) kept partial flips that the residual saw (on the 134 TOSCA-5K pairs, every
+candidate of the search carried to the fine map: mean error 0.0291 and 9 flipped with that
+rule, 0.0256 and 6 with this one, 0.0246 and 5 for the best candidate per pair;
+docs/benchmarks.md). When no candidate is of the direct class, the best score wins.
 
 The record (every candidate's score and residual, the choice, the reversed share before and
 after, the repaired share) goes with the result. When the choice is the fitted map, the
@@ -262,23 +265,19 @@ def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray
 
 def _beats(name: str, choice: str, scores: dict[str, float],
            residuals: dict[str, float]) -> bool:
-    """Whether candidate ``name`` replaces the chosen one: better on both tests."""
-    return scores[name] > scores[choice] and residuals[name] < residuals[choice]
+    """Whether candidate ``name`` replaces the chosen one: of the direct class, and the chosen
+    one is not or has a higher residual."""
+    if not scores[name] >= MIN_DIRECT_SCORE:
+        return False
+    return not scores[choice] >= MIN_DIRECT_SCORE or residuals[name] < residuals[choice]
 
 
 def _choose(scores: dict[str, float], residuals: dict[str, float]) -> str:
-    """The module docstring's rule (the first candidate is the fitted map): a direct-class
-    fitted map stays unless candidates have both a higher score and a lower residual (then the
-    lowest residual among those); a mirror-image fitted map gives way to the direct-class
-    candidate with the lowest residual; when no candidate is of the direct class, the best
-    score (ties keep the earlier candidate)."""
-    fitted = next(iter(scores))
+    """The module docstring's rule: the direct-class candidate with the lowest residual (ties
+    keep the earlier candidate); when no candidate is of the direct class, the best score."""
     direct = [name for name, s in scores.items() if s >= MIN_DIRECT_SCORE]
     if not direct:
         return _best(scores)
-    if fitted in direct:
-        direct = [name for name in direct
-                  if name == fitted or _beats(name, fitted, scores, residuals)]
     return min(direct, key=lambda name: residuals[name])
 
 

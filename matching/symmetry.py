@@ -20,7 +20,11 @@ Self-symmetry
     shape to itself, an involution (S∘S = id). It is fitted like any functional map (descriptor
     preservation, Laplacian commutativity) from the shape to itself with the orientation term's
     reversing sign (:func:`matching.fmap_solve.fit_fmap`, ``orient_reversing=True``), which
-    rules out the identity, then refined by ZoomOut. It is accepted only when it behaves like a
+    rules out the identity, then refined by ZoomOut. On a coarse mesh (a proxy) the reversing
+    fits are better made on the finer mesh of the same shape and carried over
+    (:func:`reversing_fits`, ``self_symmetry(starts=)``): the orientation term of a 600-vertex
+    proxy tells the mirror from the identity poorly, and its fits leave limbs mapped onto
+    themselves. It is accepted only when it behaves like a
     symmetry: it reverses the orientation of most of the surface (score ≤ ½), is close to an
     involution (S(S(x)) lands nearer to x than half the distance S moves points) and keeps the
     intrinsic descriptors (residual ≤ ¼ of an arbitrary map's). A shape without such a symmetry
@@ -40,6 +44,7 @@ Repair
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,9 +52,16 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from matching.errors import MatchingError, MirroredMapWarning
-from matching.fmap_solve import fit_fmap
+from matching.fmap_solve import fit_fmap, fit_fmap_from_terms
+from matching.fmap_terms import DescriptorTerms
 from matching.orientation import face_normals_and_areas, image_orientation, vertex_normals
-from matching.validation import check_count, check_matrix, check_mesh, check_point_map
+from matching.validation import (
+    check_count,
+    check_fmap,
+    check_matrix,
+    check_mesh,
+    check_point_map,
+)
 from matching.zoomout import zoomout
 from simplify.operators import edge_adjacency, vertex_masses
 
@@ -62,6 +74,7 @@ __all__ = [
     "flip_regions",
     "mirrored_regions",
     "orientation_score",
+    "reversing_fits",
     "self_symmetry",
     "symmetry_quality",
 ]
@@ -197,14 +210,38 @@ def symmetry_quality(V: np.ndarray, F: np.ndarray, p2p: np.ndarray, descr: np.nd
 SYMMETRY_ORIENT_RATIOS = (0.1, 0.5, 2.0)
 
 
+def reversing_fits(terms: DescriptorTerms, evals: np.ndarray, evecs: np.ndarray,
+                   mass: np.ndarray, *, threads: int | None = 1) -> list[np.ndarray]:
+    """The reversing maps that :func:`self_symmetry` fits, one per ρ of
+    :data:`SYMMETRY_ORIENT_RATIOS`, from a mesh's precomputed terms
+    (:func:`matching.fmap_terms.descriptor_terms` with orientation operators, e.g. the fine
+    init's): a list of (k, k) C_S, k = ``terms.k``, in that mesh's basis.
+
+    Args:
+        terms: the mesh's terms; they must hold the orientation operators (the term that
+            rules out the identity).
+        evals: (≥k,), evecs: (n, ≥k) M-orthonormal eigenpairs at unit area, mass: (n,).
+        threads: BLAS threads of the fits (None: unchanged).
+    """
+    if terms.orientation is None:
+        raise MatchingError("a reversing fit needs the orientation operators (the term that "
+                            "rules out the identity), and these terms hold none: compute the "
+                            "terms with the orientation term")
+    return [fit_fmap_from_terms(terms, terms, evals, evecs, mass, evals, evecs, mass,
+                                orient_reversing=True, orient_ratio=ratio,
+                                threads=threads).fmap_12
+            for ratio in SYMMETRY_ORIENT_RATIOS]
+
+
 def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.ndarray,
                   mass: np.ndarray, descr: np.ndarray, *, k_init: int = 20,
-                  k_final: int | None = None, threads: int | None = 1) -> SelfSymmetry | None:
+                  k_final: int | None = None, threads: int | None = 1,
+                  starts: Sequence[np.ndarray] | None = None) -> SelfSymmetry | None:
     """The shape's intrinsic orientation-reversing symmetry (module docstring), or None.
 
-    One reversing fit per ρ of :data:`SYMMETRY_ORIENT_RATIOS`, each refined by ZoomOut; the
-    accepted candidate (:attr:`SelfSymmetry.accepted`) with the lowest score + involution
-    ratio wins.
+    One reversing fit per ρ of :data:`SYMMETRY_ORIENT_RATIOS` (or the given ``starts``), each
+    refined by ZoomOut; the accepted candidate (:attr:`SelfSymmetry.accepted`) with the lowest
+    score + involution ratio wins.
 
     Args:
         V: (n, 3), F: (f, 3) the mesh, consistently oriented.
@@ -216,6 +253,11 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
             a smooth map, and higher frequencies pull the map back towards the identity, which
             fits them exactly).
         threads: BLAS threads of the fits (None: unchanged).
+        starts: (k_init, k_init) reversing maps C_S (this mesh's bases) to refine instead of
+            fitting them here, e.g. fitted on a finer mesh of the same shape and carried over
+            (:func:`reversing_fits`): on a coarse mesh the orientation term tells a mirror from
+            the identity poorly, and a fit there leaves limbs mapped onto themselves
+            (docs/benchmarks.md).
 
     Returns:
         :class:`SelfSymmetry` of the winner, or None when no candidate is accepted.
@@ -227,12 +269,17 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
     k_init = check_count("k_init", k_init, 2, k_avail)
     k_final = (min(k_avail, 40) if k_final is None
                else check_count("k_final", k_final, k_init, k_avail))
+    if starts is None:
+        starts = [fit_fmap(descr, descr, evals, evecs, mass, evals, evecs, mass, k1=k_init,
+                           k2=k_init, orient_reversing=True, orient_ratio=ratio, V1=V, F1=F,
+                           V2=V, F2=F, threads=threads).fmap_12
+                  for ratio in SYMMETRY_ORIENT_RATIOS]
+    else:
+        starts = [check_fmap(C, name=f"starts[{i}]", shape=(k_init, k_init))
+                  for i, C in enumerate(starts)]
     best, best_cost = None, np.inf
-    for ratio in SYMMETRY_ORIENT_RATIOS:
-        fit = fit_fmap(descr, descr, evals, evecs, mass, evals, evecs, mass, k1=k_init,
-                       k2=k_init, orient_reversing=True, orient_ratio=ratio, V1=V, F1=F, V2=V,
-                       F2=F, threads=threads)
-        refined = zoomout(fit.fmap_12, evecs, evecs, mass, k_final=k_final, step=2,
+    for start in starts:
+        refined = zoomout(start, evecs, evecs, mass, k_final=k_final, step=2,
                           subsample=None if n <= 2500 else 2500)
         quality = symmetry_quality(V, F, refined.p2p_21, descr, mass)
         cost = quality.score + quality.involution_error / max(quality.displacement, 1e-300)

@@ -16,10 +16,19 @@ with the higher fine orientation score is the one with the lower geodesic error 
 in all), and the scores of correct and mirrored maps. Shapes come from (and go to) the shape
 cache ``--cache-dir``. One BLAS thread.
 
+``--symmetries``: for every shape of the data folder with a mirrored truth
+(``corres/NAME.sym.vts``), the cached self-symmetry (``PreparedShape.symmetry``, on the proxy)
+against that truth: at ``--evaluated`` seeded truth points x, the geodesic distance on the fine
+mesh (over sqrt(area)) from the true mirror point to the symmetry's image of x (the proxy
+vertex of x sent through the symmetry, read back at its representative fine vertex); per
+class, the mean distance, the share of points farther than 0.15 (a limb or a side mapped
+wrongly, typically onto itself) and the number of shapes with more than 10 % of such points.
+
 Examples::
 
     python scripts/bench_orientation.py --runs /tmp/runs/hier_sym /tmp/runs/hier_nosym
     python scripts/bench_orientation.py --classify --cache-dir /tmp/runs/cache --markdown
+    python scripts/bench_orientation.py --symmetries --cache-dir /tmp/runs/cache --markdown
 """
 
 from __future__ import annotations
@@ -132,10 +141,47 @@ def classify(args: argparse.Namespace) -> None:
                        "lower score"], args.markdown))
 
 
+def symmetries(args: argparse.Namespace) -> None:
+    from fmap_hier.shape import prepare_shape
+    from matching.evaluation import read_vts
+    from matching.geodesics import geodesic_distance_blocks
+
+    data = Path(args.data)
+    names = sorted(p.name[: -len(".sym.vts")] for p in (data / "corres").glob("*.sym.vts")
+                   if (data / f"{p.name[: -len('.sym.vts')]}.off").is_file())
+    groups: dict[str, list[tuple[float, float]]] = {}
+    for name in names:
+        x = prepare_shape(data / f"{name}.off", cache_dir=args.cache_dir)
+        if x.symmetry is None or x.simplification is None:
+            print(f"{name}: {'no self-symmetry' if x.symmetry is None else 'no proxy'}; skipped")
+            continue
+        truth = read_vts(data / "corres" / f"{name}.vts")
+        mirrored = read_vts(data / "corres" / f"{name}.sym.vts")
+        keep = np.random.default_rng(0).choice(truth.size, min(args.evaluated, truth.size),
+                                               replace=False)
+        truth, mirrored = truth[keep], mirrored[keep]
+        image = x.proxy_representatives()[x.symmetry.p2p[x.simplification.assignment[truth]]]
+        distances = np.concatenate([d[np.arange(d.shape[0]), image[start:start + d.shape[0]]]
+                                    for start, d in geodesic_distance_blocks(
+                                        x.unit_vertices, x.faces, mirrored, block=256)])
+        groups.setdefault(shape_class(name), []).append(
+            (float(distances.mean()), float(np.mean(distances > 0.15))))
+        print(f"{name}: mean {distances.mean():.3f}, beyond 0.15: {np.mean(distances > 0.15):.2f}",
+              flush=True)
+    groups["all"] = [v for vs in groups.values() for v in vs]
+    rows = [[cls, str(len(v)), f"{np.mean([a for a, _ in v]):.3f}",
+             f"{np.mean([b for _, b in v]):.3f}", str(sum(b > 0.1 for _, b in v))]
+            for cls, v in groups.items()]
+    print(table(rows, ["class", "shapes", "mean distance", "share beyond 0.15",
+                       "shapes beyond 10 %"], args.markdown))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", nargs="+", type=Path, help="results folders of fmap-hier run")
     p.add_argument("--classify", action="store_true", help="the classifier benchmark")
+    p.add_argument("--symmetries", action="store_true",
+                   help="the cached self-symmetries against the mirrored truth")
     p.add_argument("--data", default=str(DEFAULT_DATA), help="TOSCA-5K folder")
     p.add_argument("--pairs", help="pairs file (default: DATA/test_pairs.txt)")
     p.add_argument("--cache-dir", help="shape cache (default: fmap-hier's)")
@@ -146,8 +192,8 @@ def main() -> None:
                         "to rank two maps whose errors differ ~10x)")
     p.add_argument("--markdown", action="store_true", help="markdown tables")
     args = p.parse_args()
-    if not args.runs and not args.classify:
-        p.error("give --runs DIR ... and/or --classify")
+    if not args.runs and not args.classify and not args.symmetries:
+        p.error("give --runs DIR ..., --classify and/or --symmetries")
     if args.runs:
         summarise_runs(args.runs, args.markdown)
     if args.classify:
@@ -155,6 +201,11 @@ def main() -> None:
             raise SystemExit(f"no data at {args.data}; pass --data")
         with threadpool_limits(1):
             classify(args)
+    if args.symmetries:
+        if not Path(args.data).is_dir():
+            raise SystemExit(f"no data at {args.data}; pass --data")
+        with threadpool_limits(1):
+            symmetries(args)
 
 
 if __name__ == "__main__":

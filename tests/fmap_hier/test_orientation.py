@@ -49,6 +49,47 @@ def test_each_shape_carries_its_symmetry_and_the_cache_keeps_it(prepared, creatu
     assert again.symmetry.descriptor_residual == x.symmetry.descriptor_residual
 
 
+def test_the_proxys_symmetry_maps_each_proxy_vertex_near_its_mirror(prepared, creatures):
+    """Fitted on the fine mesh and carried to the proxy (shape._self_symmetry): each proxy
+    vertex goes where the exact mirror sends the fine vertices merged into it."""
+    x, _, _ = prepared
+    (V, _), _, mirror = creatures
+    U = x.unit_vertices
+    reps = x.proxy_representatives()
+    images = reps[x.symmetry.p2p]  # a fine vertex in each image cell
+    error = np.linalg.norm(U[images] - U[mirror[reps]], axis=1)
+    # mean and largest distance from the true mirror image, against the proxy's mean edge
+    s = x.simplification
+    edges = np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]])
+    edge = np.linalg.norm(U[reps[edges[:, 0]]] - U[reps[edges[:, 1]]], axis=1).mean()
+    assert error.mean() < 0.5 * edge and error.max() < 3 * edge
+
+
+def test_the_proxys_symmetry_starts_from_reversing_fits_on_the_fine_mesh(creatures,
+                                                                       monkeypatch):
+    from fmap_hier import shape as shape_module
+    from fmap_hier.lift import restrict_fmap
+    from matching.symmetry import reversing_fits
+
+    seen = {}
+    real = shape_module.self_symmetry
+
+    def spy(*args, **kwargs):
+        seen["starts"] = kwargs["starts"]
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(shape_module, "self_symmetry", spy)
+    x = prepare_shape(creatures[0], cache=False, **SHAPE)
+    fits = reversing_fits(x.init_terms, x.fine.evals, x.fine.evecs, x.fine.mass)
+    assert len(seen["starts"]) == len(fits)
+    for start, fit in zip(seen["starts"], fits, strict=True):
+        np.testing.assert_allclose(
+            start, restrict_fmap(fit, x.simplification.fmap, x.simplification.fmap,
+                                 size=(20, 20)), rtol=0, atol=1e-12)
+    direct = prepare_shape(creatures[0], cache=False, k=40, coarse=0)
+    assert direct.symmetry is not None and seen["starts"] is None  # fitted on the fine mesh
+
+
 def test_a_bad_stored_symmetry_makes_the_file_a_miss(creatures, tmp_path):
     x = prepare_shape(creatures[0], cache_dir=tmp_path, **SHAPE)
     (path,) = tmp_path.glob("*.h5")
