@@ -261,9 +261,9 @@ def _self_symmetry(V: np.ndarray, F: np.ndarray, fine: Spectrum, simp: Simplific
     Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
     starts = None
     if simp is not None and terms is not None and terms.orientation is not None:
-        with blas_threads(FINE_INIT_THREADS):
-            starts = [restrict_fmap(C, simp.fmap, simp.fmap, size=(k_sym, k_sym))
-                      for C in reversing_fits(terms, fine.evals, fine.evecs, fine.mass)]
+        starts = [restrict_fmap(C, simp.fmap, simp.fmap, size=(k_sym, k_sym))
+                  for C in reversing_fits(terms, fine.evals, fine.evecs, fine.mass,
+                                          threads=FINE_INIT_THREADS)]
     return self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
                          k_init=k_sym, threads=FINE_INIT_THREADS, starts=starts)
 

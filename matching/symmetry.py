@@ -52,8 +52,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from matching.errors import MatchingError, MirroredMapWarning
-from matching.fmap_solve import fit_fmap, fit_fmap_from_terms
-from matching.fmap_terms import DescriptorTerms
+from matching.fmap_solve import fit_fmap_from_terms
+from matching.fmap_terms import DescriptorTerms, descriptor_terms
 from matching.orientation import face_normals_and_areas, image_orientation, vertex_normals
 from matching.validation import (
     check_count,
@@ -64,6 +64,7 @@ from matching.validation import (
 )
 from matching.zoomout import zoomout
 from simplify.operators import edge_adjacency, vertex_masses
+from simplify.threads import blas_threads
 
 __all__ = [
     "SUSPECT_SCORE",
@@ -270,10 +271,10 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
     k_final = (min(k_avail, 40) if k_final is None
                else check_count("k_final", k_final, k_init, k_avail))
     if starts is None:
-        starts = [fit_fmap(descr, descr, evals, evecs, mass, evals, evecs, mass, k1=k_init,
-                           k2=k_init, orient_reversing=True, orient_ratio=ratio, V1=V, F1=F,
-                           V2=V, F2=F, threads=threads).fmap_12
-                  for ratio in SYMMETRY_ORIENT_RATIOS]
+        # one shape's terms serve both sides of every fit (fit_fmap would build them twice a fit)
+        with blas_threads(threads):
+            terms = descriptor_terms(descr, evecs, mass, k=k_init, V=V, F=F)
+        starts = reversing_fits(terms, evals, evecs, mass, threads=threads)
     else:
         starts = [check_fmap(C, name=f"starts[{i}]", shape=(k_init, k_init))
                   for i, C in enumerate(starts)]
