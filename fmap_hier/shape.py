@@ -49,7 +49,7 @@ from matching.api import initial_map_terms
 from matching.descriptors import descriptors
 from matching.fmap_terms import DescriptorTerms
 from matching.spectrum import Spectrum, mesh_spectrum
-from matching.symmetry import SelfSymmetry, reversing_fits, self_symmetry
+from matching.symmetry import SelfSymmetry, reversing_fits, self_symmetry, sign_starts
 from matching.zoomout import farthest_point_sampling, voronoi_masses
 from simplify import mesh_io  # its readers looked up at call time: tests stand in for them
 from simplify.api import simplify_mesh
@@ -254,9 +254,10 @@ def _self_symmetry(V: np.ndarray, F: np.ndarray, fine: Spectrum, simp: Simplific
                    matched: Spectrum, descr: np.ndarray, terms: DescriptorTerms | None
                    ) -> SelfSymmetry | None:
     """The shape's self-symmetry on the mesh the pair stage matches (the proxy, else the fine
-    mesh), refined there. With a proxy and the fine init's terms, its reversing maps are fitted
-    on the fine mesh and restricted to the proxy, as the pair's initial map is: on TOSCA-5K the
-    proxy's own fits left a limb mapped onto itself on most shapes (docs/benchmarks.md)."""
+    mesh), refined there. With a proxy and the fine init's terms, its starts (the reversing fits
+    and the parity starts) are made on the fine mesh and restricted to the proxy, as the pair's
+    initial map is: on TOSCA-5K the proxy's own fits left a limb mapped onto itself on most
+    shapes (docs/benchmarks.md)."""
     k_sym = min(SYMMETRY_K_INIT, matched.evals.size)
     Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
     starts = None
@@ -264,6 +265,8 @@ def _self_symmetry(V: np.ndarray, F: np.ndarray, fine: Spectrum, simp: Simplific
         starts = [restrict_fmap(C, simp.fmap, simp.fmap, size=(k_sym, k_sym))
                   for C in reversing_fits(terms, fine.evals, fine.evecs, fine.mass,
                                           threads=FINE_INIT_THREADS)]
+        starts += [restrict_fmap(C, simp.fmap, simp.fmap, size=(min(len(C), k_sym),) * 2)
+                   for C in sign_starts(terms.coefficients, fine.evals)]
     return self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
                          k_init=k_sym, threads=FINE_INIT_THREADS, starts=starts)
 

@@ -31,7 +31,7 @@ __all__ = ["FINE_INIT_K", "FINE_INIT_THREADS", "FINE_SAMPLES_COUNT", "FINE_SAMPL
 #: files are then recomputed, never trusted. (That includes the fine-init terms: a change to
 #: the descriptors, ``orientation_operators``, ``multiplicative_operators`` or the descriptor
 #: normalisation of ``matching`` must bump it.)
-PIPELINE_VERSION = 7  # 7: self-symmetries of proxies fitted on the fine mesh
+PIPELINE_VERSION = 8  # 8: self-symmetries from parity starts too, ranked by the residual
 
 #: ZoomOut's farthest-point samples of the fine mesh are drawn once per shape for the pair
 #: stage's defaults (``PairOptions``: a k_lift = k_init = 20 start, 2,500 samples, seed 0):

@@ -20,7 +20,7 @@ from matching.validation import check_basis, check_fmap, check_point_map, check_
 
 # check_point_map lives in matching.validation with the other validators; it is also imported
 # from here, where the point-map conventions are defined.
-__all__ = ["check_point_map", "fmap_to_p2p", "p2p_to_fmap"]
+__all__ = ["check_point_map", "fmap_to_p2p", "p2p_to_fmap", "spectral_residual"]
 
 
 def p2p_to_fmap(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
@@ -79,3 +79,16 @@ def fmap_to_p2p(fmap_12: np.ndarray, basis1: np.ndarray, basis2: np.ndarray, *,
                                              n_subprobe=n_subprobe)
     return nearest_neighbors(basis2, basis1 @ fmap_12.T, precision=precision)
 
+
+def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
+                      mass2: np.ndarray) -> float:
+    """‖Φ2 C − Φ1[p2p]‖²_{M2} with C = Φ2ᵀ M2 Φ1[p2p] (k2 × k1): how far the point map is from
+    a map of the k-dimensional bases (0: every image row lies in the span; unit-area bases).
+
+    Args:
+        p2p_21: (n2,) into shape 1. basis1: (n1, k1), basis2: (n2, k2) M-orthonormal.
+        mass2: (n2,) lumped masses of shape 2.
+    """
+    C = p2p_to_fmap(p2p_21, basis1, basis2, mass2)
+    R = basis2 @ C - basis1[p2p_21]
+    return float(mass2 @ np.einsum("ij,ij->i", R, R))

@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from matching.conversions import p2p_to_fmap
+from matching.conversions import p2p_to_fmap, spectral_residual
 from matching.symmetry import (
     commutation_regions,
     flip_regions,
@@ -247,20 +247,6 @@ def _commutation_rounds(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: n
             break
         choice = min(better, key=lambda name: residuals[name])
     return choice
-
-
-def spectral_residual(p2p_21: np.ndarray, basis1: np.ndarray, basis2: np.ndarray,
-                      mass2: np.ndarray) -> float:
-    """‖Φ2 C − Φ1[p2p]‖²_{M2} with C = Φ2ᵀ M2 Φ1[p2p] (k2 × k1): how far the point map is from
-    a map of the k-dimensional bases (0: every image row lies in the span; unit-area bases).
-
-    Args:
-        p2p_21: (n2,) into shape 1. basis1: (n1, k1), basis2: (n2, k2) M-orthonormal.
-        mass2: (n2,) lumped masses of shape 2.
-    """
-    C = p2p_to_fmap(p2p_21, basis1, basis2, mass2)
-    R = basis2 @ C - basis1[p2p_21]
-    return float(mass2 @ np.einsum("ij,ij->i", R, R))
 
 
 def _beats(name: str, choice: str, scores: dict[str, float],

@@ -24,7 +24,13 @@ Self-symmetry
     fits are better made on the finer mesh of the same shape and carried over
     (:func:`reversing_fits`, ``self_symmetry(starts=)``): the orientation term of a 600-vertex
     proxy tells the mirror from the identity poorly, and its fits leave limbs mapped onto
-    themselves. It is accepted only when it behaves like a
+    themselves. Beside the fits, the parity of the leading eigenfunctions gives diagonal starts
+    (:func:`sign_starts`): an isometric symmetry changes the sign of the odd eigenfunctions,
+    which intrinsic descriptors do not see; these are what finds the symmetry of most TOSCA
+    people, whose fits mirror a limb or nothing (docs/benchmarks.md). Of the refined
+    candidates that behave like a symmetry, the one with the lowest spectral residual
+    (:func:`matching.conversions.spectral_residual`: the most nearly band-limited map, as
+    an isometry is) wins. It is accepted only when it behaves like a
     symmetry: it reverses the orientation of most of the surface (score ≤ ½), is close to an
     involution (S(S(x)) lands nearer to x than half the distance S moves points) and keeps the
     intrinsic descriptors (residual ≤ ¼ of an arbitrary map's). A shape without such a symmetry
@@ -51,6 +57,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from matching.conversions import spectral_residual
 from matching.errors import MatchingError, MirroredMapWarning
 from matching.fmap_solve import fit_fmap_from_terms
 from matching.fmap_terms import DescriptorTerms, descriptor_terms
@@ -77,6 +84,7 @@ __all__ = [
     "orientation_score",
     "reversing_fits",
     "self_symmetry",
+    "sign_starts",
     "symmetry_quality",
 ]
 
@@ -234,31 +242,85 @@ def reversing_fits(terms: DescriptorTerms, evals: np.ndarray, evecs: np.ndarray,
             for ratio in SYMMETRY_ORIENT_RATIOS]
 
 
+#: Relative gap (λ_i − λ_{i−1}) / λ_i below which two consecutive eigenvalues count as repeated
+#: for :func:`sign_starts`: a symmetry then acts on the pair as a rotation, not as two signs (on
+#: TOSCA people the first such pair, λ_8 and λ_9 within 2 %, is mixed half and half).
+SIGN_MIN_GAP = 0.05
+#: Largest size of a sign start; fewer than :data:`SIGN_MIN_K` simple eigenvalues give none.
+SIGN_MAX_K = 12
+SIGN_MIN_K = 4
+
+
+def sign_starts(coefficients: np.ndarray, evals: np.ndarray, *, min_gap: float = SIGN_MIN_GAP,
+                max_k: int = SIGN_MAX_K) -> list[np.ndarray]:
+    """Diagonal reversing maps from the parity of the leading eigenfunctions (Ovsjanikov et al.,
+    "Global intrinsic symmetries of shapes", 2008): a list of (k_s, k_s) diag(±1), k_s the size
+    below, in the basis of ``coefficients``.
+
+    An isometric self-map S keeps the Laplace–Beltrami operator, so on a simple eigenvalue it
+    acts on the eigenfunction as a sign, φ_i∘S = ±φ_i, and C_S is diagonal there. Intrinsic
+    descriptors are kept by S (d∘S = d), so their coefficient on an odd eigenfunction vanishes,
+    a_i = ⟨φ_i, d⟩_M = ⟨φ_i∘S, d∘S⟩_M = −a_i. The eigenfunctions 1 … k_s − 1 (φ_0 is constant,
+    always even) are ranked by ‖a_i‖ over the descriptors, and the m least seen get −1, for
+    every m = 1 … k_s − 1: the split between the odd and the even ones is left to the caller's
+    refinement and quality test rather than to a threshold. k_s is the index of the first
+    eigenvalue within ``min_gap`` (relative) of its predecessor, at most ``max_k``; none when
+    k_s < :data:`SIGN_MIN_K`.
+
+    Args:
+        coefficients: (≥k_s, p) A = Φᵀ M D of the descriptors (``DescriptorTerms.coefficients``).
+        evals: (≥k_s,) the ascending eigenvalues of the same basis.
+        min_gap: the relative gap of repeated eigenvalues. max_k: the largest k_s.
+    """
+    A = check_matrix("coefficients", coefficients)
+    evals = np.asarray(evals, dtype=np.float64)
+    if evals.ndim != 1 or not np.all(np.isfinite(evals)):
+        raise MatchingError("evals must be a 1-D array of finite eigenvalues")
+    if not 0 <= min_gap < 1:
+        raise MatchingError(f"min_gap must be a relative gap in [0, 1), got {min_gap!r}")
+    k = min(check_count("max_k", max_k, 2), A.shape[0], evals.size)
+    for i in range(2, k):
+        if evals[i] - evals[i - 1] < min_gap * abs(evals[i]):
+            k = i
+            break
+    if k < SIGN_MIN_K:
+        return []
+    order = 1 + np.argsort(np.linalg.norm(A[1:k], axis=1), kind="stable")
+    starts = []
+    for m in range(1, k):
+        signs = np.ones(k)
+        signs[order[:m]] = -1.0
+        starts.append(np.diag(signs))
+    return starts
+
+
 def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.ndarray,
                   mass: np.ndarray, descr: np.ndarray, *, k_init: int = 20,
                   k_final: int | None = None, threads: int | None = 1,
                   starts: Sequence[np.ndarray] | None = None) -> SelfSymmetry | None:
     """The shape's intrinsic orientation-reversing symmetry (module docstring), or None.
 
-    One reversing fit per ρ of :data:`SYMMETRY_ORIENT_RATIOS` (or the given ``starts``), each
-    refined by ZoomOut; the accepted candidate (:attr:`SelfSymmetry.accepted`) with the lowest
-    score + involution ratio wins.
+    One reversing fit per ρ of :data:`SYMMETRY_ORIENT_RATIOS` and the parity starts of
+    :func:`sign_starts` (or the given ``starts``), each refined by ZoomOut; of the accepted
+    candidates (:attr:`SelfSymmetry.accepted`), the one with the lowest spectral residual in the
+    first ``k_init`` eigenvectors wins (:func:`matching.conversions.spectral_residual`; ties
+    keep the earlier start).
 
     Args:
         V: (n, 3), F: (f, 3) the mesh, consistently oriented.
         evals: (≥k,), evecs: (n, ≥k) M-orthonormal eigenpairs at unit area, mass: (n,) lumped
             masses.
         descr: (n, d) intrinsic descriptors (WKS, say) of the shape.
-        k_init: size of the fitted reversing maps.
+        k_init: size of the fitted reversing maps, and of the basis that ranks the candidates.
         k_final: ZoomOut's final size (default: all eigenpairs given, at most 40: a symmetry is
             a smooth map, and higher frequencies pull the map back towards the identity, which
             fits them exactly).
         threads: BLAS threads of the fits (None: unchanged).
-        starts: (k_init, k_init) reversing maps C_S (this mesh's bases) to refine instead of
-            fitting them here, e.g. fitted on a finer mesh of the same shape and carried over
-            (:func:`reversing_fits`): on a coarse mesh the orientation term tells a mirror from
-            the identity poorly, and a fit there leaves limbs mapped onto themselves
-            (docs/benchmarks.md).
+        starts: square maps C_S (this mesh's bases, at most ``k_final`` wide) to refine instead
+            of fitting them here, e.g. fitted on a finer mesh of the same shape and carried
+            over (:func:`reversing_fits`, :func:`sign_starts`): on a coarse mesh the orientation
+            term tells a mirror from the identity poorly, and a fit there leaves limbs mapped
+            onto themselves (docs/benchmarks.md).
 
     Returns:
         :class:`SelfSymmetry` of the winner, or None when no candidate is accepted.
@@ -274,19 +336,32 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
         # one shape's terms serve both sides of every fit (fit_fmap would build them twice a fit)
         with blas_threads(threads):
             terms = descriptor_terms(descr, evecs, mass, k=k_init, V=V, F=F)
-        starts = reversing_fits(terms, evals, evecs, mass, threads=threads)
+        starts = (reversing_fits(terms, evals, evecs, mass, threads=threads)
+                  + sign_starts(terms.coefficients, evals))
     else:
-        starts = [check_fmap(C, name=f"starts[{i}]", shape=(k_init, k_init))
-                  for i, C in enumerate(starts)]
-    best, best_cost = None, np.inf
+        starts = [_check_start(C, i, k_final) for i, C in enumerate(starts)]
+    basis = np.asarray(evecs)[:, :k_init]
+    best, best_residual = None, np.inf
     for start in starts:
         refined = zoomout(start, evecs, evecs, mass, k_final=k_final, step=2,
                           subsample=None if n <= 2500 else 2500)
         quality = symmetry_quality(V, F, refined.p2p_21, descr, mass)
-        cost = quality.score + quality.involution_error / max(quality.displacement, 1e-300)
-        if quality.accepted and cost < best_cost:
-            best, best_cost = quality, cost
+        if not quality.accepted:
+            continue
+        residual = spectral_residual(refined.p2p_21, basis, basis, mass)
+        if residual < best_residual:
+            best, best_residual = quality, residual
     return best
+
+
+def _check_start(C: np.ndarray, i: int, k_final: int) -> np.ndarray:
+    """A given start of :func:`self_symmetry`: square, finite, at most ``k_final`` wide."""
+    C = check_fmap(C, name=f"starts[{i}]")
+    if C.shape[0] != C.shape[1] or not 2 <= C.shape[0] <= k_final:
+        raise MatchingError(f"starts[{i}] must be a square map of 2 to k_final = {k_final} "
+                            f"eigenvectors a side, got shape {C.shape}: restrict it to this "
+                            "mesh's basis first")
+    return C
 
 
 def mirrored_regions(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,

@@ -65,11 +65,11 @@ def test_the_proxys_symmetry_maps_each_proxy_vertex_near_its_mirror(prepared, cr
     assert error.mean() < 0.5 * edge and error.max() < 3 * edge
 
 
-def test_the_proxys_symmetry_starts_from_reversing_fits_on_the_fine_mesh(creatures,
-                                                                       monkeypatch):
+def test_the_proxys_symmetry_starts_from_the_fine_meshs_fits_and_signs(creatures,
+                                                                      monkeypatch):
     from fmap_hier import shape as shape_module
     from fmap_hier.lift import restrict_fmap
-    from matching.symmetry import reversing_fits
+    from matching.symmetry import reversing_fits, sign_starts
 
     seen = {}
     real = shape_module.self_symmetry
@@ -81,11 +81,12 @@ def test_the_proxys_symmetry_starts_from_reversing_fits_on_the_fine_mesh(creatur
     monkeypatch.setattr(shape_module, "self_symmetry", spy)
     x = prepare_shape(creatures[0], cache=False, **SHAPE)
     fits = reversing_fits(x.init_terms, x.fine.evals, x.fine.evecs, x.fine.mass)
-    assert len(seen["starts"]) == len(fits)
-    for start, fit in zip(seen["starts"], fits, strict=True):
+    signs = sign_starts(x.init_terms.coefficients, x.fine.evals)
+    assert signs and len(seen["starts"]) == len(fits) + len(signs)
+    for start, fit in zip(seen["starts"], fits + signs, strict=True):
         np.testing.assert_allclose(
             start, restrict_fmap(fit, x.simplification.fmap, x.simplification.fmap,
-                                 size=(20, 20)), rtol=0, atol=1e-12)
+                                 size=(min(len(fit), 20),) * 2), rtol=0, atol=1e-12)
     direct = prepare_shape(creatures[0], cache=False, k=40, coarse=0)
     assert direct.symmetry is not None and seen["starts"] is None  # fitted on the fine mesh
 

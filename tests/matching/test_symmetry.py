@@ -24,6 +24,7 @@ from matching.symmetry import (
     orientation_score,
     reversing_fits,
     self_symmetry,
+    sign_starts,
     symmetry_quality,
 )
 
@@ -120,8 +121,47 @@ def test_self_symmetry_uses_the_given_starts_instead_of_its_fits(creature_pair):
     d = descriptors(s1.evals, s1.evecs, s1.mass)
     # from the identity, ZoomOut stays at the identity, which is no symmetry: none accepted
     assert self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d, starts=[np.eye(20)]) is None
-    with pytest.raises(MatchingError, match=r"starts\[0\] must have shape \(20, 20\)"):
-        self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d, starts=[np.eye(10)])
+    with pytest.raises(MatchingError, match=r"starts\[1\] must be a square map of 2 to "
+                       r"k_final = 40 eigenvectors a side, got shape \(10, 12\)"):
+        self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d,
+                      starts=[np.eye(20), np.eye(10, 12)])
+    with pytest.raises(MatchingError, match=r"starts\[0\] must be a square map"):
+        self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d, starts=[np.eye(41)])
+
+
+def test_sign_starts_flip_the_odd_eigenfunctions(creature_pair):
+    """On the exact mirror's shape, the parity of each simple eigenfunction is known (its
+    correlation with itself through the mirror); one of the sign starts is exactly it, and
+    refined it recovers the mirror."""
+    V1, F1, _, _, mirror, s1, _, _ = creature_pair
+    terms = initial_map_terms(V1, F1, s1, k_init=20)
+    starts = sign_starts(terms.coefficients, s1.evals)
+    assert starts and all(np.allclose(np.abs(C), np.eye(len(C))) for C in starts)
+    k = len(starts[0])
+    assert len(starts) == k - 1 and all(C[0, 0] == 1 for C in starts)
+    assert [int((np.diag(C) < 0).sum()) for C in starts] == list(range(1, k))
+    # the eigenvalues kept are simple: none within 5 % of its predecessor
+    lam = s1.evals[:k]
+    assert np.all(np.diff(lam[1:]) >= 0.05 * lam[2:])
+    phi = s1.evecs[:, :k]
+    parity = np.sign(np.einsum("ij,ij->j", s1.mass[:, None] * phi, phi[mirror]))
+    assert any(np.array_equal(np.diag(C), parity) for C in starts)
+    d = descriptors(s1.evals, s1.evecs, s1.mass)
+    sym = self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d, starts=starts)
+    assert sym is not None
+    np.testing.assert_array_equal(sym.p2p, mirror)
+
+
+def test_sign_starts_need_simple_leading_eigenvalues():
+    A = np.ones((20, 3))
+    # the 3rd eigenvalue repeats the 2nd: fewer than SIGN_MIN_K simple ones, no start
+    assert sign_starts(A, np.array([0.0, 1.0, 2.0, 2.02] + [float(i) for i in range(3, 19)])) == []
+    starts = sign_starts(A, np.arange(20, dtype=float), max_k=6)
+    assert len(starts) == 5 and starts[0].shape == (6, 6)
+    with pytest.raises(MatchingError, match="min_gap must be a relative gap"):
+        sign_starts(A, np.arange(20, dtype=float), min_gap=1.5)
+    with pytest.raises(MatchingError, match="evals must be a 1-D array"):
+        sign_starts(A, np.full(20, np.nan))
 
 
 def test_reversing_fits_need_the_orientation_operators(creature_pair):
