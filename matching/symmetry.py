@@ -249,10 +249,19 @@ SIGN_MIN_GAP = 0.05
 #: Largest size of a sign start; fewer than :data:`SIGN_MIN_K` simple eigenvalues give none.
 SIGN_MAX_K = 12
 SIGN_MIN_K = 4
+#: Meshes above this many vertices refine their symmetry's starts on a sample of this many
+#: (ZoomOut's ``subsample``), and each start then ends in a full n × n point-map search: there
+#: :func:`self_symmetry` keeps :data:`SIGN_STARTS_LARGE` parity starts, not all of them.
+SYMMETRY_SAMPLES = 2500
+#: Parity starts of a large mesh's own search: the split at the largest gap of ‖a_i‖. Each
+#: start costs a full-size refinement there (TOSCA cat0, 27,894 vertices: the 3 fits 14 s, with
+#: 3 parity starts 30 s); on the TOSCA men the clearest split finds the symmetry on 6 of 7
+#: shapes, as the 3 clearest do (docs/benchmarks.md).
+SIGN_STARTS_LARGE = 1
 
 
 def sign_starts(coefficients: np.ndarray, evals: np.ndarray, *, min_gap: float = SIGN_MIN_GAP,
-                max_k: int = SIGN_MAX_K) -> list[np.ndarray]:
+                max_k: int = SIGN_MAX_K, max_starts: int | None = None) -> list[np.ndarray]:
     """Diagonal reversing maps from the parity of the leading eigenfunctions (Ovsjanikov et al.,
     "Global intrinsic symmetries of shapes", 2008): a list of (k_s, k_s) diag(±1), k_s the size
     below, in the basis of ``coefficients``.
@@ -271,6 +280,8 @@ def sign_starts(coefficients: np.ndarray, evals: np.ndarray, *, min_gap: float =
         coefficients: (≥k_s, p) A = Φᵀ M D of the descriptors (``DescriptorTerms.coefficients``).
         evals: (≥k_s,) the ascending eigenvalues of the same basis.
         min_gap: the relative gap of repeated eigenvalues. max_k: the largest k_s.
+        max_starts: keep only the splits at this many largest gaps of log ‖a_i‖ (where odd
+            and even part most clearly), in increasing m; None: every split.
     """
     A = check_matrix("coefficients", coefficients)
     evals = np.asarray(evals, dtype=np.float64)
@@ -285,9 +296,15 @@ def sign_starts(coefficients: np.ndarray, evals: np.ndarray, *, min_gap: float =
             break
     if k < SIGN_MIN_K:
         return []
-    order = 1 + np.argsort(np.linalg.norm(A[1:k], axis=1), kind="stable")
+    norms = np.linalg.norm(A[1:k], axis=1)
+    order = 1 + np.argsort(norms, kind="stable")
+    splits = range(1, k)
+    if max_starts is not None:
+        gaps = np.diff(np.log(np.maximum(norms[order - 1], np.finfo(float).tiny)))
+        largest = np.argsort(-gaps, kind="stable")[:check_count("max_starts", max_starts, 1)]
+        splits = sorted(int(m) + 1 for m in largest)
     starts = []
-    for m in range(1, k):
+    for m in splits:
         signs = np.ones(k)
         signs[order[:m]] = -1.0
         starts.append(np.diag(signs))
@@ -301,10 +318,11 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
     """The shape's intrinsic orientation-reversing symmetry (module docstring), or None.
 
     One reversing fit per ρ of :data:`SYMMETRY_ORIENT_RATIOS` and the parity starts of
-    :func:`sign_starts` (or the given ``starts``), each refined by ZoomOut; of the accepted
-    candidates (:attr:`SelfSymmetry.accepted`), the one with the lowest spectral residual in the
-    first ``k_init`` eigenvectors wins (:func:`matching.conversions.spectral_residual`; ties
-    keep the earlier start).
+    :func:`sign_starts` (on a mesh above :data:`SYMMETRY_SAMPLES` vertices, the
+    :data:`SIGN_STARTS_LARGE` clearest; or the given ``starts``), each refined by ZoomOut; of
+    the accepted candidates (:attr:`SelfSymmetry.accepted`), the one with the lowest spectral
+    residual in the first ``k_init`` eigenvectors wins
+    (:func:`matching.conversions.spectral_residual`; ties keep the earlier start).
 
     Args:
         V: (n, 3), F: (f, 3) the mesh, consistently oriented.
@@ -337,14 +355,15 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
         with blas_threads(threads):
             terms = descriptor_terms(descr, evecs, mass, k=k_init, V=V, F=F)
         starts = (reversing_fits(terms, evals, evecs, mass, threads=threads)
-                  + sign_starts(terms.coefficients, evals))
+                  + sign_starts(terms.coefficients, evals,
+                                max_starts=None if n <= SYMMETRY_SAMPLES else SIGN_STARTS_LARGE))
     else:
         starts = [_check_start(C, i, k_final) for i, C in enumerate(starts)]
     basis = np.asarray(evecs)[:, :k_init]
     best, best_residual = None, np.inf
     for start in starts:
         refined = zoomout(start, evecs, evecs, mass, k_final=k_final, step=2,
-                          subsample=None if n <= 2500 else 2500)
+                          subsample=None if n <= SYMMETRY_SAMPLES else SYMMETRY_SAMPLES)
         quality = symmetry_quality(V, F, refined.p2p_21, descr, mass)
         if not quality.accepted:
             continue

@@ -158,6 +158,15 @@ def test_sign_starts_need_simple_leading_eigenvalues():
     assert sign_starts(A, np.array([0.0, 1.0, 2.0, 2.02] + [float(i) for i in range(3, 19)])) == []
     starts = sign_starts(A, np.arange(20, dtype=float), max_k=6)
     assert len(starts) == 5 and starts[0].shape == (6, 6)
+    # the clearest splits: ‖a_i‖ of φ1..φ5 = 0.5, 0.01, 0.4, 0.02, 0.3; sorted 0.01, 0.02 | 0.3,
+    # 0.4, 0.5, so the largest gap of the logs is after m = 2, the next after m = 1
+    B = np.array([[1.0], [0.5], [0.01], [0.4], [0.02], [0.3]])
+    evals = np.arange(6, dtype=float)
+    (clearest,) = sign_starts(B, evals, max_starts=1)
+    np.testing.assert_array_equal(np.diag(clearest), [1, 1, -1, 1, -1, 1])
+    two = sign_starts(B, evals, max_starts=2)
+    assert [int((np.diag(C) < 0).sum()) for C in two] == [1, 2]
+    assert len(sign_starts(B, evals)) == 5
     with pytest.raises(MatchingError, match="min_gap must be a relative gap"):
         sign_starts(A, np.arange(20, dtype=float), min_gap=1.5)
     with pytest.raises(MatchingError, match="evals must be a 1-D array"):
@@ -476,3 +485,26 @@ def test_search_that_keeps_the_fitted_map_changes_nothing(creature_pair, monkeyp
     kept = match_meshes(V1, F1, V2, F2, symmetry1=mirror, **kw)
     np.testing.assert_array_equal(kept.p2p_21, plain.p2p_21)
     np.testing.assert_array_equal(kept.fmap_12, plain.fmap_12)
+
+
+def test_a_large_meshs_own_search_refines_only_the_clearest_parity_split(creature_pair,
+                                                                         monkeypatch):
+    """Above SYMMETRY_SAMPLES vertices each start ends in a full-size search: self_symmetry then
+    asks sign_starts for SIGN_STARTS_LARGE splits only (here the creature counts as large)."""
+    import matching.symmetry as symmetry_module
+
+    V1, F1, _, _, mirror, s1, _, _ = creature_pair
+    seen = []
+    real = symmetry_module.sign_starts
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("max_starts"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(symmetry_module, "sign_starts", spy)
+    d = descriptors(s1.evals, s1.evecs, s1.mass)
+    self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d)
+    monkeypatch.setattr(symmetry_module, "SYMMETRY_SAMPLES", 300)
+    sym = self_symmetry(V1, F1, s1.evals, s1.evecs, s1.mass, d)
+    assert seen == [None, symmetry_module.SIGN_STARTS_LARGE]
+    assert sym is not None and np.mean(sym.p2p == mirror) > 0.9  # measured 0.998 (subsampled)
