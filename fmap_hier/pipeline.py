@@ -203,10 +203,15 @@ def _plan_pair(x: PreparedShape, y: PreparedShape, options: PairOptions, direct:
     symmetries = (None, None) if initial_map is not None else (_symmetry(x, options),
                                                                _symmetry(y, options))
     # The extras rest on near-isometry (a correct map commutes with the symmetries; the
-    # reverse map's transpose is its inverse): non-isometric pairs keep the source-only search.
+    # reverse map's transpose is its inverse), and so does the search's choice itself (the
+    # orientation score and the residual rank an isometry's candidates): a non-isometric pair
+    # is not searched (35 TOSCA gorilla -> man pairs alone: 0.284 and 10 mirrored without the
+    # search, 0.321 and 14 with it; docs/benchmarks.md).
     extras = (isometry["kind"] == "near-isometric"
               and max(Vx.shape[0], Vy.shape[0]) <= SEARCH_EXTRAS_MAX_VERTICES)
-    if not extras:
+    if isometry["kind"] != "near-isometric":
+        symmetries = (None, None)
+    elif not extras:
         symmetries = (symmetries[0], None)
     if initial_map is not None:
         p2p_init = initial_map if direct else \

@@ -152,11 +152,13 @@ def test_large_matched_meshes_search_with_the_source_symmetry_only(prepared, mon
     assert not any(name.startswith(("init", "reverse", "commuted")) for name in search["scores"])
 
 
-def test_non_isometric_pairs_search_with_the_source_symmetry_only(prepared):
+def test_non_isometric_pairs_are_not_searched(prepared):
+    """The search's choice ranks an isometry's candidates; a non-isometric pair keeps its own
+    map, still scored and flagged (docs/benchmarks.md: the search cost gorilla -> man pairs)."""
     x, y, _ = prepared
-    search = match_shapes(x, y, PairOptions(pair_kind="non-isometric")).orientation["search"]
-    assert search["reverse_choice"] is None
-    assert not any(name.startswith(("init", "reverse", "commuted")) for name in search["scores"])
+    corr = match_shapes(x, y, PairOptions(pair_kind="non-isometric"))
+    assert corr.orientation["search"] is None and "score" in corr.orientation
+    assert x.symmetry is not None and y.symmetry is not None
 
 
 def test_direct_matching_searches_on_the_fine_meshes(creatures):
