@@ -49,7 +49,7 @@ from matching.api import initial_map_terms
 from matching.descriptors import descriptors
 from matching.fmap_terms import DescriptorTerms
 from matching.spectrum import Spectrum, mesh_spectrum
-from matching.symmetry import SelfSymmetry, reversing_fits, self_symmetry, sign_starts
+from matching.symmetry import SelfSymmetry, self_symmetry, symmetry_starts
 from matching.zoomout import farthest_point_sampling, voronoi_masses
 from simplify import mesh_io  # its readers looked up at call time: tests stand in for them
 from simplify.api import simplify_mesh
@@ -262,11 +262,10 @@ def _self_symmetry(V: np.ndarray, F: np.ndarray, fine: Spectrum, simp: Simplific
     Vm, Fm = (V, F) if simp is None else (simp.vertices, simp.faces)
     starts = None
     if simp is not None and terms is not None and terms.orientation is not None:
-        starts = [restrict_fmap(C, simp.fmap, simp.fmap, size=(k_sym, k_sym))
-                  for C in reversing_fits(terms, fine.evals, fine.evecs, fine.mass,
-                                          threads=FINE_INIT_THREADS)]
-        starts += [restrict_fmap(C, simp.fmap, simp.fmap, size=(min(len(C), k_sym),) * 2)
-                   for C in sign_starts(terms.coefficients, fine.evals)]
+        # every parity split: the refinements run on the proxy, where each costs milliseconds
+        starts = [restrict_fmap(C, simp.fmap, simp.fmap, size=(min(len(C), k_sym),) * 2)
+                  for C in symmetry_starts(terms, fine.evals, fine.evecs, fine.mass,
+                                           threads=FINE_INIT_THREADS)]
     return self_symmetry(Vm, Fm, matched.evals, matched.evecs, matched.mass, descr,
                          k_init=k_sym, threads=FINE_INIT_THREADS, starts=starts)
 

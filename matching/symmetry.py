@@ -86,6 +86,7 @@ __all__ = [
     "self_symmetry",
     "sign_starts",
     "symmetry_quality",
+    "symmetry_starts",
 ]
 
 #: Below this orientation score a point map is reported as suspect (probably mirrored in part):
@@ -311,6 +312,16 @@ def sign_starts(coefficients: np.ndarray, evals: np.ndarray, *, min_gap: float =
     return starts
 
 
+def symmetry_starts(terms: DescriptorTerms, evals: np.ndarray, evecs: np.ndarray,
+                    mass: np.ndarray, *, threads: int | None = 1,
+                    max_starts: int | None = None) -> list[np.ndarray]:
+    """Every start of :func:`self_symmetry` from a mesh's precomputed terms, in that mesh's
+    basis: the reversing fits (:func:`reversing_fits`, (k, k) each) and then the parity starts
+    (:func:`sign_starts` of ``terms.coefficients``, ``max_starts`` of them; (k_s, k_s) each)."""
+    return (reversing_fits(terms, evals, evecs, mass, threads=threads)
+            + sign_starts(terms.coefficients, evals, max_starts=max_starts))
+
+
 def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.ndarray,
                   mass: np.ndarray, descr: np.ndarray, *, k_init: int = 20,
                   k_final: int | None = None, threads: int | None = 1,
@@ -354,9 +365,8 @@ def self_symmetry(V: np.ndarray, F: np.ndarray, evals: np.ndarray, evecs: np.nda
         # one shape's terms serve both sides of every fit (fit_fmap would build them twice a fit)
         with blas_threads(threads):
             terms = descriptor_terms(descr, evecs, mass, k=k_init, V=V, F=F)
-        starts = (reversing_fits(terms, evals, evecs, mass, threads=threads)
-                  + sign_starts(terms.coefficients, evals,
-                                max_starts=None if n <= SYMMETRY_SAMPLES else SIGN_STARTS_LARGE))
+        starts = symmetry_starts(terms, evals, evecs, mass, threads=threads,
+                                 max_starts=None if n <= SYMMETRY_SAMPLES else SIGN_STARTS_LARGE)
     else:
         starts = [_check_start(C, i, k_final) for i, C in enumerate(starts)]
     basis = np.asarray(evecs)[:, :k_init]
