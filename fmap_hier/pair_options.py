@@ -75,6 +75,9 @@ class PairOptions:
             values; "bcicp": ZoomOut's upsampling assumes eigenfunctions that correspond in
             order; docs/design.md, "Non-isometric pairs"); with "bcicp" direct matching of such
             a pair refines its initial map by the fine-level BCICP too.
+        fine_bcicp_iterations: bidirectional + bijective iterations of the fine-level BCICP
+            (``n_iter`` of :func:`matching.bcicp_fine.bcicp_fine_refine`; 10, the original's:
+            3 measured 4 % worse on the TOSCA gorilla → man pairs, docs/benchmarks.md).
         threads: BLAS threads (threadpoolctl) for the pair stage.
     """
 
@@ -98,6 +101,7 @@ class PairOptions:
     pair_kind: str = "auto"
     k_init_nonisometric: int = 30
     fine_refine_nonisometric: str = "bcicp"
+    fine_bcicp_iterations: int = 10
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -125,6 +129,7 @@ class PairOptions:
         if self.subcell_size is not None:
             check_count("subcell_size", self.subcell_size, 2)
         check_count("zoomout_final_iterations", self.zoomout_final_iterations, 0)
+        check_count("fine_bcicp_iterations", self.fine_bcicp_iterations, 0)
         for name in ("k_init", "k_init_nonisometric", "k_lift", "threads", "zoomout_step"):
             check_count(name, getattr(self, name))
         if self.k_init_search is not None:

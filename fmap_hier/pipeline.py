@@ -288,7 +288,7 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
     if plan.direct_bcicp:
         t0 = time.perf_counter()
         with blas_threads(options.threads), stage("fine BCICP", progress):
-            fmap, p2p = fine_bcicp(x, y, res.p2p_21)
+            fmap, p2p = fine_bcicp(x, y, res.p2p_21, options, lifted=False)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
     elif plan.direct:

@@ -37,13 +37,20 @@ def fits_fine_bcicp(x: PreparedShape, y: PreparedShape) -> bool:
     return max(x.n_vertices, y.n_vertices) <= FINE_BCICP_MAX_VERTICES
 
 
-def fine_bcicp(x: PreparedShape, y: PreparedShape, p2p: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def fine_bcicp(x: PreparedShape, y: PreparedShape, p2p: np.ndarray, options: PairOptions,
+               *, lifted: bool) -> tuple[np.ndarray, np.ndarray]:
     """The fine-level BCICP (:func:`matching.bcicp_fine.bcicp_fine_refine`, k =
-    FINE_BCICP_K) from the fine point map ``p2p`` (n_Y,): ``(C_XY (k, k), p2p (n_Y,))``."""
+    FINE_BCICP_K) from the fine point map ``p2p`` (n_Y,): ``(C_XY (k, k), p2p (n_Y,))``.
+
+    ``lifted``: whether ``p2p`` is a lifted proxy map (the hierarchy's polish) rather than a
+    point map read off an initial map (direct matching, a given initial map). The original's
+    local smoothing repairs the isolated wrong images of the latter and only holds the wrong
+    regions of the former where they are, so it runs on the latter only (docs/benchmarks.md,
+    "Non-isometric pairs"). ``options.fine_bcicp_iterations`` iterations."""
     k = min(FINE_BCICP_K, x.fine.evecs.shape[1], y.fine.evecs.shape[1])
     r = bcicp_fine_refine(x.unit_vertices, x.faces, x.fine.evecs, y.unit_vertices, y.faces,
-                          y.fine.evecs, p2p_21=p2p, k=k)
+                          y.fine.evecs, p2p_21=p2p, k=k, n_iter=options.fine_bcicp_iterations,
+                          smoothing=not lifted)
     return (p2p_to_fmap(r.p2p_21, x.fine.evecs[:, :k], y.fine.evecs[:, :k], y.fine.mass),
             r.p2p_21)
 
@@ -112,7 +119,7 @@ def lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
                 p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
                                   n_probe=options.n_probe, subcells1=subcells,
                                   n_subprobe=options.n_subprobe)
-            C, p2p = fine_bcicp(x, y, p2p)
+            C, p2p = fine_bcicp(x, y, p2p, options, lifted=True)
         elif p2p is None:
             p2p = fmap_to_p2p(C, phi_x[:, :kl], phi_y[:, :kl], cells1=cells,
                               n_probe=options.n_probe, subcells1=subcells,

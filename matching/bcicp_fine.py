@@ -33,6 +33,14 @@ Repair (``n_repair`` rounds; each direction T_ab in turn, using T_ba)
       the mesh to s among those whose image is shared ("safe" to move: no vertex becomes
       uncovered) takes v, when its distance to s is below 1.02 × (first pass) or below (second
       pass) its current round-trip error ‖T_ba(T_ab(w)) − w‖; one v per w, the closest.
+    * *local smoothing* (``smoothing``), after the first fills and after each coverage loop,
+      when the map covers at least 60 % of its target: every discontinuous vertex (an end of
+      an edge whose images lie farther apart than L, below) takes, among the images of its
+      1-ring and their neighbours on b — the largest piece of them connected along b's edges,
+      if it has more than two vertices — the one nearest the mean position of its ring's
+      images (all read from the map before the pass). The original adds the vertex's offset
+      from its ring's centroid, measured on a, to that mean, which assumes the two shapes in
+      one frame; this mean of the ring's images alone needs no frame.
     * *outliers*, once both coverages exceed ½: edges (u, v) of a whose images lie farther apart
       than the longest edge L of either mesh are cut, with their end vertices; the largest
       remaining piece is trusted, and every vertex in a piece smaller than
@@ -40,8 +48,11 @@ Repair (``n_repair`` rounds; each direction T_ab in turn, using T_ba)
       the mesh). A wrongly mapped patch is thus overwritten from its border inwards, and the
       next spectral step spreads the copied images out again.
 
-The original's two extrinsic steps (spreading of many-to-one images and local smoothing in the
-raw coordinates, which assume both shapes in one frame) are left out.
+The original's spreading of many-to-one images (a target vertex with more than four
+preimages has them re-placed by the shape of their cluster on the source, translated onto it)
+compares positions across the two shapes and is left out. The local smoothing matters most from
+a noisy point map — the nearest neighbours of a descriptor fit (docs/benchmarks.md, "Non-isometric
+pairs"): there it is the original's main repair of isolated wrong images.
 
 Cost: every step is a sparse graph search or a nearest-neighbour search in 2k dimensions over
 the fine vertices, (n1 · n2 · 2k) per search; ~2·n_iter + 5 searches per direction. Meant for
@@ -55,6 +66,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from matching.errors import MatchingError
@@ -69,6 +81,9 @@ __all__ = ["FineBCICPResult", "bcicp_fine_refine"]
 _LENIENT = 1.02
 #: Relative coverage gain below which the coverage passes stop.
 _COVERAGE_TOL = 1e-4
+#: The local smoothing runs on a map covering at least this share of its target (the
+#: original's gate: below it the images of a vertex's ring are too sparse to average).
+_SMOOTHING_COVERAGE = 0.6
 
 
 @dataclass(frozen=True)
@@ -168,15 +183,114 @@ def _nearest_safe_fill(t_ab: np.ndarray, t_ba: np.ndarray, g_a: _Graph, n_b: int
     return t_ab
 
 
+def _discontinuous(t_ab: np.ndarray, g_a: _Graph, g_b: _Graph, longest: float
+                   ) -> np.ndarray:
+    """(n_a,) bool: the end vertices of the edges of a whose images lie farther apart than
+    ``longest`` (the longest edge of either mesh)."""
+    E = g_a.edges
+    cut = np.linalg.norm(g_b.V[t_ab[E[:, 0]]] - g_b.V[t_ab[E[:, 1]]], axis=1) > longest
+    flagged = np.zeros(g_a.n, dtype=bool)
+    flagged[E[cut].ravel()] = True
+    return flagged
+
+
+@njit(cache=True)
+def _smooth_vertices(t_ab, vertices, indptr_a, indices_a, indptr_b, indices_b, X_b):
+    """:func:`_local_smoothing`'s loop (compiled; every index comes from validated maps and
+    the meshes' own adjacency). Each vertex i of ``vertices`` takes, among the images of its
+    ring and their neighbours on b, the largest piece connected along b's edges (more than two
+    vertices) and in it the vertex nearest the mean of the ring's images; the input map is
+    read throughout (one Jacobi pass)."""
+    n_b = X_b.shape[0]
+    stamp = np.full(n_b, -1, dtype=np.int64)    # v is a candidate of vertex number `stamp`
+    label = np.zeros(n_b, dtype=np.int64)       # its piece, valid where stamped
+    out = t_ab.copy()
+    cand = np.empty(n_b, dtype=np.int64)
+    queue = np.empty(n_b, dtype=np.int64)
+    for number in range(vertices.shape[0]):
+        i = vertices[number]
+        lo, hi = indptr_a[i], indptr_a[i + 1]
+        if hi == lo:
+            continue
+        target = np.zeros(3)
+        count = 0
+        for r in range(lo, hi):
+            w = t_ab[indices_a[r]]
+            for c in range(3):
+                target[c] += X_b[w, c]
+            if stamp[w] != number:
+                stamp[w] = number
+                cand[count] = w
+                count += 1
+            for q in range(indptr_b[w], indptr_b[w + 1]):
+                u = indices_b[q]
+                if stamp[u] != number:
+                    stamp[u] = number
+                    cand[count] = u
+                    count += 1
+        for c in range(3):
+            target[c] /= hi - lo
+        for m in range(count):
+            label[cand[m]] = -1
+        best_label, best_size, n_label = -1, 0, 0
+        for m in range(count):      # pieces of the candidates along b's edges
+            if label[cand[m]] >= 0:
+                continue
+            label[cand[m]] = n_label
+            queue[0] = cand[m]
+            head, tail = 0, 1
+            while head < tail:
+                v = queue[head]
+                head += 1
+                for q in range(indptr_b[v], indptr_b[v + 1]):
+                    u = indices_b[q]
+                    if stamp[u] == number and label[u] < 0:
+                        label[u] = n_label
+                        queue[tail] = u
+                        tail += 1
+            if tail > best_size:
+                best_label, best_size = n_label, tail
+            n_label += 1
+        if best_size <= 2:
+            continue
+        best, best_d = -1, np.inf
+        for m in range(count):
+            v = cand[m]
+            if label[v] != best_label:
+                continue
+            d = 0.0
+            for c in range(3):
+                d += (X_b[v, c] - target[c]) ** 2
+            if d < best_d:
+                best, best_d = v, d
+        out[i] = best
+    return out
+
+
+def _local_smoothing(t_ab: np.ndarray, g_a: _Graph, g_b: _Graph, longest: float
+                     ) -> np.ndarray:
+    """The discontinuous vertices of a (:func:`_discontinuous`) take the vertex of b nearest
+    the mean of their ring's images, among those images and their neighbours (the largest
+    piece connected on b; module docstring). Skipped below :data:`_SMOOTHING_COVERAGE`."""
+    if _coverage(t_ab, g_b.n) < _SMOOTHING_COVERAGE:
+        return t_ab
+    vertices = np.flatnonzero(_discontinuous(t_ab, g_a, g_b, longest))
+    if vertices.size == 0:
+        return t_ab
+    a, b = g_a.lengths, g_b.lengths
+    return _smooth_vertices(np.ascontiguousarray(t_ab, dtype=np.int64), vertices.astype(np.int64),
+                            a.indptr.astype(np.int64), a.indices.astype(np.int64),
+                            b.indptr.astype(np.int64), b.indices.astype(np.int64),
+                            np.ascontiguousarray(g_b.V, dtype=np.float64))
+
+
 def _outlier_copy(t_ab: np.ndarray, g_a: _Graph, g_b: _Graph, longest: float,
                   fraction: float) -> np.ndarray:
     """Pieces cut off by discontinuous edges copy the images of the trusted piece (module
     docstring)."""
     n = g_a.n
     E = g_a.edges
-    cut = np.linalg.norm(g_b.V[t_ab[E[:, 0]]] - g_b.V[t_ab[E[:, 1]]], axis=1) > longest
-    flagged = np.zeros(n, dtype=bool)
-    flagged[E[cut].ravel()] = True
+    flagged = _discontinuous(t_ab, g_a, g_b, longest)
     keep = E[~(flagged[E[:, 0]] | flagged[E[:, 1]])]
     adjacency = sp.coo_matrix((np.ones(keep.shape[0]), (keep[:, 0], keep[:, 1])),
                               shape=(n, n))
@@ -197,8 +311,17 @@ def _outlier_copy(t_ab: np.ndarray, g_a: _Graph, g_b: _Graph, longest: float,
 def _repair(p2p_21: np.ndarray, p2p_12: np.ndarray, g1: _Graph, g2: _Graph, longest: float,
             opts: dict) -> tuple[np.ndarray, np.ndarray]:
     n1, n2 = g1.n, g2.n
+    smooth = opts["smoothing"]
+
+    def smoothed(p2p_21: np.ndarray, p2p_12: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not smooth:
+            return p2p_21, p2p_12
+        return (_local_smoothing(p2p_21, g2, g1, longest),
+                _local_smoothing(p2p_12, g1, g2, longest))
+
     p2p_21 = _inverse_fill(p2p_21, p2p_12, n1)
     p2p_12 = _inverse_fill(p2p_12, p2p_21, n2)
+    p2p_21, p2p_12 = smoothed(p2p_21, p2p_12)
     for _ in range(opts["n_repair"]):
         for factor in (_LENIENT, 1.0):
             for _ in range(opts["coverage_rounds"]):
@@ -210,6 +333,7 @@ def _repair(p2p_21: np.ndarray, p2p_12: np.ndarray, g1: _Graph, g2: _Graph, long
                 after = _coverage(p2p_12, n2) + _coverage(p2p_21, n1)
                 if after - before <= _COVERAGE_TOL * max(before, 1e-12):
                     break
+            p2p_21, p2p_12 = smoothed(p2p_21, p2p_12)
         if _coverage(p2p_21, n1) > 0.5 and _coverage(p2p_12, n2) > 0.5:
             p2p_21 = _outlier_copy(p2p_21, g2, g1, longest, opts["outlier_fraction"])
             p2p_12 = _outlier_copy(p2p_12, g1, g2, longest, opts["outlier_fraction"])
@@ -227,11 +351,12 @@ def _lstsq_fmap(p2p: np.ndarray, basis_source: np.ndarray, basis_target: np.ndar
     return np.linalg.lstsq(basis_target, basis_source[p2p], rcond=None)[0]
 
 
-def _repair_options(n_repair: int, coverage_rounds: int, outlier_fraction: float) -> dict:
+def _repair_options(n_repair: int, coverage_rounds: int, outlier_fraction: float,
+                    smoothing: bool = True) -> dict:
     """:func:`bcicp_fine_refine`'s repair options, checked, as :func:`_repair` takes them."""
     opts = {"n_repair": check_count("n_repair", n_repair, 0),
             "coverage_rounds": check_count("coverage_rounds", coverage_rounds, 1),
-            "outlier_fraction": float(outlier_fraction)}
+            "outlier_fraction": float(outlier_fraction), "smoothing": bool(smoothing)}
     if not 0 < opts["outlier_fraction"] < 1:
         raise MatchingError(f"outlier_fraction must be in (0, 1), got {outlier_fraction!r}")
     return opts
@@ -268,7 +393,8 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
                       F2: np.ndarray, evecs2: np.ndarray, *, p2p_21: np.ndarray,
                       p2p_12: np.ndarray | None = None, k: int = 50, n_iter: int = 10,
                       n_smooth: int = 5, n_repair: int = 4, coverage_rounds: int = 10,
-                      outlier_fraction: float = 0.08) -> FineBCICPResult:
+                      outlier_fraction: float = 0.08, smoothing: bool = True
+                      ) -> FineBCICPResult:
     """Refine a pair of point maps with the original BCICP's scheme (module docstring).
 
     Args:
@@ -284,6 +410,8 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
         n_repair: repair rounds per repair.
         coverage_rounds: cap on the coverage passes per round.
         outlier_fraction: pieces smaller than this share of a mesh's vertices are outliers.
+        smoothing: the local smoothing of the discontinuous vertices in every repair (module
+            docstring).
 
     Returns:
         :class:`FineBCICPResult`.
@@ -296,7 +424,7 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
     for name, evecs, n in (("evecs1", evecs1, n1), ("evecs2", evecs2, n2)):
         if np.ndim(evecs) != 2 or np.shape(evecs)[0] != n or np.shape(evecs)[1] < k:
             raise MatchingError(f"{name} must be ({n}, ≥ {k}), got {np.shape(evecs)}")
-    opts = _repair_options(n_repair, coverage_rounds, outlier_fraction)
+    opts = _repair_options(n_repair, coverage_rounds, outlier_fraction, smoothing)
     n_iter = check_count("n_iter", n_iter, 0)
     n_smooth = check_count("n_smooth", n_smooth, 0)
     Phi1 = np.ascontiguousarray(np.asarray(evecs1, dtype=np.float64)[:, :k])

@@ -9,7 +9,13 @@ its functional map) the search refines, with the caller's refinement (ZoomOut, s
 * ``fitted∘S``: C0 C_S, the mirrored start;
 * ``S∘fitted``, ``S∘(fitted∘S)``: each refined map sent through S1 (p ↦ S1[p]) and refined
   again, so that both orientation classes get two independent starts;
-* ``repaired <c>`` for each of those four: the regions where candidate c agrees with its
+* ``<c>∘T``, with the target's symmetry S2 (T) too, for each of those four that the
+  orientation test (below) calls a mirror image: its point map composed with S2 on the target
+  side (j ↦ c(S2(j))), refined. A mirror image can be a good map up to the symmetry while
+  ``S∘<c>`` is not, when S1 is the poorer of the two symmetries (TOSCA cat10 → cat3: the mirror
+  images had residual 0.56 and symmetric error 0.019, every direct-class candidate sent
+  through S1 residual ≥ 1.56 and error ≥ 0.106, a partial flip);
+* ``repaired <c>`` for each of the four starts: the regions where candidate c agrees with its
   partner of the other class (:func:`matching.symmetry.mirrored_regions`) sent through S1,
   refined.
 
@@ -83,6 +89,13 @@ PARTNERS = {"fitted": "S∘fitted", "fitted∘S": "S∘(fitted∘S)", "S∘fitte
 #: Candidates scoring below this keep less of the surface's orientation than they reverse:
 #: mirror images, out of the race (module docstring).
 MIN_DIRECT_SCORE = 0.5
+#: A chosen map whose residual exceeds this many times the best mirror image's is taken for a
+#: partial flip built through a poor S1 (module docstring): a map and its mirror image are
+#: equally smooth, so between the two classes' best candidates the residual differs by the
+#: symmetries' imprecision only. Over the 134 TOSCA-5K pairs matched alone the ratio of the
+#: chosen map to the best mirror image was ≤ 1.43 on every unflipped pair and 2.77 on the one
+#: pair whose direct class held no right candidate (cat10 → cat3; docs/benchmarks.md).
+MIRROR_RESIDUAL_RATIO = 2.0
 #: Rounds of the part-by-part test with the target's symmetry (module docstring): a second round
 #: finds a part that the first one's repair uncovers; the third found nothing more on the
 #: 20 flipped TOSCA-5K pairs (docs/benchmarks.md).
@@ -177,6 +190,8 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
     add("fitted∘S", fmap_init @ mirror)
     add("S∘fitted", start(symmetry1[refined["fitted"][1]]))
     add("S∘(fitted∘S)", start(symmetry1[refined["fitted∘S"][1]]))
+    if symmetry2 is not None:
+        _add_target_mirrored(symmetry2, refined, scores, add, start)
     shares = {}
     _add_repaired(V1, V2, F2, mass2, symmetry1, refined, shares, add, start)
     choice = _choose(scores, residuals)
@@ -197,12 +212,27 @@ def search_orientation(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.nd
         add("reverse", p2p_to_fmap(reverse.p2p_21, phi2, phi1, mass1).T)
         if _beats("reverse", choice, scores, residuals):
             choice = "reverse"
+    choice = _prefer_target_mirrored(choice, scores, residuals)
     C, p2p = refined[choice]
     return OrientationSearch(choice=choice, fmap_12=C, p2p_21=p2p, scores=scores,
                              residuals=residuals, reversed_before=1.0 - scores["fitted"],
                              reversed_after=1.0 - scores[choice],
                              repaired_share=shares.get(choice, 0.0),
                              reverse_choice=None if reverse is None else reverse.choice)
+
+
+def _add_target_mirrored(symmetry2: np.ndarray,
+                         refined: dict[str, tuple[np.ndarray, np.ndarray]],
+                         scores: dict[str, float], add: Callable[[str, np.ndarray], None],
+                         start: Callable[[np.ndarray], np.ndarray]) -> None:
+    """The ``<c>∘T`` candidates of :func:`search_orientation` (module docstring): each of the
+    four refined starts c of the mirror class (score < :data:`MIN_DIRECT_SCORE`), composed
+    with the target's symmetry T = S2 (``symmetry2`` (n2,); j ↦ c(S2(j))) and refined with
+    ``add`` (name, start map). ``refined``: name → (refined map, point map (n2,)); ``start``:
+    point map (n2,) → its (k × k) start map."""
+    for name in PARTNERS:
+        if scores[name] < MIN_DIRECT_SCORE:
+            add(f"{name}∘T", start(refined[name][1][symmetry2]))
 
 
 def _add_repaired(V1: np.ndarray, V2: np.ndarray, F2: np.ndarray, mass2: np.ndarray,
@@ -256,6 +286,20 @@ def _beats(name: str, choice: str, scores: dict[str, float],
     if not scores[name] >= MIN_DIRECT_SCORE:
         return False
     return not scores[choice] >= MIN_DIRECT_SCORE or residuals[name] < residuals[choice]
+
+
+def _prefer_target_mirrored(choice: str, scores: dict[str, float],
+                            residuals: dict[str, float]) -> str:
+    """The last step of the choice (module docstring): when the chosen direct-class candidate's
+    residual exceeds :data:`MIRROR_RESIDUAL_RATIO` × the lowest of the mirror class, the
+    ``<c>∘T`` candidate of the direct class with the lowest residual, if any; else ``choice``."""
+    mirrored = [residuals[name] for name, s in scores.items() if not s >= MIN_DIRECT_SCORE]
+    if (not mirrored or not scores[choice] >= MIN_DIRECT_SCORE
+            or not residuals[choice] > MIRROR_RESIDUAL_RATIO * min(mirrored)):
+        return choice
+    through_target = [name for name, s in scores.items()
+                      if name.endswith("∘T") and s >= MIN_DIRECT_SCORE]
+    return min(through_target, key=lambda name: residuals[name]) if through_target else choice
 
 
 def _choose(scores: dict[str, float], residuals: dict[str, float]) -> str:

@@ -18,7 +18,9 @@ Methods (``--methods``, comma-separated; all by default):
 * ``direct``: the same on the fine meshes (no proxy);
 * ``hierarchy_from_original_init``: our pipeline started from the original's initial point
   map instead of our own (``match_shapes(..., initial_map=)``): projected on the proxies,
-  refined, lifted and polished as the defaults do — initialisation and refinement apart.
+  refined, lifted and polished as the defaults do — initialisation and refinement apart;
+* ``direct_from_original_init``: the same on the fine meshes (no proxy): the fine-level BCICP
+  refines the original's initial point map itself.
 
 ``--stages S T``: the stage-by-stage table of one pair instead: the initial maps (the
 original's; ours from the shapes' own 20 narrow-band descriptors at 20 × 20, and from the
@@ -53,7 +55,7 @@ from threadpoolctl import threadpool_limits
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_noniso_5k"
 METHODS = ("original_init", "original_bcicp", "hierarchy", "direct",
-           "hierarchy_from_original_init")
+           "hierarchy_from_original_init", "direct_from_original_init")
 
 
 def read_original_map(path: Path, n_source: int, n_target: int) -> np.ndarray:
@@ -99,9 +101,10 @@ def run(args: argparse.Namespace) -> dict:
                 p2p = read_original_map(data / "maps" / kind / f"{s_name}_{t_name}.map",
                                         y.n_vertices, x.n_vertices)
             else:
-                xs, ys = (x, y) if method != "direct" else (shape(t_name, 0), shape(s_name, 0))
+                xs, ys = (x, y) if not method.startswith("direct") else (shape(t_name, 0),
+                                                                        shape(s_name, 0))
                 initial = None
-                if method == "hierarchy_from_original_init":
+                if method.endswith("_from_original_init"):
                     initial = read_original_map(
                         data / "maps" / "wks_init" / f"{s_name}_{t_name}.map", y.n_vertices,
                         x.n_vertices)

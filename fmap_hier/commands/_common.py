@@ -147,6 +147,10 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
                         "non-isometric ones (shapes of different build) by their spectra; a "
                         "non-isometric pair gets wide-band descriptors and a fine-level BCICP "
                         "polish instead of ZoomOut (default: %(default)s)")
+    p.add_argument("--fine-bcicp-iterations", type=non_negative_int,
+                   default=pair.fine_bcicp_iterations, metavar="N",
+                   help="iterations of the fine-level BCICP that polishes a non-isometric "
+                        "pair (default: %(default)s)")
     p.add_argument("--no-symmetry", dest="symmetry", action="store_false",
                    help="skip the orientation search: by default the initial map and its "
                         "compositions with the source's left/right self-symmetry are refined "
@@ -233,7 +237,8 @@ def add_repair_arguments(p: argparse.ArgumentParser, *, before: str | None,
 #: defaults.
 SHAPE_ARGUMENTS = ("k", "coarse", "cost", "schedule")
 PAIR_ARGUMENTS = ("refine", "fine_refine", "lift", "k_lift", "regularization", "zoomout_samples",
-                  "zoomout_final_iterations", "init", "symmetry", "pair_kind")
+                  "zoomout_final_iterations", "init", "symmetry", "pair_kind",
+                  "fine_bcicp_iterations")
 
 
 def shape_options(args: argparse.Namespace, repair=None):

@@ -423,6 +423,26 @@ def test_the_pair_kind_is_told_by_the_spectra_and_recorded(demo_result, demo, tm
         PairOptions(pair_kind="isometric")
     with pytest.raises(MatchingError, match="fine_refine_nonisometric"):
         PairOptions(fine_refine_nonisometric="pmf")
+    # the fine-level BCICP: the local smoothing refines a point map read off the initial map
+    # (direct), not a lifted one; the iterations are the options'
+    import fmap_hier.polish as polish
+
+    calls = []
+    real_bcicp = polish.bcicp_fine_refine
+
+    def count(*args, **kwargs):
+        calls.append((kwargs["n_iter"], kwargs["smoothing"]))
+        return real_bcicp(*args, **kwargs)
+
+    monkeypatch.setattr(polish, "bcicp_fine_refine", count)
+    for iterations in (10, 2):
+        for shapes in ((x, y), (dx, dy)):
+            match_shapes(*shapes, PairOptions(pair_kind="non-isometric",
+                                              fine_bcicp_iterations=iterations))
+    assert PairOptions().fine_bcicp_iterations == 10
+    assert calls == [(10, False), (10, True), (2, False), (2, True)]
+    with pytest.raises(MatchingError, match="fine_bcicp_iterations"):
+        PairOptions(fine_bcicp_iterations=-1)
 
 
 @pytest.mark.parametrize("coarse", [600, 0])

@@ -11,6 +11,7 @@ from matching.bcicp_fine import (
     _coverage,
     _graph,
     _inverse_fill,
+    _local_smoothing,
     _nearest_safe_fill,
     _outlier_copy,
     bcicp_fine_refine,
@@ -39,7 +40,8 @@ def _error(V1, p2p, truth):
     return np.linalg.norm(V1[p2p] - V1[truth], axis=1).mean()
 
 
-def test_a_damaged_isometry_is_repaired(spot_pair):
+@pytest.mark.parametrize("smoothing", [True, False])
+def test_a_damaged_isometry_is_repaired(spot_pair, smoothing):
     V1, F1, s1, V2, F2, s2, perm = spot_pair
     rng = np.random.default_rng(0)
     start = perm.copy()
@@ -48,7 +50,8 @@ def test_a_damaged_isometry_is_repaired(spot_pair):
     start[patch] = perm[np.argmax(np.linalg.norm(V2 - V2[0], axis=1))]
     noise = rng.random(perm.size) < 0.1
     start[noise] = rng.integers(0, V1.shape[0], noise.sum())
-    res = bcicp_fine_refine(V1, F1, s1.evecs, V2, F2, s2.evecs, p2p_21=start, k=30, n_iter=4)
+    res = bcicp_fine_refine(V1, F1, s1.evecs, V2, F2, s2.evecs, p2p_21=start, k=30, n_iter=4,
+                            smoothing=smoothing)
     assert _error(V1, res.p2p_21, perm) < 0.2 * _error(V1, start, perm)
     # both directions end mostly consistent and covering
     assert res.coverage.shape == (5, 2) and (res.coverage[-1] > 0.6).all()
@@ -92,6 +95,33 @@ def test_an_outlier_patch_copies_its_neighbours_images(spot_pair):
     near_patch = np.linalg.norm(V2[changed][:, None] - V2[patch][None], axis=2).min(axis=1)
     assert (near_patch <= 2 * longest).all()
     assert np.linalg.norm(V1[out[changed]] - V1[perm[changed]], axis=1).max() < 3 * longest
+
+
+def test_the_local_smoothing_pulls_scattered_images_back_to_their_rings(spot_pair):
+    V1, F1, _, V2, F2, _, perm = spot_pair
+    g1, g2 = _graph(V1, F1), _graph(V2, F2)
+    longest = max(g1.lengths.max(), g2.lengths.max())
+    rng = np.random.default_rng(3)
+    start = perm.copy()
+    # isolated vertices of shape 2 (no two adjacent) sent anywhere: discontinuous, ring intact
+    scattered = rng.choice(perm.size, 60, replace=False)
+    E = g2.edges
+    adjacent = np.isin(E[:, 0], scattered) & np.isin(E[:, 1], scattered)
+    scattered = np.setdiff1d(scattered, E[adjacent].ravel())
+    start[scattered] = rng.integers(0, V1.shape[0], scattered.size)
+    out = _local_smoothing(start, g2, g1, longest)
+    # each takes the image nearest its ring's mean image: its own true image or a neighbour of
+    # it (measured: the true image for 35 of 37, 2026-12-25)
+    err = np.linalg.norm(V1[out[scattered]] - V1[perm[scattered]], axis=1)
+    assert (err <= longest).all() and np.mean(out[scattered] == perm[scattered]) > 0.8
+    # a vertex whose ring is mapped continuously keeps its image
+    touching = E[np.isin(E, scattered).any(axis=1)].ravel()
+    far = np.setdiff1d(np.arange(perm.size), np.r_[scattered, touching])
+    np.testing.assert_array_equal(out[far], start[far])
+    # below the coverage gate nothing moves
+    sparse = start.copy()
+    sparse[rng.random(perm.size) < 0.6] = 0
+    np.testing.assert_array_equal(_local_smoothing(sparse, g2, g1, longest), sparse)
 
 
 def test_bad_inputs_are_refused(spot_pair):

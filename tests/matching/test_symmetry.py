@@ -277,6 +277,53 @@ def test_search_with_both_symmetries_repairs_a_swapped_limb(creature_pair):
     assert set(both.as_dict()["scores"]) > set(one.as_dict()["scores"])
 
 
+def test_search_mirrors_a_mirror_image_through_the_target_when_the_source_symmetry_is_poor(
+        creature_pair):
+    from matching.conversions import fmap_to_p2p
+    from matching.orientation_search import search_orientation
+
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    k = 30
+    phi1, phi2 = s1.evecs[:, :k], s2.evecs[:, :k]
+
+    def convert(C):  # a refinement too weak to repair a part alone
+        return C, fmap_to_p2p(C, phi1, phi2)
+
+    # S1 is the mirror except on one limb, which it leaves in place: every map sent through
+    # it keeps that limb's part of the map in the wrong class
+    limb, _ = _one_limb_swapped(V1, mirror, 1.5)
+    poor = np.where(limb | limb[mirror], np.arange(len(V1)), mirror)
+    start = p2p_to_fmap(mirror, phi1, phi2, s2.mass)  # the global mirror image
+    one = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                             poor, convert)
+    both = search_orientation(V1, F1, V2, F2, s1.evecs, s1.mass, s2.evecs, s2.mass, start,
+                              poor, convert, symmetry2=mirror)
+    assert not any(name.endswith("∘T") for name in one.scores)
+    # the mirror-class starts composed with the target's (exact) symmetry: the truth
+    assert {"fitted∘T"} <= set(both.scores) and "S∘fitted∘T" not in both.scores
+    assert both.choice.endswith("∘T")
+    assert _mean_error(U1, one.p2p_21) > 0.05     # a limb stays swapped (measured 0.101)
+    assert _mean_error(U1, both.p2p_21) < 0.015   # measured 0.0090 (2026-12-25)
+
+
+def test_choice_prefers_the_target_mirrored_candidates_when_the_mirror_class_fits_far_better():
+    from matching.orientation_search import MIRROR_RESIDUAL_RATIO, _prefer_target_mirrored
+
+    scores = {"fitted": 0.9, "fitted∘S": 0.1, "fitted∘S∘T": 0.88, "S∘fitted∘T": 0.1}
+    residuals = {"fitted": 1.5, "fitted∘S": 0.5, "fitted∘S∘T": 2.0, "S∘fitted∘T": 0.4}
+    # the chosen map is three times rougher than the best mirror image: a partial flip made
+    # through a poor S1, and the direct-class candidate made through the target's symmetry wins
+    assert MIRROR_RESIDUAL_RATIO * 0.4 < 1.5
+    assert _prefer_target_mirrored("fitted", scores, residuals) == "fitted∘S∘T"
+    # within the ratio, or with no target-mirrored candidate of the direct class, no change
+    assert _prefer_target_mirrored("fitted", scores, {**residuals, "fitted": 0.75}) == "fitted"
+    assert _prefer_target_mirrored("fitted", {**scores, "fitted∘S∘T": 0.2}, residuals) \
+        == "fitted"
+    # a mirrored choice (every candidate mirrored) and no mirror class at all: no change
+    assert _prefer_target_mirrored("fitted∘S", scores, residuals) == "fitted∘S"
+    assert _prefer_target_mirrored("fitted", {"fitted": 0.9}, {"fitted": 1.0}) == "fitted"
+
+
 def test_search_takes_the_reverse_direction_when_it_is_right(creature_pair):
     from matching.conversions import fmap_to_p2p
     from matching.orientation_search import search_orientation
