@@ -53,7 +53,12 @@ The choice uses two ground-truth-free tests, each for what it can see:
 So the orientation test sorts candidates into the two classes and the residual ranks them
 within the direct one: the direct-class candidate (score ≥ ½) with the lowest residual wins,
 and a later candidate replaces the chosen one when it is of the direct class with a lower
-residual. Within a class the orientation score differs by noise: on the 600-vertex proxies of
+residual. Last, when the chosen map's residual exceeds :data:`MIRROR_RESIDUAL_RATIO` times the
+best mirror image's, the direct class is taken to hold only partial flips built through a poor
+S1, and the ``<c>∘T`` candidate of the direct class with the lowest residual is chosen (they
+carry S2's imprecision in their residual, so the plain rule does not pick them).
+
+Within a class the orientation score differs by noise: on the 600-vertex proxies of
 TOSCA horse15 → horse5 the right map scored 0.893 and a partially mirrored one 0.906. A rule
 that also asked for a higher score (the earlier one: a candidate had to beat the fitted map on
 both tests) kept partial flips that the residual saw (on the 134 TOSCA-5K pairs, every
