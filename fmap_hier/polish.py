@@ -43,7 +43,8 @@ def fine_bcicp(x: PreparedShape, y: PreparedShape, p2p: np.ndarray, options: Pai
     FINE_BCICP_K) from the fine point map ``p2p`` (n_Y,): ``(C_XY (k, k), p2p (n_Y,))``.
 
     ``lifted``: whether ``p2p`` is a lifted proxy map (the hierarchy's polish) rather than a
-    point map read off an initial map (direct matching, a given initial map). The original's
+    point map read off an initial map (direct matching, from the descriptor fit or a given
+    ``initial_map``; with proxies a given map is lifted like any other). The original's
     local smoothing repairs the isolated wrong images of the latter and only holds the wrong
     regions of the former where they are, so it runs on the latter only (docs/benchmarks.md,
     "Non-isometric pairs"). ``options.fine_bcicp_iterations`` iterations."""
