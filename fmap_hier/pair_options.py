@@ -13,6 +13,7 @@ import numpy as np
 
 from matching.api import REFINEMENTS
 from matching.errors import MatchingError
+from matching.orientation_search import SEARCH_K
 from matching.validation import check_count
 from simplify.validation import is_count
 
@@ -66,6 +67,10 @@ class PairOptions:
             or, for direct matching, on the fine meshes; no effect without a source symmetry.
         k_init_search: a second initial map size the orientation search also starts from
             (near-isometric pairs; None: k_init's only): a fit's basin depends on its size.
+        k_search: the size up to which the orientation search refines its candidates
+            (``search_k`` of :func:`matching.match_meshes`,
+            :data:`matching.orientation_search.SEARCH_K`; None: the matched size); the chosen
+            one continues from there.
         pair_kind: "auto" tells near-isometric from non-isometric pairs by their spectra
             (:func:`matching.isometry.spectral_distortion`), or force "near-isometric" /
             "non-isometric". A non-isometric pair's initial map uses the wide-band descriptors
@@ -98,6 +103,7 @@ class PairOptions:
     orientation: bool = True
     symmetry: bool = True
     k_init_search: int | None = 14
+    k_search: int | None = SEARCH_K
     pair_kind: str = "auto"
     k_init_nonisometric: int = 30
     fine_refine_nonisometric: str = "bcicp"
@@ -132,8 +138,9 @@ class PairOptions:
         check_count("fine_bcicp_iterations", self.fine_bcicp_iterations, 0)
         for name in ("k_init", "k_init_nonisometric", "k_lift", "threads", "zoomout_step"):
             check_count(name, getattr(self, name))
-        if self.k_init_search is not None:
-            check_count("k_init_search", self.k_init_search, 2)
+        for name in ("k_init_search", "k_search"):
+            if getattr(self, name) is not None:
+                check_count(name, getattr(self, name), 2)
         if not (np.isfinite(self.regularization) and self.regularization >= 0):
             raise MatchingError(f"regularization must be ≥ 0, got {self.regularization!r}")
 

@@ -265,7 +265,7 @@ def _match_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan:
                            fmap_init=fmap_init, fmap_init_21=plan.fmap_init_21,
                            p2p_init=plan.p2p_init,
                            symmetry1=symmetries[0], symmetry2=symmetries[1],
-                           search_inits=search_inits,
+                           search_inits=search_inits, search_k=options.k_search,
                            threads=options.threads, progress=progress)
     timings["match" if direct else "coarse_match"] = time.perf_counter() - t0
     if fmap_init is None:

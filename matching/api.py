@@ -8,7 +8,7 @@ M-orthonormal eigenbases; p2p_21 gives, for each vertex of shape 2, a vertex of 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,18 +26,19 @@ from matching.fmap_solve import (
 )
 from matching.icp import icp_refine
 from matching.knn import check_precision
-from matching.orientation_search import OrientationSearch, search_orientation
+from matching.orientation_search import SEARCH_K, OrientationSearch, search_orientation
 from matching.pmf import pmf
 from matching.spectrum import Spectrum, check_spectrum, mesh_spectrum
 from matching.validation import (
     blas_threads,
     check_count,
     check_fmap,
+    check_indices,
     check_matrix,
     check_mesh,
     check_point_map,
 )
-from matching.zoomout import zoomout
+from matching.zoomout import farthest_point_sampling, voronoi_masses, zoomout
 from simplify.errors import Fix
 from simplify.operators import normalize_area
 from simplify.validation import validate_mesh
@@ -199,7 +200,8 @@ def match_meshes(
     fmap_init: np.ndarray | None = None, fmap_init_21: np.ndarray | None = None,
     p2p_init: np.ndarray | None = None, symmetry1: np.ndarray | None = None,
     symmetry2: np.ndarray | None = None, search_inits: Sequence[np.ndarray] = (),
-    threads: int | None = 1, progress: bool = False) -> MatchResult:
+    search_k: int | None = SEARCH_K, threads: int | None = 1,
+    progress: bool = False) -> MatchResult:
     """Match shape 1 to shape 2 with functional maps.
 
     Pipeline: both meshes at unit area → K eigenpairs (the project's eigensolver, unless
@@ -254,6 +256,12 @@ def match_meshes(
             and with ``fmap_init`` or ``p2p_init``, the search has no reverse candidate.
         search_inits: other square initial maps C_12 (each at most k × k, e.g. a smaller
             fit) that the orientation search also starts from (with ``symmetry1``).
+        search_k: the size up to which the orientation search's candidates are refined by
+            ZoomOut (:data:`matching.orientation_search.SEARCH_K`), clipped to [k_init, k]
+            (None: k). Below k, their ZoomOuts stop there
+            without final iterations; the chosen one is then continued to k, the rest of the
+            same ZoomOut (``"zoomout"``; a chosen fitted map ends exactly as without the
+            search), or its point map starts the other refinements.
         progress: progress bars where the refinement supports them.
 
     Returns:
@@ -266,19 +274,20 @@ def match_meshes(
                   zoomout_search_precision=zoomout_search_precision,
                   given=(descriptors1, descriptors2), fmap_init=fmap_init,
                   fmap_init_21=fmap_init_21, p2p_init=p2p_init, symmetry1=symmetry1,
-                  symmetry2=symmetry2, search_inits=search_inits, threads=threads,
-                  progress=progress)
+                  symmetry2=symmetry2, search_inits=search_inits, search_k=search_k,
+                  threads=threads, progress=progress)
 
 
 def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descriptor, n_descr,
            subsample, orientation, zoomout_samples, zoomout_step, zoomout_final_iterations,
            zoomout_search_precision, given, fmap_init, fmap_init_21, p2p_init, symmetry1,
-           symmetry2, search_inits, threads, progress) -> MatchResult:
+           symmetry2, search_inits, search_k, threads, progress) -> MatchResult:
     """:func:`match_meshes` (``given`` = (descriptors1, descriptors2)), within the BLAS thread
     limit ``threads``."""
     with blas_threads(threads):  # checks threads (a positive integer or None)
         t_start = time.perf_counter()
-        _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision)
+        _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision,
+                       search_k)
         V1, F1 = validate_mesh(V1, F1)
         V2, F2 = validate_mesh(V2, F2)
         n1, n2 = V1.shape[0], V2.shape[0]
@@ -300,33 +309,38 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
             orientation=orientation, given=given, fmap_init=fmap_init, fmap_init_21=fmap_init_21,
             p2p_init=p2p_init, reverse=symmetry1 is not None and symmetry2 is not None)
 
+        k_search = _search_size(search_k, k_init, k, zoomout_step)
         samples = zoomout_samples
         if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
             samples = None
-        zoomout_from, zoomout_back = _zoomouts(phi1, m1, phi2, m2, k=k, step=zoomout_step,
-                                               samples=samples,
-                                               final_iterations=zoomout_final_iterations,
-                                               search_precision=zoomout_search_precision)
+        sample_masses = None
+        if samples is not None and symmetry1 is not None and k_search < k:
+            samples, sample_masses = _fixed_samples(phi1, m1, phi2, m2, samples, k_init)
+        zoomouts = _zoomouts(phi1, m1, phi2, m2, step=zoomout_step, samples=samples,
+                             sample_masses=sample_masses,
+                             final_iterations=zoomout_final_iterations,
+                             search_precision=zoomout_search_precision)
 
         search = None
         if symmetry1 is not None:
             t0 = time.perf_counter()
             search = _orientation_search(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, C0_21,
-                                         symmetry1, symmetry2, search_inits, k, zoomout_from,
-                                         zoomout_back)
+                                         symmetry1, symmetry2, search_inits, k, k_search,
+                                         zoomouts)
             timings["orientation_search"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         C, p2p, p2p_12 = _refine(refine, V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, k=k,
                                  k_init=k_init, C0=C0, p2p_init=p2p_init, search=search,
-                                 zoomout_from=zoomout_from, progress=progress)
+                                 zoomouts=zoomouts, progress=progress)
         timings["refine"] = time.perf_counter() - t0
         timings["total"] = time.perf_counter() - t_start
         return MatchResult(fmap_12=C, p2p_21=p2p, fmap_init=C0, refine=refine, timings=timings,
                            p2p_12=p2p_12, orientation=search)
 
 
-def _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision):
+def _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision,
+                   search_k):
     """:func:`match_meshes`' checks of its options, before any work."""
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
@@ -338,6 +352,8 @@ def _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_p
                                                  Fix("k_init", k, "a smaller initial map")])
     check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
     check_precision("zoomout_search_precision", zoomout_search_precision)
+    if search_k is not None:
+        check_count("search_k", search_k, 2)
 
 
 def _unit_spectrum(V, F, spectrum, name, k) -> tuple[np.ndarray, Spectrum]:
@@ -381,28 +397,57 @@ def _start_maps(V1, F1, spectrum1, V2, F2, spectrum2, timings, *, k_init, descri
     return C0, C0_21, p2p_init
 
 
-def _zoomouts(phi1, m1, phi2, m2, *, k, step, samples, final_iterations, search_precision):
-    """:func:`match_meshes`' ZoomOut of a (k_init, k_init) C_12 and of a reverse map C_21, the
-    same way: two :data:`matching.orientation_search.Refinement` functions, start map →
-    (refined map (k, k), point map)."""
-    def zoomout_from(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        res = zoomout(C, phi1, phi2, m2, k_final=k, step=step, subsample=samples,
-                      final_iterations=final_iterations, search_precision=search_precision)
+def _search_size(search_k, k_init, k, step) -> int:
+    """The orientation search's refinement size of :func:`match_meshes` (``search_k`` checked):
+    k for None, else clipped to [k_init, k] and rounded up to a size ZoomOut's steps from
+    k_init reach (k_init + a multiple of ``step``), so that the chosen candidate's
+    continuation takes the steps of a ZoomOut that never stopped."""
+    if search_k is None:
+        return k
+    steps = -(-max(search_k - k_init, 0) // step)
+    return min(k_init + steps * step, k)
+
+
+def _fixed_samples(phi1, m1, phi2, m2, samples, k_init):
+    """((s1,), (s2,)) ZoomOut's samples (drawn as ``zoomout`` draws them from a k_init start
+    when ``samples`` is a count) and (w2 (s2,), w1 (s1,)) the Voronoi masses of each side's
+    samples in Φ[:, :k_init], for both directions: a continued ZoomOut (from a larger start)
+    then fits on the samples and weights it started with."""
+    if isinstance(samples, (int, np.integer)):
+        samples = (farthest_point_sampling(phi1[:, :k_init], samples),
+                   farthest_point_sampling(phi2[:, :k_init], samples))
+    else:
+        samples = (check_indices("zoomout_samples[0]", samples[0], phi1.shape[0], unique=True),
+                   check_indices("zoomout_samples[1]", samples[1], phi2.shape[0], unique=True))
+    return samples, (voronoi_masses(phi2[:, :k_init], samples[1], m2),
+                     voronoi_masses(phi1[:, :k_init], samples[0], m1))
+
+
+def _zoomouts(phi1, m1, phi2, m2, *, step, samples, sample_masses, final_iterations,
+              search_precision) -> Callable[..., tuple[np.ndarray, np.ndarray]]:
+    """:func:`match_meshes`' ZoomOut, one function for both directions: (start map C (k0, k0),
+    final size k, ``back`` (C is a reverse map C_21), ``final`` (with the final iterations))
+    → (refined map (k, k), point map); the search's
+    :data:`matching.orientation_search.Refinement` functions are its partial applications.
+    ``sample_masses``: None, or (w2, w1) the masses of the two sides' explicit samples."""
+    def run(C: np.ndarray, k: int, *, back: bool = False,
+            final: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        sub = samples[::-1] if back and isinstance(samples, tuple) else samples
+        masses = None if sample_masses is None else sample_masses[int(back)]
+        evecs1, evecs2, mass2 = (phi2, phi1, m1) if back else (phi1, phi2, m2)
+        res = zoomout(C, evecs1, evecs2, mass2, k_final=k, step=step, subsample=sub,
+                      sample_masses=masses, final_iterations=final_iterations if final else 0,
+                      search_precision=search_precision)
         return res.fmap_12, res.p2p_21
 
-    def zoomout_back(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """ZoomOut of a reverse map C_21, the same way."""
-        res = zoomout(C, phi2, phi1, m1, k_final=k, step=step,
-                      subsample=samples[::-1] if isinstance(samples, tuple) else samples,
-                      final_iterations=final_iterations, search_precision=search_precision)
-        return res.fmap_12, res.p2p_21
-
-    return zoomout_from, zoomout_back
+    return run
 
 
 def _orientation_search(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, C0_21, symmetry1, symmetry2,
-                        search_inits, k, zoomout_from, zoomout_back) -> OrientationSearch:
-    """:func:`match_meshes`' orientation search (``symmetry1`` given), its inputs checked."""
+                        search_inits, k, k_search, zoomouts) -> OrientationSearch:
+    """:func:`match_meshes`' orientation search (``symmetry1`` given), its inputs checked; the
+    candidates refined by ``zoomouts`` (:func:`_zoomouts`) up to ``k_search`` (≤ k; below k
+    without the final iterations, so that the chosen one can be continued)."""
     n1, n2 = V1.shape[0], V2.shape[0]
     symmetry1 = check_point_map(symmetry1, n1, n1)
     if symmetry2 is not None:
@@ -410,16 +455,19 @@ def _orientation_search(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, C0_21, symmetry1
     alternatives = [check_fmap(C, name=f"search_inits[{i}]", square=True)
                     for i, C in enumerate(search_inits)]
     for i, C in enumerate(alternatives):
-        if C.shape[0] > k:
-            raise MatchingError(f"search_inits[{i}] must be at most {k} x {k}, got "
-                                f"{C.shape[0]} x {C.shape[1]}")
-    return search_orientation(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
-                              zoomout_from, symmetry2=symmetry2, fmap_init_21=C0_21,
-                              refine_21=zoomout_back, alternatives=alternatives)
+        if C.shape[0] > k_search:
+            raise MatchingError(f"search_inits[{i}] must be at most {k_search} x {k_search} "
+                                f"(the search's size), got {C.shape[0]} x {C.shape[1]}")
+    final = k_search == k
+    return search_orientation(
+        V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,
+        lambda C: zoomouts(C, k_search, final=final), symmetry2=symmetry2,
+        fmap_init_21=C0_21, refine_21=lambda C: zoomouts(C, k_search, back=True, final=final),
+        alternatives=alternatives)
 
 
 def _refine(refine, V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, *, k, k_init, C0, p2p_init,
-            search, zoomout_from, progress
+            search, zoomouts, progress
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:func:`match_meshes`' refinement from C0 (k_init, k_init) or, after a search, from its
     choice: (C_12, p2p_21 (n2,), p2p_12 (n1,) or None)."""
@@ -430,10 +478,13 @@ def _refine(refine, V1, F1, ev1, phi1, m1, V2, F2, ev2, phi2, m2, *, k, k_init, 
     start = C0 if kept else p2p_to_fmap(search.p2p_21, phi1[:, :k_init], phi2[:, :k_init], m2)
     # the point map a refinement that takes one starts from (None: read off ``start``)
     start_p2p = p2p_init if kept else None
-    if refine == "zoomout" and search is not None:
+    if refine == "zoomout" and search is not None and search.fmap_12.shape[0] == k:
         C, p2p = search.fmap_12, search.p2p_21  # the candidates are ZoomOut's own results
+    elif refine == "zoomout" and search is not None:
+        # the rest of the chosen candidate's ZoomOut (its steps stopped at the search's size)
+        C, p2p = zoomouts(search.fmap_12, k)
     elif refine == "zoomout":
-        C, p2p = zoomout_from(C0)
+        C, p2p = zoomouts(C0, k)
     elif refine == "none":
         C = start
         p2p = start_p2p if start_p2p is not None else fmap_to_p2p(start, phi1, phi2)

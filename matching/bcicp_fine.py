@@ -6,8 +6,8 @@ it does not reach the original BCICP (Ren et al. 2018): measured from the origin
 initial maps, the original's repair rules work at full resolution and not on 600-vertex proxies
 (docs/benchmarks.md, "Non-isometric pairs"). This module is those rules, implemented from the
 study of the authors' public code (not copied), on the fine meshes and without any n × n
-matrix: every distance is a shortest path along mesh edges (Dijkstra from a set of sources,
-:func:`scipy.sparse.csgraph.dijkstra`) or a Euclidean one.
+matrix: every distance is a shortest path along mesh edges (a compiled Dijkstra from each
+vertex asked about) or a Euclidean one.
 
 Conventions as in :mod:`matching.bcicp`: ``p2p_21`` (n2,) sends vertex i of shape 2 to vertex
 ``p2p_21[i]`` of shape 1, ``p2p_12`` (n1,) the other way; Φ1 (n1 × k), Φ2 (n2 × k) the first k
@@ -55,7 +55,9 @@ a noisy point map — the nearest neighbours of a descriptor fit (docs/benchmark
 pairs"): there it is the original's main repair of isolated wrong images.
 
 Cost: every step is a sparse graph search or a nearest-neighbour search in 2k dimensions over
-the fine vertices, (n1 · n2 · 2k) per search; ~2·n_iter + 5 searches per direction. Meant for
+the fine vertices, (n1 · n2 · 2k) per search: 5 per direction for the smoothing, then 2 per
+iteration for both directions at once (their costs are one distance matrix's rows and
+columns, :func:`matching.knn.mutual_nearest_neighbors`). Meant for
 meshes of a few thousand vertices (at 5K, k = 50: seconds to tens of seconds).
 """
 
@@ -67,10 +69,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 
 from matching.errors import MatchingError
-from matching.knn import nearest_neighbors
+from matching.knn import mutual_nearest_neighbors, nearest_neighbors
 from matching.validation import check_count, check_mesh, check_point_map
 from simplify.operators import mesh_edges
 
@@ -132,13 +134,92 @@ def _coverage(p2p: np.ndarray, n_target: int) -> float:
     return float(np.count_nonzero(np.bincount(p2p, minlength=n_target))) / n_target
 
 
-def _nearest_source(g: _Graph, sources: np.ndarray, limit: float = np.inf
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) distance along the mesh to the nearest of ``sources`` and that source (−1 beyond
-    ``limit`` or unreachable)."""
-    d, _, src = dijkstra(g.lengths, indices=sources, min_only=True, return_predecessors=True,
-                         limit=limit)
-    return d, src
+def _nearest_source(g: _Graph, marked: np.ndarray, queries: np.ndarray,
+                    limit: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """For each vertex of ``queries`` (m,), the distance along the mesh to the nearest vertex
+    where ``marked`` (n,) bool is set, and that vertex (inf and −1 beyond ``limit`` or
+    unreachable): (m,) float64 and (m,) int64."""
+    G = g.lengths
+    return _nearest_marked(G.indptr.astype(np.int64), G.indices.astype(np.int64),
+                           G.data.astype(np.float64), np.ascontiguousarray(marked, dtype=bool),
+                           np.ascontiguousarray(queries, dtype=np.int64), float(limit))
+
+
+@njit(cache=True)
+def _nearest_marked(indptr, indices, weights, marked, queries, limit):
+    """:func:`_nearest_source`'s search (compiled; ``queries`` are vertex indices checked by
+    the callers' maps, the rest the graph's own CSR arrays): one Dijkstra from all marked
+    vertices at once, stopped as soon as every query vertex is settled (or the distance
+    exceeds ``limit``). The repairs ask this ~1,000–3,000 times per 5K pair, mostly for
+    vertices near a marked one, where the whole-mesh search cost 1.4 ms a call."""
+    n = marked.size
+    dist = np.full(n, np.inf)
+    source = np.full(n, -1, dtype=np.int64)
+    settled = np.zeros(n, dtype=np.bool_)
+    wanted = np.zeros(n, dtype=np.bool_)
+    for s in queries:
+        wanted[s] = True
+    remaining = 0
+    for u in range(n):
+        if wanted[u]:
+            remaining += 1
+    heap_d = np.empty(indices.size + n + 1)
+    heap_v = np.empty(indices.size + n + 1, dtype=np.int64)
+    size = 0
+    for u in range(n):       # all at distance 0: a valid heap as it stands
+        if marked[u]:
+            dist[u] = 0.0
+            source[u] = u
+            heap_d[size] = 0.0
+            heap_v[size] = u
+            size += 1
+    while size > 0 and remaining > 0:
+        d, u = heap_d[0], heap_v[0]
+        size -= 1            # pop: the last entry sifts down from the root
+        if size > 0:
+            ld, lv = heap_d[size], heap_v[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and heap_d[c + 1] < heap_d[c]:
+                    c += 1
+                if heap_d[c] >= ld:
+                    break
+                heap_d[i], heap_v[i] = heap_d[c], heap_v[c]
+                i = c
+            heap_d[i], heap_v[i] = ld, lv
+        if settled[u] or d > dist[u]:
+            continue         # a stale entry
+        if d > limit:
+            break
+        settled[u] = True
+        if wanted[u]:
+            remaining -= 1
+        for e in range(indptr[u], indptr[u + 1]):
+            v = indices[e]
+            nd = d + weights[e]
+            if nd < dist[v]:
+                dist[v] = nd
+                source[v] = source[u]
+                i = size     # push: sift up
+                size += 1
+                while i > 0:
+                    p = (i - 1) // 2
+                    if heap_d[p] <= nd:
+                        break
+                    heap_d[i], heap_v[i] = heap_d[p], heap_v[p]
+                    i = p
+                heap_d[i], heap_v[i] = nd, v
+    out_d = np.full(queries.size, np.inf)
+    out_v = np.full(queries.size, -1, dtype=np.int64)
+    for qi in range(queries.size):
+        s = queries[qi]
+        if settled[s]:
+            out_d[qi] = dist[s]
+            out_v[qi] = source[s]
+    return out_d, out_v
 
 
 def _inverse_fill(t_ab: np.ndarray, t_ba: np.ndarray, n_b: int) -> np.ndarray:
@@ -164,12 +245,12 @@ def _nearest_safe_fill(t_ab: np.ndarray, t_ba: np.ndarray, g_a: _Graph, n_b: int
     safe = np.flatnonzero(freq[t_ab] >= 2)
     if uncovered.size == 0 or safe.size == 0:
         return t_ab
-    dist, nearest = _nearest_source(g_a, safe)
     s = t_ba[uncovered]
-    w = nearest[s]
+    marked = np.zeros(g_a.n, dtype=bool)
+    marked[safe] = True
+    err_new, w = _nearest_source(g_a, marked, s)
     reach = w >= 0
-    v, s, w = uncovered[reach], s[reach], w[reach]
-    err_new = dist[s]
+    v, s, w, err_new = uncovered[reach], s[reach], w[reach], err_new[reach]
     err_old = np.linalg.norm(g_a.V[t_ba[t_ab[w]]] - g_a.V[w], axis=1)
     ok = (err_old > 0) & (err_new < factor * err_old)
     v, w, err_new = v[ok], w[ok], err_new[ok]
@@ -300,8 +381,7 @@ def _outlier_copy(t_ab: np.ndarray, g_a: _Graph, g_b: _Graph, longest: float,
     outliers = np.flatnonzero(~trusted & (sizes[label] < fraction * n))
     if outliers.size == 0:
         return t_ab
-    _, nearest = _nearest_source(g_a, np.flatnonzero(trusted), limit=longest)
-    src = nearest[outliers]
+    _, src = _nearest_source(g_a, trusted, outliers, limit=longest)
     ok = src >= 0
     t_ab = t_ab.copy()
     t_ab[outliers[ok]] = t_ab[src[ok]]
@@ -441,9 +521,15 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
     # "single": the same neighbour up to near-ties, ~2x faster), double for the returned maps.
     n_searches = n_smooth + 2 * n_iter
 
+    def precision(index: int) -> str:
+        return "double" if index == n_searches - 1 else "single"
+
     def search(query: np.ndarray, reference: np.ndarray, index: int) -> np.ndarray:
-        precision = "double" if index == n_searches - 1 else "single"
-        return nearest_neighbors(query, reference, precision=precision)
+        return nearest_neighbors(query, reference, precision=precision(index))
+
+    def both(Y2: np.ndarray, Y1: np.ndarray, index: int) -> tuple[np.ndarray, np.ndarray]:
+        # p2p_21 and p2p_12 are the row and column minima of one distance matrix
+        return mutual_nearest_neighbors(Y2, Y1, precision=precision(index))
 
     step = 0
     for _ in range(n_smooth):
@@ -456,11 +542,11 @@ def bcicp_fine_refine(V1: np.ndarray, F1: np.ndarray, evecs1: np.ndarray, V2: np
     history = [[_coverage(p2p_21, n1), _coverage(p2p_12, n2)]]
     for _ in range(n_iter):
         Y2, Y1 = _bidirectional_embeddings(p2p_21, p2p_12, Phi1, Phi2)
-        p2p_21, p2p_12 = search(Y2, Y1, step), search(Y1, Y2, step)
+        p2p_21, p2p_12 = both(Y2, Y1, step)
         step += 1
         p2p_21, p2p_12 = _repair(p2p_21, p2p_12, g1, g2, longest, opts)
         Y2, Y1 = _bijective_embeddings(p2p_21, p2p_12, Phi1, Phi2)
-        p2p_21, p2p_12 = search(Y2, Y1, step), search(Y1, Y2, step)
+        p2p_21, p2p_12 = both(Y2, Y1, step)
         step += 1
         p2p_21, p2p_12 = _repair(p2p_21, p2p_12, g1, g2, longest, opts)
         history.append([_coverage(p2p_21, n1), _coverage(p2p_12, n2)])

@@ -27,6 +27,95 @@ def check_precision(name: str, value: str) -> str:
     return value
 
 
+def _search_arrays(query: np.ndarray, reference: np.ndarray, precision: str, name: str
+                   ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """The checked (q, d) and (r, d) points of a brute-force search in its arithmetic
+    (:func:`nearest_neighbors`' ``precision``) and the float64 originals; ``name`` for the
+    errors."""
+    query = np.asarray(query, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    if query.ndim != 2 or reference.ndim != 2 or query.shape[1] != reference.shape[1]:
+        raise MatchingError(f"{name} needs (q, d) and (r, d) arrays, got "
+                            f"{query.shape} and {reference.shape}")
+    if reference.shape[0] == 0:
+        raise MatchingError(f"{name}: the reference set is empty")
+    if not (np.isfinite(query).all() and np.isfinite(reference).all()):
+        raise MatchingError(f"{name}: the embeddings contain NaN or inf")
+    check_precision("precision", precision)
+    exact = (query, reference)  # float64, for the distances of single-precision results
+    if precision == "single" and query.shape[0] and query.shape[1]:
+        centre = reference.mean(axis=0)
+        query, reference = query - centre, reference - centre
+        largest = max(np.abs(query).max(), np.abs(reference).max())
+        if largest > 0:
+            # A power of two scales exactly: the argmin is unchanged, float32 cannot overflow
+            # or underflow into denormals.
+            scale = np.ldexp(1.0, -int(np.frexp(largest)[1]))
+            query, reference = query * scale, reference * scale
+        query = query.astype(np.float32)
+        reference = reference.astype(np.float32)
+    return query, reference, exact
+
+
+@njit(cache=True)
+def _row_and_column_minima(cross, x_sq, y_sq, offset, row_best, col_dist, col_best):
+    """:func:`mutual_nearest_neighbors`' pass over one row block (compiled; every index is a
+    loop bound of the checked arrays): ``cross`` (b, r) = −2 X_block Yᵀ; each row's argmin
+    of cross + ‖y‖² goes to ``row_best`` (b,), and each column's running minimum of the
+    squared distance cross + ‖x‖² + ‖y‖² and its row (+ ``offset``) to ``col_dist``,
+    ``col_best`` (r,). Strict comparisons: ties keep the lowest index, as numpy's argmin."""
+    b, r = cross.shape
+    for i in range(b):
+        best = np.inf
+        arg = 0
+        for j in range(r):
+            v = cross[i, j] + y_sq[j]
+            if v < best:
+                best = v
+                arg = j
+            v = v + x_sq[i]
+            if v < col_dist[j]:
+                col_dist[j] = v
+                col_best[j] = i + offset
+        row_best[i] = arg
+
+
+def mutual_nearest_neighbors(X: np.ndarray, Y: np.ndarray, *, precision: str = "double"
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """Both directions' nearest neighbours from one pass over the distances ‖x_i − y_j‖².
+
+    ``nearest_neighbors(X, Y)`` and ``nearest_neighbors(Y, X)`` share their (q × r) distance
+    matrix: its row minima are the first, its column minima the second. One blocked GEMM gives
+    both (measured ~1.7× faster than the two searches at 5,000 × 5,000 points in 100
+    dimensions); the column minima are merged across the row blocks.
+
+    Args:
+        X: (q, d) points. Y: (r, d) points (neither empty).
+        precision: as :func:`nearest_neighbors` (single: both sets centred at Y's mean).
+
+    Returns:
+        ((q,) index of each X row's nearest Y row, (r,) index of each Y row's nearest X row),
+        int64; ties go to the lowest index. The same neighbours as the two searches up to
+        rounding near-ties (the two sums are rounded differently).
+    """
+    if np.shape(X)[0:1] == (0,):
+        raise MatchingError("mutual_nearest_neighbors: the first point set is empty")
+    X, Y, _ = _search_arrays(X, Y, precision, "mutual_nearest_neighbors")
+    q, r = X.shape[0], Y.shape[0]
+    x_sq = np.einsum("ij,ij->i", X, X)
+    y_sq = np.einsum("ij,ij->i", Y, Y)
+    y_t = np.ascontiguousarray(-2.0 * Y.T)
+    block = max(1, min(q, _BLOCK_BYTES // (Y.itemsize * r)))
+    row_best = np.empty(q, dtype=np.int64)
+    col_best = np.zeros(r, dtype=np.int64)
+    col_dist = np.full(r, np.inf, dtype=X.dtype)
+    for start in range(0, q, block):
+        stop = min(start + block, q)
+        _row_and_column_minima(X[start:stop] @ y_t, x_sq[start:stop], y_sq, start,
+                               row_best[start:stop], col_dist, col_best)
+    return row_best, col_best
+
+
 def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
                       return_distances: bool = False,
                       precision: str = "double") -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -51,29 +140,8 @@ def nearest_neighbors(query: np.ndarray, reference: np.ndarray, *,
         (q,) int64 indices into ``reference`` (ties go to the lowest index), and optionally the
         distances.
     """
-    query = np.asarray(query, dtype=np.float64)
-    reference = np.asarray(reference, dtype=np.float64)
-    if query.ndim != 2 or reference.ndim != 2 or query.shape[1] != reference.shape[1]:
-        raise MatchingError(f"nearest_neighbors needs (q, d) and (r, d) arrays, got "
-                            f"{query.shape} and {reference.shape}")
-    if reference.shape[0] == 0:
-        raise MatchingError("nearest_neighbors: the reference set is empty")
-    if not (np.isfinite(query).all() and np.isfinite(reference).all()):
-        raise MatchingError("nearest_neighbors: the embeddings contain NaN or inf")
-    check_precision("precision", precision)
+    query, reference, exact = _search_arrays(query, reference, precision, "nearest_neighbors")
     q, r = query.shape[0], reference.shape[0]
-    exact = (query, reference)  # float64, for the distances of single-precision results
-    if precision == "single" and q and query.shape[1]:
-        centre = reference.mean(axis=0)
-        query, reference = query - centre, reference - centre
-        largest = max(np.abs(query).max(), np.abs(reference).max())
-        if largest > 0:
-            # A power of two scales exactly: the argmin is unchanged, float32 cannot overflow
-            # or underflow into denormals.
-            scale = np.ldexp(1.0, -int(np.frexp(largest)[1]))
-            query, reference = query * scale, reference * scale
-        query = query.astype(np.float32)
-        reference = reference.astype(np.float32)
     ref_sq = np.einsum("ij,ij->i", reference, reference)
     block = max(1, min(q, _BLOCK_BYTES // (reference.itemsize * r)))
     idx = np.empty(q, dtype=np.int64)

@@ -86,7 +86,7 @@ from matching.symmetry import (
     orientation_score,
 )
 
-__all__ = ["OrientationSearch", "search_orientation", "spectral_residual"]
+__all__ = ["SEARCH_K", "OrientationSearch", "search_orientation", "spectral_residual"]
 
 #: The four refined starts (module docstring) and, for each, its partner of the other class.
 PARTNERS = {"fitted": "S∘fitted", "fitted∘S": "S∘(fitted∘S)", "S∘fitted": "fitted",
@@ -106,6 +106,14 @@ MIRROR_RESIDUAL_RATIO = 2.0
 #: 20 flipped TOSCA-5K pairs (docs/benchmarks.md).
 COMMUTATION_ROUNDS = 2
 
+#: The size up to which :func:`matching.match_meshes` refines the candidates (its
+#: ``search_k``; the chosen one continues to the full size). Each candidate is compared by its
+#: point map's orientation score and its residual at the initial map's size (20), which a
+#: ZoomOut to three times that size already settles; the search's ~28 ZoomOuts are then a
+#: third of their cost. On the 134 TOSCA-5K pairs matched alone: 0.0261 mean error and 2
+#: flipped at 60, 0.0253 and 3 at 40, 0.0259 and 1 refined to 100; the search of cat0 → cat3
+#: (28K, cached) from 1.65–1.88 s to 0.54–0.58 s (docs/benchmarks.md).
+SEARCH_K = 60
 #: (k × k) start → (refined map (k2 × k1), point map (n2,)).
 Refinement = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 

@@ -24,11 +24,20 @@ vertex of x sent through the symmetry, read back at its representative fine vert
 class, the mean distance, the share of points farther than 0.15 (a limb or a side mapped
 wrongly, typically onto itself) and the number of shapes with more than 10 % of such points.
 
+``--cost SOURCE TARGET``: the search's cost on one pair of meshes (default TOSCA cat0 → cat3
+at full resolution, whose vertices correspond one to one), both shapes prepared first (and
+cached in ``--cache-dir``): ``match_shapes`` with the defaults, with every candidate refined to
+the full size (``k_search=None``) and without the search (``symmetry=False``), in turn,
+``--repeat`` times in one process, one BLAS thread; prints each run's seconds, its search's
+seconds and choice, the mean geodesic error against the identity truth, and each row's time
+over the unsearched run of the same round (the machine's load drifts; the ratio does not).
+
 Examples::
 
     python scripts/bench_orientation.py --runs /tmp/runs/hier_sym /tmp/runs/hier_nosym
     python scripts/bench_orientation.py --classify --cache-dir /tmp/runs/cache --markdown
     python scripts/bench_orientation.py --symmetries --cache-dir /tmp/runs/cache --markdown
+    python scripts/bench_orientation.py --cost --cache-dir /tmp/runs/cache_full --repeat 3
 """
 
 from __future__ import annotations
@@ -46,6 +55,8 @@ from fmap_hier.dataset import FLIP_RATIO
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_5k"
+DEFAULT_COST_PAIR = [str(REPO.parent / "shared" / "data" / "tosca_fullres" / f"{name}.off")
+                     for name in ("cat0", "cat3")]
 
 
 def summarise_runs(folders: list[Path], markdown: bool) -> None:
@@ -176,12 +187,55 @@ def symmetries(args: argparse.Namespace) -> None:
                        "shapes beyond 10 %"], args.markdown))
 
 
+def cost(args: argparse.Namespace) -> None:
+    import warnings
+
+    from fmap_hier import PairOptions, match_shapes, prepare_shape
+    from fmap_hier.evaluation import evaluate_point_map
+
+    source, target = (Path(p) for p in args.cost)
+    x = prepare_shape(source, cache_dir=args.cache_dir)
+    y = prepare_shape(target, cache_dir=args.cache_dir)
+    truth = "identity" if x.n_vertices == y.n_vertices else None
+    variants = {"default": PairOptions(), "k_search=None": PairOptions(k_search=None),
+                "no search": PairOptions(symmetry=False)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # suspect maps are reported, not warned
+        match_shapes(x, y, PairOptions())  # compiled code loaded, caches warm
+        rows = []
+        for round_ in range(args.repeat):
+            seconds = {}
+            for name, options in variants.items():
+                t0 = time.perf_counter()
+                corr = match_shapes(x, y, options)
+                seconds[name] = time.perf_counter() - t0
+                search = corr.orientation.get("search") or {}
+                error = "–"
+                if truth is not None:
+                    error = evaluate_point_map(corr.p2p, x.vertices, x.faces, truth,
+                                               y.n_vertices).mean_error
+                    error = f"{1e3 * error:.2f}e-3"
+                searched = sum(v for k, v in corr.timings.items()
+                               if k.endswith("orientation_search"))
+                rows.append([str(round_ + 1), name, f"{seconds[name]:.2f}", f"{searched:.2f}",
+                             str(search.get("choice", "–")), error])
+            for row in rows[-len(variants):]:
+                row.append(f"{seconds[row[1]] / seconds['no search']:.2f}")
+    print(f"{source.name} → {target.name}, {x.n_vertices} / {y.n_vertices} vertices")
+    print(table(rows, ["round", "run", "seconds", "search s", "choice", "error",
+                       "× no search"], args.markdown))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", nargs="+", type=Path, help="results folders of fmap-hier run")
     p.add_argument("--classify", action="store_true", help="the classifier benchmark")
     p.add_argument("--symmetries", action="store_true",
                    help="the cached self-symmetries against the mirrored truth")
+    p.add_argument("--cost", nargs="*", metavar="MESH",
+                   help="the search's cost on a pair (SOURCE TARGET; default TOSCA cat0 → cat3 "
+                        "at full resolution)")
+    p.add_argument("--repeat", type=int, default=2, help="rounds of --cost")
     p.add_argument("--data", default=str(DEFAULT_DATA), help="TOSCA-5K folder")
     p.add_argument("--pairs", help="pairs file (default: DATA/test_pairs.txt)")
     p.add_argument("--cache-dir", help="shape cache (default: fmap-hier's)")
@@ -192,8 +246,14 @@ def main() -> None:
                         "to rank two maps whose errors differ ~10x)")
     p.add_argument("--markdown", action="store_true", help="markdown tables")
     args = p.parse_args()
-    if not args.runs and not args.classify and not args.symmetries:
-        p.error("give --runs DIR ..., --classify and/or --symmetries")
+    if not args.runs and not args.classify and not args.symmetries and args.cost is None:
+        p.error("give --runs DIR ..., --classify, --symmetries and/or --cost")
+    if args.cost is not None:
+        args.cost = args.cost or DEFAULT_COST_PAIR
+        if len(args.cost) != 2 or not all(Path(m).is_file() for m in args.cost):
+            raise SystemExit(f"--cost needs two mesh files, got {args.cost}")
+        with threadpool_limits(1):
+            cost(args)
     if args.runs:
         summarise_runs(args.runs, args.markdown)
     if args.classify:

@@ -136,6 +136,8 @@ def test_the_pair_records_its_orientation_and_the_file_keeps_it(prepared, tmp_pa
     assert not any(name.startswith("init") for name in one_size["scores"])
     with pytest.raises(MatchingError, match="k_init_search"):
         PairOptions(k_init_search=1)
+    with pytest.raises(MatchingError, match="k_search"):
+        PairOptions(k_search=1)
     off = match_shapes(x, y, PairOptions(symmetry=False), gt=(np.arange(n), np.arange(n)))
     assert off.orientation["search"] is None and off.parameters["pair"]["symmetry"] is False
     # the search keeps the direct map here: measured 0.0773 against 0.0770 without it

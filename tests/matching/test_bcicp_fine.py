@@ -13,6 +13,7 @@ from matching.bcicp_fine import (
     _inverse_fill,
     _local_smoothing,
     _nearest_safe_fill,
+    _nearest_source,
     _outlier_copy,
     bcicp_fine_refine,
 )
@@ -34,6 +35,34 @@ def spot_pair():
     F2 = np.argsort(perm)[coarse.faces]
     _, s2 = mesh_spectrum(V2, F2, 50)
     return V1, coarse.faces, s1, V2, F2, s2, perm
+
+
+def test_nearest_marked_vertex_along_the_mesh_matches_a_multi_source_dijkstra(spot_pair):
+    from scipy.sparse.csgraph import dijkstra
+
+    V1, F1 = spot_pair[:2]
+    g = _graph(V1, F1)
+    rng = np.random.default_rng(2)
+    queries = rng.choice(g.n, 200, replace=False)
+    for share in (0.5, 0.02):  # marked vertices near every query, and far from most
+        marked = rng.random(g.n) < share
+        reference = dijkstra(g.lengths, indices=np.flatnonzero(marked), min_only=True)
+        dist, nearest = _nearest_source(g, marked, queries)
+        np.testing.assert_allclose(dist, reference[queries], rtol=1e-12)
+        assert marked[nearest].all()
+        assert (dist[marked[queries]] == 0).all()
+        assert (nearest[marked[queries]] == queries[marked[queries]]).all()
+        # the nearest vertex is at that distance from its query
+        back = dijkstra(g.lengths, indices=queries[:20])[np.arange(20), nearest[:20]]
+        np.testing.assert_allclose(back, dist[:20], rtol=1e-12)
+        limit = float(np.median(dist))
+        dist_l, nearest_l = _nearest_source(g, marked, queries, limit=limit)
+        far = dist > limit
+        assert (nearest_l[far] == -1).all() and np.isinf(dist_l[far]).all()
+        np.testing.assert_array_equal(dist_l[~far], dist[~far])
+    # nothing marked (or no path): −1 and inf
+    dist, nearest = _nearest_source(g, np.zeros(g.n, dtype=bool), queries[:5])
+    assert (nearest == -1).all() and np.isinf(dist).all()
 
 
 def _error(V1, p2p, truth):

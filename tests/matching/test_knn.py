@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from matching.errors import MatchingError
-from matching.knn import nearest_neighbors, partitioned_nearest_neighbors, split_cells
+from matching.knn import (
+    mutual_nearest_neighbors,
+    nearest_neighbors,
+    partitioned_nearest_neighbors,
+    split_cells,
+)
 
 
 def _brute(query, reference):
@@ -28,6 +33,31 @@ def test_exact_search_matches_brute_force():
     rng = np.random.default_rng(0)
     Q, R = rng.normal(size=(300, 7)), rng.normal(size=(500, 7))
     np.testing.assert_array_equal(nearest_neighbors(Q, R), _brute(Q, R))
+
+
+@pytest.mark.parametrize("block_bytes", [None, 8 * 500 * 7])
+def test_mutual_search_gives_both_directions(monkeypatch, block_bytes):
+    import matching.knn as knn
+
+    if block_bytes is not None:  # one query row per block: the column minima merge 300 times
+        monkeypatch.setattr(knn, "_BLOCK_BYTES", block_bytes)
+    rng = np.random.default_rng(3)
+    X, Y = rng.normal(size=(300, 7)), rng.normal(size=(500, 7))
+    X[17] = X[5]  # a tie among the X rows: the lower index wins
+    row, col = mutual_nearest_neighbors(X, Y)
+    np.testing.assert_array_equal(row, _brute(X, Y))
+    np.testing.assert_array_equal(col, _brute(Y, X))
+    assert 17 not in col
+    row32, col32 = mutual_nearest_neighbors(X, Y, precision="single")
+    assert (row32 == row).mean() > 0.99 and (col32 == col).mean() > 0.99
+    with pytest.raises(MatchingError, match="empty"):
+        mutual_nearest_neighbors(np.zeros((0, 7)), Y)
+    with pytest.raises(MatchingError, match="empty"):
+        mutual_nearest_neighbors(X, np.zeros((0, 7)))
+    with pytest.raises(MatchingError, match="NaN"):
+        mutual_nearest_neighbors(np.full((2, 7), np.nan), Y)
+    with pytest.raises(MatchingError, match=r"\(q, d\)"):
+        mutual_nearest_neighbors(X, Y[:, :3])
 
 
 def test_partitioned_search_is_exact_when_every_cell_is_probed():

@@ -534,6 +534,47 @@ def test_search_that_keeps_the_fitted_map_changes_nothing(creature_pair, monkeyp
     np.testing.assert_array_equal(kept.fmap_12, plain.fmap_12)
 
 
+@pytest.mark.parametrize("samples", [None, 300])
+def test_search_at_a_smaller_size_continues_the_chosen_map_to_k(creature_pair, monkeypatch,
+                                                               samples):
+    import dataclasses
+
+    import matching.api as api
+
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    k0 = 10
+    start = p2p_to_fmap(mirror, s1.evecs[:, :k0], s2.evecs[:, :k0], s2.mass)
+    kw = {"k": 30, "k_init": k0, "spectrum1": s1, "spectrum2": s2, "fmap_init": start,
+          "zoomout_samples": samples}
+    sizes = []
+    real_zoomout = api.zoomout
+    monkeypatch.setattr(api, "zoomout", lambda *a, **k: sizes.append(
+        (k["k_final"], k["final_iterations"])) or real_zoomout(*a, **k))
+    searched = match_meshes(V1, F1, V2, F2, symmetry1=mirror, search_k=15, **kw)
+    # the candidates stop at 16 (15 rounded up to a size the steps from 10 reach), without the
+    # final iterations; the chosen one alone continues to k with them
+    assert sizes[:-1] == [(16, 0)] * (len(sizes) - 1) and sizes[-1] == (30, 2)
+    assert searched.fmap_12.shape == (30, 30) and searched.orientation.fmap_12.shape == (16, 16)
+    assert searched.orientation.choice != "fitted"
+    assert _mean_error(U1, searched.p2p_21) < 0.029     # measured 0.0193 at full size
+    # a search that chooses the fitted map ends exactly as without the search: the continued
+    # ZoomOut takes the steps, samples and weights of one that never stopped
+    real = api.search_orientation
+
+    def keep_fitted(*a, **k):
+        record = real(*a, **k)
+        C, p2p = a[10](a[8])  # the search's refinement of the initial map
+        return dataclasses.replace(record, choice="fitted", fmap_12=C, p2p_21=p2p)
+
+    monkeypatch.setattr(api, "search_orientation", keep_fitted)
+    kept = match_meshes(V1, F1, V2, F2, symmetry1=mirror, search_k=15, **kw)
+    plain = match_meshes(V1, F1, V2, F2, **kw)
+    np.testing.assert_array_equal(kept.fmap_12, plain.fmap_12)
+    np.testing.assert_array_equal(kept.p2p_21, plain.p2p_21)
+    with pytest.raises(MatchingError, match="search_k"):
+        match_meshes(V1, F1, V2, F2, symmetry1=mirror, search_k=1, **kw)
+
+
 def test_a_large_meshs_own_search_refines_only_the_clearest_parity_split(creature_pair,
                                                                          monkeypatch):
     """Above SYMMETRY_SAMPLES vertices each start ends in a full-size search: self_symmetry then
