@@ -258,7 +258,8 @@ def match_meshes(
             fit) that the orientation search also starts from (with ``symmetry1``).
         search_k: the size up to which the orientation search's candidates are refined by
             ZoomOut (:data:`matching.orientation_search.SEARCH_K`), clipped to [k_init, k]
-            (None: k). Below k, their ZoomOuts stop there
+            and raised to the largest of ``search_inits`` (None: k). Below k, their ZoomOuts
+            stop there
             without final iterations; the chosen one is then continued to k, the rest of the
             same ZoomOut (``"zoomout"``; a chosen fitted map ends exactly as without the
             search), or its point map starts the other refinements.
@@ -286,8 +287,8 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
     limit ``threads``."""
     with blas_threads(threads):  # checks threads (a positive integer or None)
         t_start = time.perf_counter()
-        _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision,
-                       search_k)
+        _check_options(refine, k, k_init, zoomout_step, zoomout_final_iterations,
+                       zoomout_search_precision, search_k)
         V1, F1 = validate_mesh(V1, F1)
         V2, F2 = validate_mesh(V2, F2)
         n1, n2 = V1.shape[0], V2.shape[0]
@@ -309,7 +310,8 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
             orientation=orientation, given=given, fmap_init=fmap_init, fmap_init_21=fmap_init_21,
             p2p_init=p2p_init, reverse=symmetry1 is not None and symmetry2 is not None)
 
-        k_search = _search_size(search_k, k_init, k, zoomout_step)
+        largest = max((np.shape(C)[0] for C in search_inits if np.ndim(C) == 2), default=0)
+        k_search = _search_size(search_k, k_init, k, zoomout_step, largest=largest)
         samples = zoomout_samples
         if isinstance(samples, (int, np.integer)) and min(n1, n2) <= samples:
             samples = None
@@ -339,8 +341,8 @@ def _match(V1, F1, V2, F2, *, refine, k, k_init, spectrum1, spectrum2, descripto
                            p2p_12=p2p_12, orientation=search)
 
 
-def _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_precision,
-                   search_k):
+def _check_options(refine, k, k_init, zoomout_step, zoomout_final_iterations,
+                   zoomout_search_precision, search_k):
     """:func:`match_meshes`' checks of its options, before any work."""
     if refine not in REFINEMENTS:
         raise MatchingError(f"unknown refinement {refine!r}; choose one of {REFINEMENTS}")
@@ -350,6 +352,7 @@ def _check_options(refine, k, k_init, zoomout_final_iterations, zoomout_search_p
         raise MatchingError(f"the initial map ({k_init} x {k_init}) exceeds the {k} "
                             "eigenpairs", fixes=[Fix("k", k_init, "or more eigenpairs"),
                                                  Fix("k_init", k, "a smaller initial map")])
+    check_count("zoomout_step", zoomout_step, 1)
     check_count("zoomout_final_iterations", zoomout_final_iterations, 0)
     check_precision("zoomout_search_precision", zoomout_search_precision)
     if search_k is not None:
@@ -397,14 +400,16 @@ def _start_maps(V1, F1, spectrum1, V2, F2, spectrum2, timings, *, k_init, descri
     return C0, C0_21, p2p_init
 
 
-def _search_size(search_k, k_init, k, step) -> int:
-    """The orientation search's refinement size of :func:`match_meshes` (``search_k`` checked):
-    k for None, else clipped to [k_init, k] and rounded up to a size ZoomOut's steps from
-    k_init reach (k_init + a multiple of ``step``), so that the chosen candidate's
-    continuation takes the steps of a ZoomOut that never stopped."""
+def _search_size(search_k, k_init, k, step, *, largest: int = 0) -> int:
+    """The orientation search's refinement size of :func:`match_meshes` (``search_k`` and
+    ``step`` checked): k for None, else at least ``largest`` (the largest given start),
+    clipped to [k_init, k] and rounded up to a size ZoomOut's steps from k_init reach
+    (k_init + a multiple of ``step``), so that the chosen candidate's continuation takes the
+    steps (sizes) of a ZoomOut that never stopped — the same map up to rounding, the sample
+    basis being factored at each run's own size."""
     if search_k is None:
         return k
-    steps = -(-max(search_k - k_init, 0) // step)
+    steps = -((k_init - max(search_k, largest, k_init)) // step)  # ceil
     return min(k_init + steps * step, k)
 
 
@@ -455,9 +460,9 @@ def _orientation_search(V1, F1, V2, F2, phi1, m1, phi2, m2, C0, C0_21, symmetry1
     alternatives = [check_fmap(C, name=f"search_inits[{i}]", square=True)
                     for i, C in enumerate(search_inits)]
     for i, C in enumerate(alternatives):
-        if C.shape[0] > k_search:
-            raise MatchingError(f"search_inits[{i}] must be at most {k_search} x {k_search} "
-                                f"(the search's size), got {C.shape[0]} x {C.shape[1]}")
+        if C.shape[0] > k:
+            raise MatchingError(f"search_inits[{i}] must be at most {k} x {k} (the final "
+                                f"size), got {C.shape[0]} x {C.shape[1]}")
     final = k_search == k
     return search_orientation(
         V1, F1, V2, F2, phi1, m1, phi2, m2, C0, symmetry1,

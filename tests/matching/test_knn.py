@@ -35,11 +35,12 @@ def test_exact_search_matches_brute_force():
     np.testing.assert_array_equal(nearest_neighbors(Q, R), _brute(Q, R))
 
 
-@pytest.mark.parametrize("block_bytes", [None, 8 * 500 * 7])
+@pytest.mark.parametrize("block_bytes", [None, 8 * 500, 8 * 500 * 7])
 def test_mutual_search_gives_both_directions(monkeypatch, block_bytes):
     import matching.knn as knn
 
-    if block_bytes is not None:  # one query row per block: the column minima merge 300 times
+    if block_bytes is not None:  # 1 or 7 query rows per block: the column minima merge
+        # 300 or 43 times
         monkeypatch.setattr(knn, "_BLOCK_BYTES", block_bytes)
     rng = np.random.default_rng(3)
     X, Y = rng.normal(size=(300, 7)), rng.normal(size=(500, 7))

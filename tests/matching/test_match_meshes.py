@@ -131,6 +131,10 @@ def test_given_initial_map_is_refined_instead_of_the_descriptor_one(spot_pair):
         match_meshes(V1, F1, V2, F2, refine="icp", zoomout_final_iterations=-1, **kw)
     with pytest.raises(MatchingError, match="zoomout_search_precision"):
         match_meshes(V1, F1, V2, F2, zoomout_search_precision="half", **kw)
+    for refine in ("icp", "zoomout"):   # named before any work, whatever the refinement
+        for step in (0, 0.5):
+            with pytest.raises(MatchingError, match="zoomout_step"):
+                match_meshes(V1, F1, V2, F2, refine=refine, zoomout_step=step, **kw)
     with pytest.raises(MatchingError, match="fmap_init must have shape"):
         match_meshes(V1, F1, V2, F2, fmap_init=C0[:10, :10], **kw)
     with pytest.raises(MatchingError, match="NaN"):

@@ -573,6 +573,41 @@ def test_search_at_a_smaller_size_continues_the_chosen_map_to_k(creature_pair, m
     np.testing.assert_array_equal(kept.p2p_21, plain.p2p_21)
     with pytest.raises(MatchingError, match="search_k"):
         match_meshes(V1, F1, V2, F2, symmetry1=mirror, search_k=1, **kw)
+    # a given start larger than search_k raises the search's size to cover it (on the steps'
+    # grid), not an error; one larger than k is refused
+    sizes.clear()
+    monkeypatch.setattr(api, "search_orientation", real)
+    start20 = p2p_to_fmap(mirror, s1.evecs[:, :20], s2.evecs[:, :20], s2.mass)
+    match_meshes(V1, F1, V2, F2, symmetry1=mirror, search_k=15, search_inits=[start20], **kw)
+    assert sizes[0] == (20, 0)
+    with pytest.raises(MatchingError, match="at most 30 x 30"):
+        match_meshes(V1, F1, V2, F2, symmetry1=mirror, search_k=15, **kw,
+                     search_inits=[np.eye(31)])
+
+
+def test_the_search_zoomout_runs_the_reverse_direction_on_swapped_samples_and_masses(
+        creature_pair):
+    """``_zoomouts``'s back=True: shape 2 → 1 with the samples swapped and the masses of
+    shape 1's samples; forward with shape 2's."""
+    import matching.api as api
+    from matching.zoomout import zoomout
+
+    V1, F1, V2, F2, mirror, s1, s2, U1 = creature_pair
+    (phi1, m1), (phi2, m2) = (s1.evecs[:, :30], s1.mass), (s2.evecs[:, :30], s2.mass)
+    samples, masses = api._fixed_samples(phi1, m1, phi2, m2, 300, 10)
+    run = api._zoomouts(phi1, m1, phi2, m2, step=2, samples=samples, sample_masses=masses,
+                        final_iterations=1, search_precision="double")
+    C = p2p_to_fmap(mirror, phi1[:, :10], phi2[:, :10], m2)
+    for back, (e1, e2, mass, sub, w) in ((False, (phi1, phi2, m2, samples, masses[0])),
+                                         (True, (phi2, phi1, m1, samples[::-1], masses[1]))):
+        got = run(C, 24, back=back)
+        want = zoomout(C, e1, e2, mass, k_final=24, step=2, subsample=sub, sample_masses=w,
+                       final_iterations=1, search_precision="double")
+        np.testing.assert_array_equal(got[0], want.fmap_12)
+        np.testing.assert_array_equal(got[1], want.p2p_21)
+    assert masses[0].shape == (samples[1].size,) and masses[1].shape == (samples[0].size,)
+    with pytest.raises(AssertionError):   # the directions differ: the swap is not a no-op
+        np.testing.assert_array_equal(run(C, 24)[0], run(C, 24, back=True)[0])
 
 
 def test_a_large_meshs_own_search_refines_only_the_clearest_parity_split(creature_pair,
