@@ -20,7 +20,14 @@ Methods (``--methods``, comma-separated; all by default):
   map instead of our own (``match_shapes(..., initial_map=)``): projected on the proxies,
   refined, lifted and polished as the defaults do — initialisation and refinement apart;
 * ``direct_from_original_init``: the same on the fine meshes (no proxy): the fine-level BCICP
-  refines the original's initial point map itself.
+  refines the original's initial point map itself;
+* ``original_code`` (not run by default): **the authors' own code** refining the same initial
+  map — their MATLAB ``bcicp_refine`` run in GNU Octave from a checkout of
+  ``llorz/SGA18_orientation_BCICP_code`` given as ``--original-code`` (k = 50, 10 iterations,
+  their TOSCA non-isometric example's settings; heat-method geodesics in place of their
+  MATLAB-only fast marching; :mod:`_original_bcicp`). It tells whether the stored
+  ``maps/bcicp`` results are what that code gives from ``maps/wks_init``. ~6 minutes per pair
+  on one core; cached in ``--original-cache``.
 
 ``--stages S T``: the stage-by-stage table of one pair instead: the initial maps (the
 original's; ours from the shapes' own 20 narrow-band descriptors at 20 × 20, and from the
@@ -44,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -56,6 +64,8 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "tosca_noniso_5k"
 METHODS = ("original_init", "original_bcicp", "hierarchy", "direct",
            "hierarchy_from_original_init", "direct_from_original_init")
+#: Methods that need more than this project (``--original-code`` and GNU Octave).
+EXTERNAL_METHODS = ("original_code",)
 
 
 def read_original_map(path: Path, n_source: int, n_target: int) -> np.ndarray:
@@ -76,9 +86,17 @@ def run(args: argparse.Namespace) -> dict:
     pairs = read_pairs(Path(args.pairs) if args.pairs else data / "test_pairs.txt")
     pairs = pairs[args.offset::args.stride]
     methods = args.methods.split(",")
-    unknown = sorted(set(methods) - set(METHODS))
+    unknown = sorted(set(methods) - set(METHODS) - set(EXTERNAL_METHODS))
     if unknown:
-        raise SystemExit(f"unknown methods {unknown}; choose from {', '.join(METHODS)}")
+        raise SystemExit(f"unknown methods {unknown}; choose from "
+                         f"{', '.join(METHODS + EXTERNAL_METHODS)}")
+    if "original_code" in methods:
+        from _original_bcicp import check_original_code, run_original_bcicp
+
+        if not args.original_code:
+            raise SystemExit("--methods original_code needs --original-code DIR (a checkout "
+                             "of llorz/SGA18_orientation_BCICP_code)")
+        check_original_code(Path(args.original_code), args.octave)
     options = PairOptions(**json.loads(args.options))
     shapes: dict[tuple[str, int], object] = {}
 
@@ -96,7 +114,15 @@ def run(args: argparse.Namespace) -> dict:
         row = {"source": s_name, "target": t_name}
         for method in methods:
             seconds = None
-            if method.startswith("original_"):
+            if method == "original_code":
+                initial = read_original_map(
+                    data / "maps" / "wks_init" / f"{s_name}_{t_name}.map", y.n_vertices,
+                    x.n_vertices)
+                p2p, seconds = run_original_bcicp(
+                    Path(args.original_code), Path(args.original_cache), (s_name, t_name),
+                    ((y.vertices, y.faces), (x.vertices, x.faces)), initial,
+                    octave=args.octave)
+            elif method.startswith("original_"):
                 kind = "wks_init" if method == "original_init" else "bcicp"
                 p2p = read_original_map(data / "maps" / kind / f"{s_name}_{t_name}.map",
                                         y.n_vertices, x.n_vertices)
@@ -214,6 +240,12 @@ def main() -> None:
                    help="PairOptions fields as JSON for our methods, e.g. '{\"k_lift\": 30}'")
     p.add_argument("--stages", nargs=2, metavar=("S", "T"),
                    help="the stage-by-stage table of the pair S -> T instead")
+    p.add_argument("--original-code", metavar="DIR",
+                   help="checkout of llorz/SGA18_orientation_BCICP_code (method original_code)")
+    p.add_argument("--octave", default="octave-cli", help="GNU Octave's command-line program")
+    p.add_argument("--original-cache", default=str(Path(tempfile.gettempdir())
+                                                   / "fmap_hier_original_bcicp"),
+                   help="work and cache folder of method original_code (outside the repository)")
     p.add_argument("--json", type=Path, help="write every number to this file")
     p.add_argument("--markdown", action="store_true", help="markdown table")
     args = p.parse_args()
