@@ -606,8 +606,8 @@ def test_the_search_zoomout_runs_the_reverse_direction_on_swapped_samples_and_ma
         np.testing.assert_array_equal(got[0], want.fmap_12)
         np.testing.assert_array_equal(got[1], want.p2p_21)
     assert masses[0].shape == (samples[1].size,) and masses[1].shape == (samples[0].size,)
-    with pytest.raises(AssertionError):   # the directions differ: the swap is not a no-op
-        np.testing.assert_array_equal(run(C, 24)[0], run(C, 24, back=True)[0])
+    # the directions differ: the swap is not a no-op
+    assert not np.array_equal(run(C, 24)[0], run(C, 24, back=True)[0])
 
 
 def test_a_large_meshs_own_search_refines_only_the_clearest_parity_split(creature_pair,
