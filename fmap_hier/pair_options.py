@@ -64,7 +64,9 @@ class PairOptions:
         orientation: orientation-preserving term in the initial map.
         symmetry: search the map's orientation with the shapes' self-symmetries
             (:mod:`matching.orientation_search`; docs/design.md, "Mirror flips"), on the proxies
-            or, for direct matching, on the fine meshes; no effect without a source symmetry.
+            or, for direct matching, on the fine meshes; for a non-isometric pair, which is
+            not searched, the mirror check of its refined map instead
+            (:mod:`fmap_hier.mirror_check`); no effect without a source symmetry.
         k_init_search: a second initial map size the orientation search also starts from
             (near-isometric pairs; None: k_init's only): a fit's basin depends on its size.
         k_search: the size up to which the orientation search refines its candidates

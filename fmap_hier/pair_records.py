@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from fmap_hier.mirror_check import MirrorCheck
 from fmap_hier.pair_options import PairOptions
 from fmap_hier.shape import PreparedShape, ShapeOptions
 from matching.errors import MirroredMapWarning
@@ -38,12 +39,15 @@ def isometry_record(x: PreparedShape, y: PreparedShape, options: PairOptions
 
 
 def orientation_record(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
-                       search: OrientationSearch | None) -> dict[str, Any]:
+                       search: OrientationSearch | None,
+                       mirror_check: MirrorCheck | None = None) -> dict[str, Any]:
     """What a :class:`Correspondence` records of the map's orientation (JSON types):
     ``score`` (:func:`matching.symmetry.orientation_score` of the fine map), ``suspect``
     (score < :data:`matching.symmetry.SUSPECT_SCORE`; warns :class:`MirroredMapWarning`),
-    ``source_symmetry``, ``target_symmetry`` (whether each shape has one) and ``search`` (the
-    orientation search's record, None when it did not run)."""
+    ``source_symmetry``, ``target_symmetry`` (whether each shape has one), ``search`` (the
+    orientation search's record, None when it did not run) and ``mirror_check`` (a
+    non-isometric pair's :class:`fmap_hier.mirror_check.MirrorCheck` record, None when it
+    did not run)."""
     score = orientation_score(x.vertices, x.faces, y.vertices, y.faces, p2p).score
     suspect = bool(score < SUSPECT_SCORE)  # (NaN: every image degenerate → not suspect)
     if suspect:
@@ -53,7 +57,8 @@ def orientation_record(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
     return {"score": float(score), "suspect": suspect,
             "source_symmetry": x.symmetry is not None,
             "target_symmetry": y.symmetry is not None,
-            "search": None if search is None else search.as_dict()}
+            "search": None if search is None else search.as_dict(),
+            "mirror_check": None if mirror_check is None else mirror_check.as_dict()}
 
 
 def report_dict(report: RepairReport | None) -> dict[str, Any] | None:

@@ -17,7 +17,10 @@ Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
    (:func:`fmap_hier.lift.lift_point_map`), C_{X,Y} = Φ_Yᵀ M_Y Φ_X[p2p].
 3. **Fine polish** — ``fine_refine="zoomout"``: ZoomOut on the fine shapes from k_lift to K;
    ``"icp"``: spectral ICP at k_lift; ``"none"``: the fine point map is the nearest neighbour
-   of the lifted map.
+   of the lifted map. A non-isometric pair is then checked against its mirror image through
+   the source's self-symmetry (:mod:`fmap_hier.mirror_check`): when the mirror image keeps the
+   orientation on more of the target, the mirrored candidate is refined the same way and the
+   higher-scoring of the two maps is kept.
 
 Without proxies (``coarse=0`` when preparing) the pair is matched directly on the fine meshes
 (the baseline): ``match_meshes`` with ``refine`` (default ZoomOut).
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -40,6 +44,7 @@ from fmap_hier.evaluation import (  # noqa: F401 - re-exported, the pipeline's p
     ground_truth,
 )
 from fmap_hier.lift import restrict_fmap
+from fmap_hier.mirror_check import MirrorCheck, check_mirror
 from fmap_hier.pair_options import (  # noqa: F401 - re-exported, the pipeline's public names
     FINE_REFINES,
     INITS,
@@ -138,10 +143,10 @@ def match_shapes(x: PreparedShape, y: PreparedShape, options: PairOptions | None
     t_start = time.perf_counter()
     plan = _plan_pair(x, y, options, direct, initial_map, timings, progress)
     res = _match_level(x, y, options, plan, timings, progress)
-    fmap, p2p, coarse_fmap, coarse_p2p = _fine_level(x, y, options, plan, res, timings,
-                                                     progress)
+    fmap, p2p, coarse_fmap, coarse_p2p, check = _fine_level(x, y, options, plan, res,
+                                                            timings, progress)
     # here, not in a step: the mirrored-map warning points at match_shapes's caller
-    orientation = orientation_record(x, y, p2p, res.orientation)
+    orientation = orientation_record(x, y, p2p, res.orientation, check)
     timings["total"] = time.perf_counter() - t_start
 
     params = pair_parameters(x.options, options)
@@ -279,18 +284,26 @@ def _match_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan:
 
 def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: _PairPlan,
                 res: MatchResult, timings: dict[str, float], progress: bool
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None,
+                           MirrorCheck | None]:
     """Step 3 of :func:`match_shapes`: the fine map ``(fmap, p2p, coarse_fmap, coarse_p2p)``
     from the matched one: the fine-level BCICP (direct, non-isometric), the match itself
-    (direct), else lifted and polished."""
+    (direct), else lifted and polished; for a non-isometric pair that was not given its
+    initial map, then the mirror check (:mod:`fmap_hier.mirror_check`), also returned (else
+    None)."""
     isometry = plan.isometry
     coarse_fmap = coarse_p2p = None
+    refine_again: Callable[[np.ndarray], tuple] | None = None
     if plan.direct_bcicp:
         t0 = time.perf_counter()
         with blas_threads(options.threads), stage("fine BCICP", progress):
             fmap, p2p = fine_bcicp(x, y, res.p2p_21, options, lifted=False)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
+
+        def refine_again(S: np.ndarray) -> tuple:
+            with blas_threads(options.threads):
+                return (*fine_bcicp(x, y, S[res.p2p_21], options, lifted=False), None, None)
     elif plan.direct:
         fmap, p2p = res.fmap_12, res.p2p_21
     else:
@@ -298,7 +311,25 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
         with stage("lift and fine polish", progress):
             fmap, p2p, coarse_fmap, coarse_p2p = lift_and_polish(x, y, res.p2p_21, polish,
                                                                  timings)
-    return fmap, p2p, coarse_fmap, coarse_p2p
+
+        def refine_again(S: np.ndarray) -> tuple:
+            return lift_and_polish(x, y, S[res.p2p_21], polish, {})
+    check = None
+    if (refine_again is not None and isometry["kind"] == "non-isometric" and options.symmetry
+            and x.symmetry is not None and plan.p2p_init is None):
+        # The mirrored candidate: x's symmetry (on the matched mesh) after the matched map,
+        # refined as the map itself was (fmap_hier.mirror_check).
+        t0 = time.perf_counter()
+
+        def mirrored() -> tuple[tuple, np.ndarray]:
+            with stage("the mirrored candidate", progress):
+                refined = refine_again(x.symmetry.p2p)
+            return refined, refined[1]
+
+        check, (fmap, p2p, coarse_fmap, coarse_p2p) = check_mirror(
+            x, y, p2p, (fmap, p2p, coarse_fmap, coarse_p2p), mirrored)
+        timings["mirror_check"] = time.perf_counter() - t0
+    return fmap, p2p, coarse_fmap, coarse_p2p, check
 
 
 @dataclass(frozen=True)

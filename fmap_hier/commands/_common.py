@@ -154,7 +154,9 @@ def add_shape_pair_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-symmetry", dest="symmetry", action="store_false",
                    help="skip the orientation search: by default the initial map and its "
                         "compositions with the source's left/right self-symmetry are refined "
-                        "and a mirrored one is replaced by a direct one (against mirror flips)")
+                        "and a mirrored one is replaced by a direct one (against mirror flips); "
+                        "a non-isometric pair's refined map is checked against its mirror "
+                        "image instead")
 
 
 def check_output(path: Path, *inputs: Path) -> None:

@@ -194,6 +194,12 @@ def orientation_summary(record: dict[str, Any]) -> str:
                  f"{search['reversed_after']:.3f})")
     elif not record.get("source_symmetry"):
         text += "; the source has no self-symmetry, no search"
+    check = record.get("mirror_check")
+    if check is not None:
+        text += f"; mirror check: its mirror image scores {check['mirror_score']:.3f}"
+        if check["candidate_score"] is not None:
+            text += (f", the refined mirrored candidate {check['candidate_score']:.3f}, "
+                     f"kept the {check['choice']} map")
     if record.get("suspect"):
         text += "; SUSPECT: probably mirrored in part"
     return text

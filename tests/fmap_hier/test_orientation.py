@@ -9,7 +9,7 @@ import warnings
 import h5py
 import numpy as np
 import pytest
-from meshes import bilateral_creature, chiral_blob, write_off
+from meshes import bilateral_creature_pair, chiral_blob, write_off
 
 from fmap_hier import cache as shape_cache
 from fmap_hier.cli import main
@@ -25,9 +25,7 @@ SHAPE = {"k": 40, "coarse": 400}
 @pytest.fixture(scope="module")
 def creatures():
     """(V, F) of the creature, of a bent copy (identity truth) and the exact mirror map."""
-    V1, F1, mirror = bilateral_creature(level=4)
-    V2, F2, _ = bilateral_creature(level=4, bend=0.35)
-    return (V1, F1), (V2, F2), mirror
+    return bilateral_creature_pair()
 
 
 @pytest.fixture(scope="module")
@@ -121,10 +119,12 @@ def test_the_pair_records_its_orientation_and_the_file_keeps_it(prepared, tmp_pa
     n = x.n_vertices
     corr = match_shapes(x, y, PairOptions(), gt=(np.arange(n), np.arange(n)))
     record = corr.orientation
-    assert set(record) == {"score", "suspect", "source_symmetry", "target_symmetry", "search"}
+    assert set(record) == {"score", "suspect", "source_symmetry", "target_symmetry", "search",
+                           "mirror_check"}
     assert record["score"] > 0.9 and not record["suspect"]
     assert record["source_symmetry"] and record["target_symmetry"]
     assert record["search"]["choice"] in record["search"]["scores"]
+    assert record["mirror_check"] is None  # near-isometric: the search chose
     assert "coarse_orientation_search" in corr.timings
     assert corr.parameters["pair"]["symmetry"] is True
     loaded = Correspondence.load(corr.save(tmp_path / "pair.h5"))

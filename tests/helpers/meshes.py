@@ -144,6 +144,16 @@ def bilateral_creature(level: int = 3, bend: float = 0.0
     return V, F, mirror
 
 
+def bilateral_creature_pair(level: int = 4, bend: float = 0.35
+                            ) -> tuple[tuple[np.ndarray, np.ndarray],
+                                       tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """((V, F) of the creature, (V, F) of a copy bent by ``bend``, mirror): a near-isometric
+    pair with the identity as its truth and the creature's exact mirror map (n,)."""
+    V1, F1, mirror = bilateral_creature(level=level)
+    V2, F2, _ = bilateral_creature(level=level, bend=bend)
+    return (V1, F1), (V2, F2), mirror
+
+
 def chiral_blob(level: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """An elongated blob with three bumps of different sizes on a helix: no mirror symmetry."""
     V0, F = icosphere(level)
