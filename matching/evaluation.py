@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from matching.distance_rows import DISTANCE_ROWS
 from matching.errors import MatchingError
 from matching.geodesics import geodesic_distance_blocks
 from matching.validation import check_count, check_indices, check_mesh, check_point_map
@@ -119,13 +120,19 @@ def _distances_to_targets(V1: np.ndarray, F1: np.ndarray, predicted: np.ndarray,
 
     The sources of the geodesic solves are the unique ground-truth vertices of all target arrays
     together (benchmarks repeat them, and the symmetric truth shares most of them); they are
-    processed in blocks so that only a (block × n1) slice of distances is alive at a time.
+    processed in blocks so that only a (block × n1) slice of distances is alive at a time —
+    or, when all their rows fit :data:`matching.distance_rows.DISTANCE_ROWS`' budget, taken
+    from and kept in that store (the same rows).
     """
     n1 = V1.shape[0]
     uniq, inverse = np.unique(np.concatenate(targets), return_inverse=True)
     rows = inverse.reshape(len(targets), -1)
     cols = np.tile(predicted, len(targets))
     flat_rows = rows.ravel()
+    if uniq.size * n1 * 8 <= DISTANCE_ROWS.budget_bytes:
+        # the rows of this mesh's truth vertices are kept for the next map evaluated into it
+        position, D = DISTANCE_ROWS.rows(V1, F1, uniq, method)
+        return list(D[position[flat_rows], cols].reshape(len(targets), -1))
     out = np.empty(flat_rows.size)
     block = max(1, _DIST_BLOCK_BYTES // (8 * n1))
     # Sort the query pairs by source row once, so each block handles a contiguous slice.

@@ -179,11 +179,6 @@ def _check_target(V, F, n_vertices, k, prereduce, fine_spectrum):
     if k >= n:
         raise SimplificationError(f"k = {k} eigenpairs needs a mesh with more than {k} vertices "
                                   f"(this one has {n})")
-    if n_vertices < 3 * k:
-        warnings.warn(
-            f"target of {n_vertices} vertices is below 3·k = {3 * k}: the coarse mesh is too "
-            f"small to hold {k} eigenvectors well", SimplificationWarning, stacklevel=3)
-
     working = _working_size(prereduce, n, n_vertices)
     if working is not None:
         if working <= n_vertices:
@@ -197,6 +192,11 @@ def _check_target(V, F, n_vertices, k, prereduce, fine_spectrum):
                 fixes=[_AUTO_PREREDUCE])
         if fine_spectrum == "auto":
             fine_spectrum = n <= AUTO_FINE_SPECTRUM_MAX
+    # after every error: a call that is refused gets its error alone, not a warning too
+    if n_vertices < 3 * k:
+        warnings.warn(
+            f"target of {n_vertices} vertices is below 3·k = {3 * k}: the coarse mesh is too "
+            f"small to hold {k} eigenvectors well", SimplificationWarning, stacklevel=3)
     return V, F, n_vertices, k, working, fine_spectrum
 
 

@@ -7,6 +7,7 @@ import pytest
 from meshes import grid, icosphere
 
 import matching.evaluation as ev
+from matching.distance_rows import DISTANCE_ROWS
 from matching.errors import MatchingError
 from matching.evaluation import (
     MatchEvaluation,
@@ -98,6 +99,8 @@ def test_identity_map_has_zero_error():
 
 def test_blocked_distances_match_single_block(flat, monkeypatch):
     V1, F1 = flat
+    # the blocked path is the one for rows beyond the kept rows' budget
+    monkeypatch.setattr(DISTANCE_ROWS, "budget_bytes", 0)
     rng = np.random.default_rng(5)
     p2p = rng.integers(0, len(V1), size=len(V1))
     g1 = rng.integers(0, len(V1), size=50)
