@@ -6,11 +6,18 @@ the refinement, by rules that rest on near-isometry, so a non-isometric pair is 
 large parts. This check reads T once more against its mirror image S_X ∘ T through X's
 self-symmetry S_X (:func:`mirror_image`). If the mirror image keeps the orientation
 (:func:`matching.symmetry.orientation_score`) on more of Y than T itself does, T is probably
-mirrored: the pipeline then builds the mirrored candidate the way it built T — from the mirrored
-matched map, refined again — and keeps whichever of the two refined maps scores higher
-(:func:`check_mirror`). There is no threshold: two scores of one pair are compared with each
-other, which the lower scores of non-isometric pairs (0.6–0.8 for good maps of a gorilla on a
-man, against 0.92–0.96 for near-isometric people) leave meaningful.
+mirrored: the pipeline then builds the mirrored candidate and keeps whichever of the two
+refined maps scores higher (:func:`check_mirror`). Where T was refined by the fine-level BCICP
+(every non-isometric pair up to its size limit), the candidate is the mirror image itself,
+polished by MIRROR_POLISH_ITERATIONS of the fine BCICP (:func:`polished_mirror`): the mirror
+image of a refined map is refined up to the symmetry's precision and, on a proxy, the cells'
+quantisation, so a short polish is enough (1, 3 and 5 iterations ended within 0.003 of each
+other on the 7 gorilla → man pairs where the check builds it, and within noise of the full
+refinement from the mirrored proxy map at a third of its cost). Otherwise the candidate is
+built the way T was, from the mirrored matched map. There is no threshold: two scores of one
+pair are compared with each other, which the lower scores of non-isometric pairs (0.6–0.8 for
+good maps of a gorilla on a man, against 0.92–0.96 for near-isometric people) leave
+meaningful.
 
 Measured on the 35 TOSCA gorilla → man pairs (docs/benchmarks.md, "Non-isometric pairs").
 """
@@ -18,15 +25,23 @@ Measured on the 35 TOSCA gorilla → man pairs (docs/benchmarks.md, "Non-isometr
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
 import numpy as np
 
+from fmap_hier.pair_options import PairOptions
+from fmap_hier.polish import fine_bcicp, proxy_fmap
 from fmap_hier.shape import PreparedShape
 from matching.symmetry import orientation_score
+from simplify.threads import blas_threads
 
-__all__ = ["MirrorCheck", "check_mirror", "mirror_image"]
+__all__ = ["MIRROR_POLISH_ITERATIONS", "MirrorCheck", "check_mirror", "mirror_image",
+           "polished_mirror"]
+
+#: Fine-BCICP iterations that polish the mirror image of a refined map into the mirrored
+#: candidate (module docstring; the refinement itself runs ``fine_bcicp_iterations``, 10).
+MIRROR_POLISH_ITERATIONS = 3
 
 Refined = TypeVar("Refined")
 
@@ -66,6 +81,29 @@ def mirror_image(x: PreparedShape, p2p: np.ndarray) -> np.ndarray:
         return x.symmetry.p2p[p2p]
     cells = x.simplification.assignment[p2p]
     return x.proxy_representatives()[x.symmetry.p2p[cells]]
+
+
+def polished_mirror(x: PreparedShape, y: PreparedShape, p2p: np.ndarray,
+                    coarse_p2p: np.ndarray | None, options: PairOptions
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The mirrored candidate of a map refined by the fine-level BCICP: ``(C_XY, p2p (n_Y,),
+    C_X̃Ỹ or None, coarse p2p (n_Ỹ,) or None)``.
+
+    The fine map is the mirror image S_X ∘ p2p (:func:`mirror_image`) polished by
+    min(MIRROR_POLISH_ITERATIONS, ``options.fine_bcicp_iterations``) iterations of
+    :func:`fmap_hier.polish.fine_bcicp`, without the original's local smoothing (the map is a
+    refined one, not a point map read off an initial fit). With proxies, the proxy map
+    ``coarse_p2p`` (n_Ỹ,) is mirrored with it (S_X̃ ∘ coarse_p2p) and its functional map
+    recomputed, so the pair file's proxy match stays the fine map's."""
+    iterations = min(MIRROR_POLISH_ITERATIONS, options.fine_bcicp_iterations)
+    with blas_threads(options.threads):
+        fmap, mirrored = fine_bcicp(x, y, mirror_image(x, p2p),
+                                    replace(options, fine_bcicp_iterations=iterations),
+                                    lifted=True)
+        if coarse_p2p is None:
+            return fmap, mirrored, None, None
+        coarse = x.symmetry.p2p[coarse_p2p]
+        return fmap, mirrored, proxy_fmap(x, y, coarse, options), coarse
 
 
 def check_mirror(x: PreparedShape, y: PreparedShape, p2p: np.ndarray, refined: Refined,

@@ -44,7 +44,7 @@ from fmap_hier.evaluation import (  # noqa: F401 - re-exported, the pipeline's p
     ground_truth,
 )
 from fmap_hier.lift import restrict_fmap
-from fmap_hier.mirror_check import MirrorCheck, check_mirror
+from fmap_hier.mirror_check import MirrorCheck, check_mirror, polished_mirror
 from fmap_hier.pair_options import (  # noqa: F401 - re-exported, the pipeline's public names
     FINE_REFINES,
     INITS,
@@ -293,17 +293,17 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
     None)."""
     isometry = plan.isometry
     coarse_fmap = coarse_p2p = None
-    refine_again: Callable[[np.ndarray], tuple] | None = None
+    # how the mirrored candidate is built (fmap_hier.mirror_check): the options of a fine
+    # BCICP to polish T's mirror image with, or (None) again from the mirrored matched map
+    bcicp_options: PairOptions | None = None
+    rebuild: Callable[[np.ndarray], tuple] | None = None
     if plan.direct_bcicp:
         t0 = time.perf_counter()
         with blas_threads(options.threads), stage("fine BCICP", progress):
             fmap, p2p = fine_bcicp(x, y, res.p2p_21, options, lifted=False)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
-
-        def refine_again(S: np.ndarray) -> tuple:
-            with blas_threads(options.threads):
-                return (*fine_bcicp(x, y, S[res.p2p_21], options, lifted=False), None, None)
+        bcicp_options = options
     elif plan.direct:
         fmap, p2p = res.fmap_12, res.p2p_21
     else:
@@ -311,23 +311,28 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
         with stage("lift and fine polish", progress):
             fmap, p2p, coarse_fmap, coarse_p2p = lift_and_polish(x, y, res.p2p_21, polish,
                                                                  timings)
-
-        def refine_again(S: np.ndarray) -> tuple:
-            return lift_and_polish(x, y, S[res.p2p_21], polish, {})
+        if polish.fine_refine == "bcicp":
+            bcicp_options = polish
+        else:
+            def rebuild(S: np.ndarray) -> tuple:
+                return lift_and_polish(x, y, S[res.p2p_21], polish, {})
     check = None
-    if (refine_again is not None and isometry["kind"] == "non-isometric" and options.symmetry
+    if ((bcicp_options is not None or rebuild is not None)
+            and isometry["kind"] == "non-isometric" and options.symmetry
             and x.symmetry is not None and plan.p2p_init is None):
-        # The mirrored candidate: x's symmetry (on the matched mesh) after the matched map,
-        # refined as the map itself was (fmap_hier.mirror_check).
         t0 = time.perf_counter()
+        fitted = (fmap, p2p, coarse_fmap, coarse_p2p)
 
         def mirrored() -> tuple[tuple, np.ndarray]:
             with stage("the mirrored candidate", progress):
-                refined = refine_again(x.symmetry.p2p)
+                if bcicp_options is not None:
+                    refined = polished_mirror(x, y, fitted[1], fitted[3], bcicp_options)
+                else:
+                    refined = rebuild(x.symmetry.p2p)
             return refined, refined[1]
 
-        check, (fmap, p2p, coarse_fmap, coarse_p2p) = check_mirror(
-            x, y, p2p, (fmap, p2p, coarse_fmap, coarse_p2p), mirrored)
+        check, (fmap, p2p, coarse_fmap, coarse_p2p) = check_mirror(x, y, p2p, fitted,
+                                                                   mirrored)
         timings["mirror_check"] = time.perf_counter() - t0
     return fmap, p2p, coarse_fmap, coarse_p2p, check
 

@@ -74,7 +74,7 @@ def lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
     and ``fine_refine`` seconds to ``timings``. Returns ``(C_XY (K, K) or smaller, fine p2p
     (n_Y,), the proxy map's C_X̃Ỹ (k_lift, k_lift), p2p_coarse as int64)``."""
     K = x.options.k
-    kl = min(options.k_lift, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1], K)
+    kl = _lift_size(x, y, options)
     phi_x, phi_y, m_y = x.fine.evecs, y.fine.evecs, y.fine.mass
     # The fine point map searches, for each target vertex, the source vertices of the
     # n_probe proxy cells nearest to it in the embedding (None: every source vertex).
@@ -82,8 +82,7 @@ def lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
     subcells = source_subcells(x, options) if cells is not None else None
     with blas_threads(options.threads):
         t0 = time.perf_counter()
-        coarse_fmap = p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
-                                  y.coarse.mass)
+        coarse_fmap = proxy_fmap(x, y, p2p_coarse, options)
         if options.lift == "fmap":
             C = lift_fmap(coarse_fmap, x.simplification.fmap[:, :kl],
                           y.simplification.fmap[:, :kl], regularization=options.regularization,
@@ -127,6 +126,20 @@ def lift_and_polish(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
                               n_subprobe=options.n_subprobe)
         timings["fine_refine"] = time.perf_counter() - t0
     return C, p2p, coarse_fmap, np.asarray(p2p_coarse, dtype=np.int64)
+
+
+def proxy_fmap(x: PreparedShape, y: PreparedShape, p2p_coarse: np.ndarray,
+               options: PairOptions) -> np.ndarray:
+    """C_X̃Ỹ (k_lift, k_lift) = Φ̃_Yᵀ M̃_Y Φ̃_X[p2p_coarse] of the proxy point map ``p2p_coarse``
+    (n_Ỹ,) of x → y, at the lift's size (``options.k_lift``, at most the proxies' and x's
+    basis)."""
+    kl = _lift_size(x, y, options)
+    return p2p_to_fmap(p2p_coarse, x.coarse.evecs[:, :kl], y.coarse.evecs[:, :kl],
+                       y.coarse.mass)
+
+
+def _lift_size(x: PreparedShape, y: PreparedShape, options: PairOptions) -> int:
+    return min(options.k_lift, x.coarse.evecs.shape[1], y.coarse.evecs.shape[1], x.options.k)
 
 
 def source_subcells(x: PreparedShape, options: PairOptions) -> np.ndarray | None:

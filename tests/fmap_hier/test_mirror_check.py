@@ -119,21 +119,27 @@ def _mirrored_match(monkeypatch, x):
     monkeypatch.setattr(pipeline, "_match_level", flipped)
 
 
+def _three_matches(monkeypatch, x, y, options):
+    """(plain, checked, unchecked) with the identity truth: the pair as the pipeline matches
+    it, then with a flipped match (:func:`_mirrored_match`) checked and unchecked."""
+    gt = (np.arange(x.n_vertices), np.arange(x.n_vertices))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = match_shapes(x, y, options, gt=gt)
+        _mirrored_match(monkeypatch, x)
+        checked = match_shapes(x, y, options, gt=gt)
+        unchecked = match_shapes(x, y, replace(options, symmetry=False), gt=gt)
+    return plain, checked, unchecked
+
+
 def test_a_flipped_non_isometric_match_is_repaired(prepared, monkeypatch):
     """A mirrored proxy match, lifted and polished, scores below its mirror image: the
-    mirrored candidate (the symmetry after the flipped match) is refined and taken, and is the
-    map the pipeline makes without the flip. (On this near-isometric creature the non-isometric
+    mirrored candidate (that mirror image, polished) is taken, and is as good as the map the
+    pipeline makes without the flip. (On this near-isometric creature the non-isometric
     treatment itself is poor, 0.46 against 0.08 as near-isometric, but it keeps the
     orientation; the check is about the orientation.)"""
     x, y = prepared
-    n = x.n_vertices
-    gt = (np.arange(n), np.arange(n))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        plain = match_shapes(x, y, NONISO, gt=gt)
-        _mirrored_match(monkeypatch, x)
-        checked = match_shapes(x, y, NONISO, gt=gt)
-        unchecked = match_shapes(x, y, replace(NONISO, symmetry=False), gt=gt)
+    plain, checked, unchecked = _three_matches(monkeypatch, x, y, NONISO)
     assert plain.orientation["mirror_check"]["choice"] == "fitted"
     record = checked.orientation["mirror_check"]
     assert record["choice"] == "mirrored" and record["candidate_score"] > record["score"]
@@ -145,16 +151,15 @@ def test_a_flipped_non_isometric_match_is_repaired(prepared, monkeypatch):
 def test_direct_matching_checks_its_fine_bcicp_the_same_way(creatures, monkeypatch):
     x = prepare_shape(creatures[0], cache=False, k=40, coarse=0)
     y = prepare_shape(creatures[1], cache=False, k=40, coarse=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        plain = match_shapes(x, y, NONISO)
-        _mirrored_match(monkeypatch, x)
-        checked = match_shapes(x, y, NONISO)
+    plain, checked, unchecked = _three_matches(monkeypatch, x, y, NONISO)
     assert checked.isometry["fine_refine"] == "bcicp"
     assert plain.orientation["mirror_check"]["choice"] == "fitted"
     assert checked.orientation["mirror_check"]["choice"] == "mirrored"
-    # the fine symmetry is an exact involution here: the same start, the same refined map
-    np.testing.assert_array_equal(checked.p2p, plain.p2p)
+    # the flipped map (score 0.02, error 0.28) repaired: the polished mirror image keeps the
+    # orientation and is within a quarter of the unflipped map's error (0.042 against 0.038)
+    assert unchecked.orientation["score"] < 0.1 < 0.9 < checked.orientation["score"]
+    assert checked.mean_geodesic_error < 1.25 * plain.mean_geodesic_error
+    assert checked.mean_geodesic_error < 0.25 * unchecked.mean_geodesic_error
 
 
 def test_the_command_line_summary_reports_the_check():
@@ -168,3 +173,46 @@ def test_the_command_line_summary_reports_the_check():
     quiet = orientation_summary({**record, "mirror_check": {**check, "candidate_score": None,
                                                             "choice": "fitted"}})
     assert "mirror image scores 0.590" in quiet and "candidate" not in quiet
+
+
+def test_the_polished_mirror_is_the_mirror_image_after_a_short_fine_bcicp(prepared,
+                                                                          monkeypatch):
+    """polished_mirror: the fine BCICP from S_X ∘ T, at most MIRROR_POLISH_ITERATIONS, no
+    smoothing; the proxy map mirrored with it and its functional map recomputed."""
+    import fmap_hier.mirror_check as mc
+    from fmap_hier.polish import proxy_fmap
+
+    x, y = prepared
+    rng = np.random.default_rng(2)
+    T = rng.integers(0, x.n_vertices, y.n_vertices)
+    coarse = rng.integers(0, x.coarse.evecs.shape[0], y.coarse.evecs.shape[0])
+    calls = []
+
+    def recording(xs, ys, p2p, options, *, lifted):
+        calls.append((p2p.copy(), options.fine_bcicp_iterations, lifted))
+        return np.eye(3), p2p[::-1].copy()
+
+    monkeypatch.setattr(mc, "fine_bcicp", recording)
+    for asked, run in ((10, mc.MIRROR_POLISH_ITERATIONS), (1, 1)):
+        fmap, p2p, coarse_fmap, coarse_p2p = mc.polished_mirror(
+            x, y, T, coarse, replace(NONISO, fine_bcicp_iterations=asked))
+        start, iterations, lifted = calls[-1]
+        np.testing.assert_array_equal(start, mirror_image(x, T))
+        assert iterations == run and lifted
+        np.testing.assert_array_equal(p2p, start[::-1])
+        np.testing.assert_array_equal(coarse_p2p, x.symmetry.p2p[coarse])
+        np.testing.assert_allclose(coarse_fmap, proxy_fmap(x, y, coarse_p2p, NONISO))
+    assert mc.polished_mirror(x, y, T, None, NONISO)[2:] == (None, None)
+
+
+def test_a_polish_other_than_bcicp_rebuilds_the_candidate_from_the_matched_map(
+        prepared, monkeypatch):
+    """With a ZoomOut polish (``fine_refine_nonisometric``; the fine BCICP's size limit) the
+    mirrored candidate is lifted and polished again from the mirrored proxy map."""
+    x, y = prepared
+    options = replace(NONISO, fine_refine_nonisometric="zoomout")
+    plain, checked, unchecked = _three_matches(monkeypatch, x, y, options)
+    assert plain.isometry["fine_refine"] == checked.isometry["fine_refine"] == "zoomout"
+    assert checked.orientation["mirror_check"]["choice"] == "mirrored"
+    assert unchecked.orientation["score"] < 0.5 < 0.9 < checked.orientation["score"]
+    assert checked.mean_geodesic_error == pytest.approx(plain.mean_geodesic_error, rel=0.1)
