@@ -130,7 +130,6 @@ def check_mirror(x: PreparedShape, y: PreparedShape, p2p: np.ndarray, refined: R
     candidate, candidate_p2p = mirrored()
     candidate_score = orientation_score(x.vertices, x.faces, y.vertices, y.faces,
                                         candidate_p2p).score
-    if candidate_score > score:
-        return MirrorCheck(float(score), float(mirror), float(candidate_score),
-                           "mirrored"), candidate
-    return MirrorCheck(float(score), float(mirror), float(candidate_score), "fitted"), refined
+    taken = bool(candidate_score > score)
+    return (MirrorCheck(float(score), float(mirror), float(candidate_score),
+                        "mirrored" if taken else "fitted"), candidate if taken else refined)

@@ -19,8 +19,9 @@ Per pair (both shapes prepared by :func:`fmap_hier.shape.prepare_shape`):
    ``"icp"``: spectral ICP at k_lift; ``"none"``: the fine point map is the nearest neighbour
    of the lifted map. A non-isometric pair is then checked against its mirror image through
    the source's self-symmetry (:mod:`fmap_hier.mirror_check`): when the mirror image keeps the
-   orientation on more of the target, the mirrored candidate is refined the same way and the
-   higher-scoring of the two maps is kept.
+   orientation on more of the target, the mirrored candidate (that mirror image after a short
+   fine-BCICP polish, or, after another polish, the mirrored proxy map lifted and polished)
+   is built and the higher-scoring of the two maps is kept.
 
 Without proxies (``coarse=0`` when preparing) the pair is matched directly on the fine meshes
 (the baseline): ``match_meshes`` with ``refine`` (default ZoomOut).
@@ -293,17 +294,19 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
     None)."""
     isometry = plan.isometry
     coarse_fmap = coarse_p2p = None
-    # how the mirrored candidate is built (fmap_hier.mirror_check): the options of a fine
-    # BCICP to polish T's mirror image with, or (None) again from the mirrored matched map
-    bcicp_options: PairOptions | None = None
-    rebuild: Callable[[np.ndarray], tuple] | None = None
+    # builds the mirrored candidate from the fitted (fmap, p2p, coarse_fmap, coarse_p2p)
+    # (fmap_hier.mirror_check): T's mirror image polished by the fine BCICP that refined T,
+    # or again from the mirrored matched map; None: this path has no mirror check
+    mirror_candidate: Callable[[tuple], tuple] | None = None
     if plan.direct_bcicp:
         t0 = time.perf_counter()
         with blas_threads(options.threads), stage("fine BCICP", progress):
             fmap, p2p = fine_bcicp(x, y, res.p2p_21, options, lifted=False)
         timings["fine_refine"] = time.perf_counter() - t0
         isometry["fine_refine"] = "bcicp"
-        bcicp_options = options
+
+        def mirror_candidate(fitted: tuple) -> tuple:
+            return polished_mirror(x, y, fitted[1], fitted[3], options)
     elif plan.direct:
         fmap, p2p = res.fmap_12, res.p2p_21
     else:
@@ -311,24 +314,20 @@ def _fine_level(x: PreparedShape, y: PreparedShape, options: PairOptions, plan: 
         with stage("lift and fine polish", progress):
             fmap, p2p, coarse_fmap, coarse_p2p = lift_and_polish(x, y, res.p2p_21, polish,
                                                                  timings)
-        if polish.fine_refine == "bcicp":
-            bcicp_options = polish
-        else:
-            def rebuild(S: np.ndarray) -> tuple:
-                return lift_and_polish(x, y, S[res.p2p_21], polish, {})
+
+        def mirror_candidate(fitted: tuple) -> tuple:
+            if polish.fine_refine == "bcicp":
+                return polished_mirror(x, y, fitted[1], fitted[3], polish)
+            return lift_and_polish(x, y, x.symmetry.p2p[res.p2p_21], polish, {})
     check = None
-    if ((bcicp_options is not None or rebuild is not None)
-            and isometry["kind"] == "non-isometric" and options.symmetry
-            and x.symmetry is not None and plan.p2p_init is None):
+    if (mirror_candidate is not None and isometry["kind"] == "non-isometric"
+            and options.symmetry and x.symmetry is not None and plan.p2p_init is None):
         t0 = time.perf_counter()
         fitted = (fmap, p2p, coarse_fmap, coarse_p2p)
 
         def mirrored() -> tuple[tuple, np.ndarray]:
             with stage("the mirrored candidate", progress):
-                if bcicp_options is not None:
-                    refined = polished_mirror(x, y, fitted[1], fitted[3], bcicp_options)
-                else:
-                    refined = rebuild(x.symmetry.p2p)
+                refined = mirror_candidate(fitted)
             return refined, refined[1]
 
         check, (fmap, p2p, coarse_fmap, coarse_p2p) = check_mirror(x, y, p2p, fitted,

@@ -80,16 +80,18 @@ def geodesic_distance_blocks(V: np.ndarray, F: np.ndarray, sources: np.ndarray, 
 
 
 def geodesic_matrix(V: np.ndarray, F: np.ndarray, *, method: str = "heat",
-                    symmetrize: bool = True) -> np.ndarray:
-    """Dense (n × n) all-pairs geodesic distances, for proxies of up to MAX_DENSE_VERTICES.
+                    symmetrize: bool = True,
+                    max_vertices: int = MAX_DENSE_VERTICES) -> np.ndarray:
+    """Dense (n × n) all-pairs geodesic distances, for proxies of up to ``max_vertices``
+    (default MAX_DENSE_VERTICES; a caller that can afford 8 · n² bytes may pass more).
 
     The heat method is not exactly symmetric; ``symmetrize`` averages D and Dᵀ.
     """
     n = np.asarray(V).shape[0]
-    if n > MAX_DENSE_VERTICES:
+    if n > max_vertices:
         raise MatchingError(
             f"a dense geodesic matrix of a {n}-vertex mesh needs {8 * n * n / 2**30:.1f} GiB; "
-            f"it is meant for proxies of at most {MAX_DENSE_VERTICES} vertices — simplify the "
+            f"it is meant for proxies of at most {max_vertices} vertices — simplify the "
             f"mesh first (simplify.simplify_mesh)")
     D = geodesic_distances(V, F, np.arange(n), method=method)
     if symmetrize:

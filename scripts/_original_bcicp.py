@@ -86,13 +86,12 @@ def check_original_code(code_dir: Path, octave: str) -> None:
 def _write_shape(path: Path, name: str, V: np.ndarray, F: np.ndarray) -> None:
     import scipy.io
 
-    from matching.geodesics import geodesic_distances
+    from matching.geodesics import geodesic_matrix
 
     if path.exists():
         return
-    D = geodesic_distances(V, F, np.arange(V.shape[0]), method="heat")
-    D = 0.5 * (D + D.T)
-    np.fill_diagonal(D, 0.0)
+    # the whole 5K shape, not a proxy: 200 MB, which this measurement affords
+    D = geodesic_matrix(V, F, method="heat", max_vertices=V.shape[0])
     fd, name_part = tempfile.mkstemp(suffix=".mat", dir=path.parent)
     os.close(fd)
     part = Path(name_part)
