@@ -11,13 +11,13 @@ refined maps scores higher (:func:`check_mirror`). Where T was refined by the fi
 (every non-isometric pair up to its size limit), the candidate is the mirror image itself,
 polished by MIRROR_POLISH_ITERATIONS of the fine BCICP (:func:`polished_mirror`): the mirror
 image of a refined map is refined up to the symmetry's precision and, on a proxy, the cells'
-quantisation, so a short polish is enough (1, 3 and 5 iterations ended within 0.003 of each
-other on the 7 gorilla → man pairs where the check builds it, and within noise of the full
-refinement from the mirrored proxy map at a third of its cost). Otherwise the candidate is
-built the way T was, from the mirrored matched map. There is no threshold: two scores of one
-pair are compared with each other, which the lower scores of non-isometric pairs (0.6–0.8 for
-good maps of a gorilla on a man, against 0.92–0.96 for near-isometric people) leave
-meaningful.
+quantisation, so a short polish is enough (1, 3 and 5 iterations ended within 0.005 of each
+other on the 7 gorilla → man pairs where the check builds it, 0.292–0.297, and within 0.007 of
+the full refinement from the mirrored proxy map, 0.299, at a third of its cost). Otherwise the
+candidate is built the way T was, from the mirrored matched map. There is no threshold: two
+scores of one pair are compared with each other, which the lower scores of non-isometric pairs
+(0.6–0.8 for good maps of a gorilla on a man, against 0.92–0.96 for near-isometric people)
+leave meaningful.
 
 Measured on the 35 TOSCA gorilla → man pairs (docs/benchmarks.md, "Non-isometric pairs").
 """
